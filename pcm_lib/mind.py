@@ -1,0 +1,126 @@
+"""One agent's mind: observation -> beliefs -> inference -> plan -> move + valence.
+
+The inner loop of Algorithms 2-5 for one agent, with nothing but what the
+agent itself observes: its own pose, the entities it sees, and the valence the
+other agents express.  Everything else it knows is its own belief.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .beliefs import Beliefs, Sighting
+from .emotion import emotions
+from .inference import certainty, update_attributed, update_own
+from .influence import normalise_rows
+from .moves import MoveSet
+from .perspective import Scene, field_free_energy, field_values, view_fields
+from .planning import PlanningProblem, plan_fast, plan_reference, subject_cost
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """The parameters the paper names for one agent (Tables 3-6)."""
+
+    name: str
+    prefs: np.ndarray  # (A, E) p_{s,a,e}
+    ip: np.ndarray  # (A, A) I^p_{s,a,b}, rows up to a factor
+    im: np.ndarray  # (A, A) I^m_{s,a,b}, rows up to a factor
+    dp: int = 1
+    pred: bool = False
+    scb: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "prefs", np.array(self.prefs, dtype=float))
+        object.__setattr__(self, "ip", normalise_rows(self.ip))
+        object.__setattr__(self, "im", normalise_rows(self.im))
+        if ((self.prefs < 0) | (self.prefs > 1)).any():
+            raise ValueError(f"{self.name}: preferences must lie in [0, 1]")
+        if self.dp < 1:
+            raise ValueError(f"{self.name}: dp must be >= 1")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a mind does in one tick, and the internal state behind it (diagnostics)."""
+
+    tick: int
+    move: int
+    move_name: str
+    valence: float
+    e_pos: float
+    e_neg: float
+    fe: float  # C_s of the current state
+    plan_fe: float  # FE of the chosen path
+    mu: np.ndarray  # (E,) own perceived values (own entry = q_n)
+    sigma: np.ndarray  # (E,)
+    prefs: np.ndarray  # (A, E) after this tick's inference
+
+
+class Mind:
+    """A PCM agent.  Pure: the caller feeds observations and carries out moves."""
+
+    def __init__(self, scene: Scene, subject: int, spec: AgentSpec, initial_poses: np.ndarray,
+                 kinds: tuple[str | None, ...] | None = None, seed: int = 0, planner: str = "fast"):
+        a, e = scene.n_agents, scene.n_entities
+        if spec.prefs.shape != (a, e) or spec.ip.shape != (a, a) or spec.im.shape != (a, a):
+            raise ValueError(f"{spec.name}: prefs must be ({a}, {e}), I^p and I^m ({a}, {a})")
+        self.scene = scene
+        self.subject = subject
+        self.spec = spec
+        self.moves = MoveSet.from_params(scene.params)
+        self.prefs = spec.prefs.copy()
+        self.beliefs = Beliefs.initial(subject, a, kinds or (None,) * e, initial_poses)
+        self.rng = np.random.default_rng(seed)
+        self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
+        self.tick = -1
+
+    # --- inference (Appendix 'Inverse inference on preferences') -----------------
+    def infer(self, valences: dict[int, float]) -> None:
+        """Update p_{s,a,.} from each other agent's expressed valence, then q_s by I^p."""
+        s, sc = self.subject, self.scene
+        own = self.beliefs.own.poses
+        worlds = self.beliefs.attributed_poses()
+        my_view = view_fields(sc, np.array([s]), own[None, s], own[None])
+        for a, v in valences.items():
+            if a == s:
+                continue
+            a_view = view_fields(sc, np.array([a]), worlds[a][None, a], worlds[a][None])
+            c = certainty(my_view.sigma[0, a], a_view.sigma[0])
+            c[a] = 0.0  # an agent's self-image is not read from its valence
+            p = sc.params
+            self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
+        self.prefs[s] = update_own(self.prefs, self.spec.ip[s], s)
+
+    # --- one tick -------------------------------------------------------------------
+    def problem(self) -> PlanningProblem:
+        return PlanningProblem(
+            self.scene, self.subject, self.beliefs.own.poses.copy(), self.beliefs.attributed_poses(),
+            self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
+        )
+
+    def step(self, tick: int, own_pose: np.ndarray, sightings: list[Sighting], valences: dict[int, float],
+             hold: bool = False) -> Decision:
+        """Observe, infer, express, plan.  ``hold``: the scene keeps the agent in place."""
+        self.tick = tick
+        sc, s = self.scene, self.subject
+        self.beliefs.update(np.asarray(own_pose, dtype=float), sightings, tick, sc.params)
+        self.infer(valences)
+        own = self.beliefs.own.poses
+        view = view_fields(sc, np.array([s]), own[None, s], own[None])
+        mu = field_values(sc, view, self.prefs[s])[0]
+        others = np.arange(sc.n_entities) != s
+        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
+        prob = self.problem()
+        fe = float(subject_cost(prob, own[None, : sc.n_agents])[0])
+        if hold:
+            move, plan_fe = self.moves.index("stay"), fe
+        else:
+            plan = self._plan(prob, self.rng)
+            move, plan_fe = plan.move, plan.fe
+        mu = mu.copy()
+        mu[s] = sc.params.q_n
+        return Decision(tick, move, self.moves.names[move], float(e_pos - e_neg), float(e_pos), float(e_neg),
+                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy())

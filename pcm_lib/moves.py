@@ -1,0 +1,88 @@
+"""The move set and how a move changes a pose (Appendix 'Simplest case'; Algorithms 3-4).
+
+The paper's repertoire is 'moving in a given direction, orienting in a given
+direction, or not moving'.  A move is (forward distance, turn angle) in the
+agent's frame, turning first.  A move into another body is blocked: the agent
+keeps its position (a turn still happens).  The same rule serves the world and,
+when ``imagined_collisions`` is set, the subject's imagination.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ModelParams
+
+
+@dataclass(frozen=True)
+class MoveSet:
+    names: tuple[str, ...]
+    forward_m: np.ndarray  # (M,)
+    turn_rad: np.ndarray  # (M,)
+
+    @classmethod
+    def from_params(cls, params: ModelParams) -> "MoveSet":
+        """stay, forward, left, right (and back if allowed), in this order.
+
+        'stay' first: the predicted other, whose ties are broken by order, stays
+        when nothing distinguishes its moves.
+        """
+        t = math.radians(params.turn_deg)
+        names = ["stay", "forward", "left", "right"]
+        fwd = [0.0, params.step_m, 0.0, 0.0]
+        turn = [0.0, 0.0, t, -t]
+        if params.allow_backward:
+            names.append("back")
+            fwd.append(-params.step_m)
+            turn.append(0.0)
+        return cls(tuple(names), np.array(fwd), np.array(turn))
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ValueError(f"unknown move {name!r}; the move set is {list(self.names)}") from None
+
+
+def apply_moves(poses: np.ndarray, forward_m: np.ndarray, turn_rad: np.ndarray) -> np.ndarray:
+    """Unobstructed result of each move from each pose: (..., 3) x (M,) -> (..., M, 3)."""
+    poses = np.asarray(poses, dtype=float)[..., None, :]
+    theta = poses[..., 2] + turn_rad
+    x = poses[..., 0] + forward_m * np.cos(theta)
+    y = poses[..., 1] + forward_m * np.sin(theta)
+    return np.stack([x, y, theta], axis=-1)
+
+
+def blocked(old_xy: np.ndarray, new_xy: np.ndarray, radius: float, obstacles_xy: np.ndarray,
+            obstacle_radii: np.ndarray) -> np.ndarray:
+    """Whether each move ends inside an obstacle's footprint while closing in on it.
+
+    Footprints are discs (``Body.footprint_radius_m``).  Moving away from a body
+    one already overlaps is allowed, so nobody is ever stuck.  ``old_xy`` and
+    ``new_xy`` are (..., 2); ``obstacles_xy`` (..., K, 2) broadcast against them.
+    """
+    new_d = np.linalg.norm(new_xy[..., None, :] - obstacles_xy, axis=-1)
+    old_d = np.linalg.norm(old_xy[..., None, :] - obstacles_xy, axis=-1)
+    limit = radius + obstacle_radii
+    return ((new_d < limit) & (new_d < old_d)).any(axis=-1)
+
+
+def resolve_moves(poses: np.ndarray, forward_m: np.ndarray, turn_rad: np.ndarray, radius: float,
+                  obstacles_xy: np.ndarray, obstacle_radii: np.ndarray) -> np.ndarray:
+    """apply_moves, with blocked translations cancelled: (..., 3) -> (..., M, 3).
+
+    ``obstacles_xy`` is (..., K, 2), the same for every move of a pose.
+    """
+    poses = np.asarray(poses, dtype=float)
+    cand = apply_moves(poses, forward_m, turn_rad)
+    old = np.broadcast_to(poses[..., None, :2], cand[..., :2].shape)
+    obs = np.asarray(obstacles_xy, dtype=float)[..., None, :, :]
+    stop = blocked(old, cand[..., :2], radius, obs, obstacle_radii)
+    cand[..., :2] = np.where(stop[..., None], old, cand[..., :2])
+    return cand

@@ -1,0 +1,142 @@
+"""One field of consciousness: what a viewer appraises of every entity from a pose.
+
+This is the subject's ``ComputeUncertainty`` and ``GetPerceivedValue`` of
+Algorithm 2, for its own perspective and for the perspectives it attributes to
+others (Model > 'Algorithm: social inference'), batched over many fields at
+once: each row of a batch is one viewer at one pose in one world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .appraisal import attention, perceived_value, uncertainty, view_kl
+from .bodies import Body
+from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local
+from .params import ModelParams
+from .volume import classify_placements, field_volume, inside_mesh_volumes, triangle_cone_volumes
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """The entities of a run: agents first (indices 0..A-1), then objects."""
+
+    names: tuple[str, ...]
+    bodies: tuple[Body, ...]
+    n_agents: int
+    params: ModelParams
+    v_tot: float = field(init=False)
+    radii: np.ndarray = field(init=False)
+    centroids: np.ndarray = field(init=False)  # (E, 3) body-frame centroids
+    groups: tuple[tuple[Body, np.ndarray], ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        if len(self.names) != len(self.bodies):
+            raise ValueError("one body per entity")
+        if not 1 <= self.n_agents <= len(self.names):
+            raise ValueError("a scene needs at least one agent")
+        if len(set(self.names)) != len(self.names):
+            raise ValueError("entity names must be unique")
+        if len(self.names) < 2:
+            raise ValueError("a scene needs at least two entities")
+        object.__setattr__(self, "v_tot", float(field_volume(self.params)))
+        object.__setattr__(self, "radii", np.array([b.footprint_radius_m for b in self.bodies]))
+        object.__setattr__(self, "centroids", np.array([b.centroid for b in self.bodies]))
+        groups: dict[int, list[int]] = {}
+        for i, b in enumerate(self.bodies):
+            groups.setdefault(id(b), []).append(i)
+        object.__setattr__(
+            self, "groups", tuple((self.bodies[ix[0]], np.array(ix)) for ix in groups.values())
+        )
+
+    @property
+    def n_entities(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ValueError(f"unknown entity {name!r}; entities are {list(self.names)}") from None
+
+
+@dataclass(frozen=True)
+class FieldView:
+    """Appraisal quantities of every entity in each field of a batch, (N, E) each.
+
+    The viewer's own column is meaningless and masked by ``field_free_energy``.
+    """
+
+    viewers: np.ndarray  # (N,) entity index of each row's viewer
+    v_p: np.ndarray
+    gamma: np.ndarray
+    sigma: np.ndarray
+
+
+def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> FieldView:
+    """v_p, gamma and sigma of each entity in each row's field.
+
+    ``viewers`` (N,) entity indices; ``viewer_poses`` (N, 3) their poses, which
+    may differ from their row of ``entity_poses`` (N, E, 3) (Scb aims a field
+    without moving the body).  gamma is taken at the chart image of the
+    entity's centre (0 when the centre is behind the chart's pole, c z + 1 <= 0);
+    sigma from the floor distance and the floor-plane bearing of the centre
+    (docs/model.md).  All volumes of the batch go through one clipping pass.
+    """
+    p = scene.params
+    viewers = np.asarray(viewers)
+    viewer_poses = np.asarray(viewer_poses, dtype=float)
+    entity_poses = np.asarray(entity_poses, dtype=float)
+    n, e = entity_poses.shape[:2]
+    v_p = np.zeros(n * e)
+    tris, pair_ids = [], []
+    for body, idx in scene.groups:
+        rows, cols = np.nonzero(viewers[:, None] != idx[None, :])
+        if rows.size == 0:
+            continue
+        pair = rows * e + idx[cols]
+        verts = world_to_local(
+            body_vertices_world(body.vertices, entity_poses[rows, idx[cols]]), viewer_poses[rows, None, :], p
+        )
+        inside, outside = classify_placements(verts, p)
+        if inside.any():
+            v_p[pair[inside]] = inside_mesh_volumes(verts[inside], body.faces, p)
+        rest = np.flatnonzero(~(inside | outside))
+        if rest.size:
+            tris.append(verts[rest][:, body.faces].reshape(-1, 3, 3))
+            pair_ids.append(np.repeat(pair[rest], len(body.faces)))
+    if tris:  # every straddling placement of the batch in one clipping pass
+        vol = triangle_cone_volumes(np.concatenate(tris), p)
+        v_p += np.bincount(np.concatenate(pair_ids), weights=vol, minlength=n * e)
+    v_p = v_p.reshape(n, e)
+    centres = place(scene.centroids, entity_poses)  # (N, E, 3)
+    vp_b = viewer_poses[:, None, :]
+    local = world_to_local(centres, vp_b, p)
+    w = p.c * local[..., 2] + 1.0
+    in_chart = w > 0.0
+    chart = projective_chart(np.where(in_chart[..., None], local, 0.0), p.c)
+    gamma = np.where(in_chart, attention(chart[..., 0], chart[..., 1], p.attention_width_units), 0.0)
+    dist = floor_distance(vp_b, centres) / p.unit_m
+    ecc = np.abs(bearing(vp_b, centres)) * p.eccentricity_scale
+    sigma = uncertainty(dist, ecc, p.kappa)
+    return FieldView(viewers, v_p, gamma, sigma)
+
+
+def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
+    """mu of every entity, (N, E), from each row's preferences (N, E) or (E,)."""
+    return perceived_value(np.asarray(prefs, dtype=float), view.gamma, view.v_p, scene.v_tot, scene.params.q_n)
+
+
+def field_free_energy(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
+    """sum_{e != viewer} alpha_e D_KL(Q(.|mu_e, sigma_e) || P), alpha_e = 1/(|E|-1).
+
+    The per-perspective term of the cost (Model > 'Action selection steps'),
+    (N,) over the batch; ``prefs`` are p_{s,viewer,.} per row.
+    """
+    p = scene.params
+    mu = field_values(scene, view, prefs)
+    kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor)
+    own = view.viewers[:, None] == np.arange(scene.n_entities)[None, :]
+    return np.where(own, 0.0, kl).sum(axis=1) / (scene.n_entities - 1)

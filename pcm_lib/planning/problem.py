@@ -1,0 +1,165 @@
+"""What a subject plans with, and the costs both planners evaluate.
+
+Sections: Model > 'Action selection steps' (the cost C_s of a move),
+Appendix 'Intermediary case' (omega_{s,a,e} = I^m_{s,s,a} / (|E| - 1)),
+Appendix 'More sophisticated case' (others predicted as first-order agents with
+the subject's beliefs: p~_a = p_s, I~^m_{a,a,.} = I^m_{s,a,.}), and Situation 3
+(Scb: in imagination, the other's field is always aimed at the subject).
+
+All functions take a batch of imagined states, ``agents`` (N, A, 3): the poses
+of every agent in each state.  Objects do not move (Appendix 'Remark on update
+rules'); where they are depends on whose world model is used: the subject's
+own, or the one it attributes to another agent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..moves import MoveSet, resolve_moves
+from ..perspective import Scene, field_free_energy, view_fields
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningProblem:
+    """A subject's decision: its beliefs, parameters and the move set."""
+
+    scene: Scene
+    subject: int
+    poses: np.ndarray  # (E, 3) the subject's world model
+    attributed: np.ndarray  # (A, E, 3) world model the subject attributes to each agent
+    prefs: np.ndarray  # (A, E) p_{s,a,e}
+    im: np.ndarray  # (A, A) normalised I^m_{s,a,b}
+    dp: int
+    pred: bool
+    scb: bool
+    moves: MoveSet
+    forward_m: np.ndarray = field(init=False)  # imagined step lengths
+    objects: np.ndarray = field(init=False)  # (A, O, 3) objects of each agent's world
+
+    def __post_init__(self) -> None:
+        sc = self.scene
+        a, e = sc.n_agents, sc.n_entities
+        if self.dp < 1:
+            raise ValueError("dp must be >= 1")
+        if np.shape(self.poses) != (e, 3) or np.shape(self.attributed) != (a, e, 3):
+            raise ValueError("poses must be (E, 3) and attributed worlds (A, E, 3)")
+        if np.shape(self.prefs) != (a, e) or np.shape(self.im) != (a, a):
+            raise ValueError("prefs must be (A, E) and I^m (A, A)")
+        attributed = np.array(self.attributed, dtype=float)
+        attributed[self.subject] = self.poses
+        object.__setattr__(self, "attributed", attributed)
+        object.__setattr__(self, "forward_m", self.moves.forward_m * sc.params.imagined_step_scale)
+        object.__setattr__(self, "objects", attributed[:, a:])
+
+    @property
+    def others(self) -> list[int]:
+        return [a for a in range(self.scene.n_agents) if a != self.subject]
+
+
+def world_of(prob: PlanningProblem, agent: int, agents: np.ndarray) -> np.ndarray:
+    """Entity poses (N, E, 3) in ``agent``'s world: agents as imagined, its objects."""
+    n = agents.shape[0]
+    objs = np.broadcast_to(prob.objects[agent], (n,) + prob.objects[agent].shape)
+    return np.concatenate([agents, objs], axis=1)
+
+
+def aim_at(viewer_pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
+    """The viewer's pose turned to face the target (Scb, Situation 3)."""
+    d = target_xy[..., :2] - viewer_pose[..., :2]
+    out = viewer_pose.copy()
+    out[..., 2] = np.arctan2(d[..., 1], d[..., 0])
+    return out
+
+
+def _perspectives(prob: PlanningProblem, weights: np.ndarray, viewer_poses: dict[int, np.ndarray],
+                  worlds: dict[int, np.ndarray]) -> np.ndarray:
+    """sum_b weights[b] * FE of b's field, all perspectives in one batch, (N,)."""
+    used = [b for b in range(prob.scene.n_agents) if weights[b] != 0.0]
+    n = next(iter(worlds.values())).shape[0]
+    view = view_fields(
+        prob.scene,
+        np.repeat(used, n),
+        np.concatenate([viewer_poses[b] for b in used]),
+        np.concatenate([worlds[b] for b in used]),
+    )
+    fe = field_free_energy(prob.scene, view, np.repeat(prob.prefs[used], n, axis=0)).reshape(len(used), n)
+    return weights[used] @ fe
+
+
+def subject_cost(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
+    """C_s of each state (N,): the I^m-weighted sum of every perspective's free energy.
+
+    C_s = sum_b sum_{e != b} I^m_{s,s,b} / (|E|-1) D_KL(Q(mu_b(e), sigma_b(e)) || P),
+    with b's field at b's imagined pose (aimed at the subject when Scb) over b's
+    world, and b's preferences as the subject attributes them (p_{s,b,.}).
+    """
+    s = prob.subject
+    poses, worlds = {}, {}
+    for b in range(prob.scene.n_agents):
+        viewer = agents[:, b]
+        if b != s and prob.scb:
+            viewer = aim_at(viewer, agents[:, s])
+        poses[b] = viewer
+        worlds[b] = world_of(prob, b, agents)
+    return _perspectives(prob, prob.im[s], poses, worlds)
+
+
+def other_cost(prob: PlanningProblem, agent: int, agents: np.ndarray) -> np.ndarray:
+    """The cost the subject predicts ``agent`` minimises, (N,) (first-order ToM).
+
+    The other is given the subject's beliefs: preferences p_{s,.,.}, its action
+    row I^m_{s,agent,.}, and the world the subject attributes to it.
+    """
+    world = world_of(prob, agent, agents)
+    a = prob.scene.n_agents
+    return _perspectives(prob, prob.im[agent], {b: world[:, b] for b in range(a)}, {b: world for b in range(a)})
+
+
+def candidate_poses(prob: PlanningProblem, mover: int, world: np.ndarray) -> np.ndarray:
+    """The mover's pose after each imagined move, (N, M, 3), in the given world (N, E, 3)."""
+    sc = prob.scene
+    others = [i for i in range(sc.n_entities) if i != mover]
+    if sc.params.imagined_collisions:
+        obstacles, radii = world[:, others, :2], sc.radii[others]
+    else:
+        obstacles, radii = world[:, :0, :2], sc.radii[:0]
+    return resolve_moves(world[:, mover], prob.forward_m, prob.moves.turn_rad, sc.radii[mover], obstacles, radii)
+
+
+def first_min(values: np.ndarray, tol: float) -> np.ndarray:
+    """Index of the first entry within ``tol`` of the minimum, along the last axis.
+
+    How the subject predicts another's argmin: deterministically, so that a
+    prediction never depends on the subject's random state (docs/model.md).
+    """
+    return np.argmax(values <= values.min(axis=-1, keepdims=True) + tol, axis=-1)
+
+
+def choose_first_move(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random.Generator, tol: float) -> int:
+    """argmin* of Algorithm 1: the first move of a best path, ties broken at random.
+
+    ``path_fe`` lists every path in lexicographic order of its moves.  The tie
+    is among the distinct first moves of the paths within ``tol`` of the best.
+    """
+    best = path_fe <= path_fe.min() + tol
+    firsts = np.unique(np.flatnonzero(best) // n_moves ** (dp - 1))
+    return int(firsts[0]) if len(firsts) == 1 else int(rng.choice(firsts))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A decision: the chosen move and the free energies behind it."""
+
+    move: int
+    fe: float  # FE of the chosen move's best path
+    first_move_fe: np.ndarray  # (M,) best FE among paths starting with each move
+    path_fe: np.ndarray  # (M^dp,) every path, lexicographic
+
+
+def make_plan(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random.Generator, tol: float) -> Plan:
+    move = choose_first_move(path_fe, n_moves, dp, rng, tol)
+    per_first = path_fe.reshape(n_moves, -1).min(axis=1)
+    return Plan(move, float(per_first[move]), per_first, path_fe)
