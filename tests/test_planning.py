@@ -1,0 +1,101 @@
+"""Planning: the fast planner against the node-by-node reference, and the drives of dp = 1."""
+
+import numpy as np
+import pytest
+
+from pcm_lib.beliefs import in_field
+from pcm_lib.bodies import cozmo_body, cube_body
+from pcm_lib.influence import normalise_rows
+from pcm_lib.metrics import aa_move
+from pcm_lib.mind import AgentSpec, Mind
+from pcm_lib.moves import MoveSet
+from pcm_lib.params import ModelParams
+from pcm_lib.perspective import Scene
+from pcm_lib.planning import PlanningProblem, plan_fast, plan_reference
+from pcm_lib.visibility import sightings
+from pcm_lib.world import World
+
+PARAMS = ModelParams()
+ROBOT, CUBE = cozmo_body(), cube_body()
+
+
+def random_problem(rng, n_agents, dp, pred):
+    names = tuple(f"agent{i + 1}" for i in range(n_agents)) + ("cube1", "cube2")
+    scene = Scene(names, (ROBOT,) * n_agents + (CUBE, CUBE), n_agents, PARAMS)
+    e = scene.n_entities
+    while True:  # bodies apart, within 0.6 m of the subject
+        poses = np.column_stack([rng.uniform(-0.6, 0.6, (e, 2)), rng.uniform(-np.pi, np.pi, e)])
+        d = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        if (d > scene.radii[:, None] + scene.radii[None, :]).all():
+            break
+    attributed = np.repeat(poses[None], n_agents, axis=0)
+    attributed[1:, n_agents:, :2] += rng.normal(0, 0.1, (n_agents - 1, 2, 2))  # others believe otherwise
+    prefs = rng.uniform(0, 1, (n_agents, e))
+    im = normalise_rows(rng.uniform(0, 1, (n_agents, n_agents)) + np.eye(n_agents))
+    return PlanningProblem(scene, 0, poses, attributed, prefs, im, dp, pred, bool(rng.integers(2)),
+                           MoveSet.from_params(PARAMS))
+
+
+CASES = [(a, dp, pred, seed) for a in (2, 3) for dp in (1, 2, 3) for pred in (False, True) for seed in range(6)
+         if not (a == 3 and dp == 3 and seed > 1)]
+
+
+@pytest.mark.parametrize("n_agents,dp,pred,seed", CASES)
+def test_fast_planner_matches_reference(n_agents, dp, pred, seed):
+    rng = np.random.default_rng(1000 * n_agents + 100 * dp + 10 * pred + seed)
+    prob = random_problem(rng, n_agents, dp, pred)
+    fast = plan_fast(prob, np.random.default_rng(seed))
+    ref = plan_reference(prob, np.random.default_rng(seed))
+    assert fast.path_fe.shape == (len(prob.moves) ** dp,)
+    np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
+    assert fast.move == ref.move
+    assert fast.fe == pytest.approx(ref.fe, abs=1e-9)
+
+
+def test_prediction_changes_the_plan_somewhere():
+    """Pred is not inert: on some scenes predicting the other changes the path costs."""
+    rng = np.random.default_rng(7)
+    changed = 0
+    for _ in range(5):
+        prob = random_problem(rng, 2, 2, True)
+        off = PlanningProblem(prob.scene, 0, prob.poses, prob.attributed, prob.prefs, prob.im, 2, False,
+                              prob.scb, prob.moves)
+        changed += not np.allclose(plan_fast(prob, rng).path_fe, plan_fast(off, rng).path_fe)
+    assert changed > 0
+
+
+def run_alone(pref, dp=1, ticks=25):
+    scene = Scene(("agent", "cube"), (ROBOT, CUBE), 1, PARAMS)
+    init = np.array([[0.0, 0.0, 0.2], [0.3, 0.05, 0.0]])
+    mind = Mind(scene, 0, AgentSpec("agent", np.array([[0.5, pref]]), np.eye(1), np.eye(1), dp), init, seed=0)
+    world, seen, dist = World(scene, init), np.zeros(2, bool), []
+    for t in range(ticks):
+        sights, seen = sightings(scene, world.poses, 0, seen, (None, None))
+        world.apply_move(0, mind.step(t, world.poses[0], sights, {}).move)
+        dist.append(float(aa_move(world.poses[0], world.poses[1])))
+    return world.poses, np.array(dist)
+
+
+def test_liked_cube_is_approached_at_dp1():
+    poses, dist = run_alone(0.9)
+    assert dist[-1] < 0.15 < 0.30  # from 0.30 m to within reach
+    assert bool(in_field(poses[0], poses[1:, :2], PARAMS)[0])
+
+
+def test_disliked_cube_is_fled_at_dp1():
+    poses, dist = run_alone(0.1)
+    assert dist.min() >= dist[0] - 1e-12  # never approached
+    assert not bool(in_field(poses[0], poses[1:, :2], PARAMS)[0])  # turned out of view
+
+
+def test_ties_are_broken_by_the_seed():
+    """Two planners, two seeds: the choice among equal paths follows the generator only."""
+    scene = Scene(("agent", "cube"), (ROBOT, CUBE), 1, PARAMS)
+    far = np.array([[0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # cube behind: every path costs the same
+    prob = PlanningProblem(scene, 0, far, far[None], np.array([[0.5, 0.9]]), np.eye(1), 2, False, False,
+                           MoveSet.from_params(PARAMS))
+    moves = {plan_fast(prob, np.random.default_rng(s)).move for s in range(20)}
+    assert len(moves) > 1
+    assert [plan_fast(prob, np.random.default_rng(s)).move for s in range(5)] == \
+        [plan_reference(prob, np.random.default_rng(s)).move for s in range(5)]
