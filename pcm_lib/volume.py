@@ -29,7 +29,6 @@ from .bodies import Body
 from .geometry import body_vertices_world, projective_chart, world_to_local
 from .params import ModelParams
 
-_MAX_VERTS = 8  # a triangle clipped by 4 planes, then split by one more
 
 
 def field_side_normals(params: ModelParams) -> np.ndarray:
@@ -80,14 +79,16 @@ def _clip_polygons(poly: np.ndarray, count: np.ndarray, dist: np.ndarray) -> tup
 
     ``poly`` (M, K, 3) with ``count`` valid vertices each; ``dist`` (M, K) the
     signed distance of each vertex to the plane (kept where >= 0).  Only the
-    polygons with a vertex outside are touched.
+    polygons with a vertex outside are touched; the result has room for K + 1
+    vertices, the most one convex cut can make.
     """
     m, k, _ = poly.shape
     idx = np.arange(k)
     valid = idx[None, :] < count[:, None]
     sub = np.flatnonzero(((dist < 0.0) & valid).any(axis=1))
+    grown = np.concatenate([poly, np.zeros((m, 1, 3))], axis=1)
     if sub.size == 0:
-        return poly, count
+        return grown, count
     p, c, d, v = poly[sub], count[sub], dist[sub], valid[sub]
     rows = np.arange(sub.size)[:, None]
     nxt = np.where(idx[None, :] + 1 < c[:, None], idx[None, :] + 1, 0)
@@ -99,12 +100,11 @@ def _clip_polygons(poly: np.ndarray, count: np.ndarray, dist: np.ndarray) -> tup
     inter = p + t[..., None] * (q - p)
     cand = np.stack([p, inter], axis=2).reshape(sub.size, 2 * k, 3)
     mask = np.stack([keep, cross], axis=2).reshape(sub.size, 2 * k)
-    order = np.argsort(~mask, axis=1, kind="stable")[:, :k]
-    poly = poly.copy()
+    order = np.argsort(~mask, axis=1, kind="stable")[:, : k + 1]
     count = count.copy()
-    poly[sub] = cand[rows, order]
+    grown[sub] = cand[rows, order]
     count[sub] = mask.sum(axis=1)
-    return poly, count
+    return grown, count
 
 
 def _fan_volume(poly: np.ndarray, count: np.ndarray) -> np.ndarray:
@@ -118,16 +118,14 @@ def _fan_volume(poly: np.ndarray, count: np.ndarray) -> np.ndarray:
 
 def _clipped_cone_volume(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """Chart volume of the eye-cones over triangles that straddle the field."""
-    m = tris.shape[0]
-    poly = np.zeros((m, _MAX_VERTS, 3))
-    poly[:, :3, :] = tris
-    count = np.full(m, 3)
+    poly = tris
+    count = np.full(tris.shape[0], 3)
     for n in field_side_normals(params):
         poly, count = _clip_polygons(poly, count, poly @ n)
     zf = params.far_units
     c = params.c
     near, n_near = _clip_polygons(poly, count, zf - poly[..., 2])
-    beyond = np.flatnonzero(((poly[..., 2] > zf) & (np.arange(_MAX_VERTS)[None, :] < count[:, None])).any(axis=1))
+    beyond = np.flatnonzero(((poly[..., 2] > zf) & (np.arange(poly.shape[1])[None, :] < count[:, None])).any(axis=1))
     vol = _fan_volume(projective_chart(near, c), n_near)
     if beyond.size == 0:
         return vol

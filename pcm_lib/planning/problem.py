@@ -74,22 +74,41 @@ def aim_at(viewer_pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def _perspectives(prob: PlanningProblem, weights: np.ndarray, viewer_poses: dict[int, np.ndarray],
-                  worlds: dict[int, np.ndarray]) -> np.ndarray:
-    """sum_b weights[b] * FE of b's field, all perspectives in one batch, (N,)."""
-    used = [b for b in range(prob.scene.n_agents) if weights[b] != 0.0]
-    n = next(iter(worlds.values())).shape[0]
-    view = view_fields(
-        prob.scene,
-        np.repeat(used, n),
-        np.concatenate([viewer_poses[b] for b in used]),
-        np.concatenate([worlds[b] for b in used]),
-    )
-    fe = field_free_energy(prob.scene, view, np.repeat(prob.prefs[used], n, axis=0)).reshape(len(used), n)
-    return weights[used] @ fe
+@dataclass(frozen=True)
+class CostRequest:
+    """A batch of costs to evaluate: sum_b weights[b] * FE of b's field, per state."""
+
+    weights: np.ndarray  # (A,) action-influence row
+    viewer_poses: dict[int, np.ndarray]  # b -> (N, 3)
+    worlds: dict[int, np.ndarray]  # b -> (N, E, 3)
+
+    @property
+    def used(self) -> list[int]:
+        return [b for b in range(len(self.weights)) if self.weights[b] != 0.0]
 
 
-def subject_cost(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
+def evaluate(prob: PlanningProblem, requests: list[CostRequest]) -> list[np.ndarray]:
+    """Every request's costs, (N_r,) each, from a single batch of fields."""
+    viewers, poses, worlds, prefs, sizes = [], [], [], [], []
+    for r in requests:
+        n = next(iter(r.worlds.values())).shape[0]
+        sizes.append(n)
+        for b in r.used:
+            viewers.append(np.full(n, b))
+            poses.append(r.viewer_poses[b])
+            worlds.append(r.worlds[b])
+            prefs.append(np.broadcast_to(prob.prefs[b], (n, prob.scene.n_entities)))
+    view = view_fields(prob.scene, np.concatenate(viewers), np.concatenate(poses), np.concatenate(worlds))
+    fe = field_free_energy(prob.scene, view, np.concatenate(prefs))
+    out, at = [], 0
+    for r, n in zip(requests, sizes):
+        used = r.used
+        out.append(r.weights[used] @ fe[at : at + n * len(used)].reshape(len(used), n))
+        at += n * len(used)
+    return out
+
+
+def subject_request(prob: PlanningProblem, agents: np.ndarray) -> CostRequest:
     """C_s of each state (N,): the I^m-weighted sum of every perspective's free energy.
 
     C_s = sum_b sum_{e != b} I^m_{s,s,b} / (|E|-1) D_KL(Q(mu_b(e), sigma_b(e)) || P),
@@ -104,10 +123,10 @@ def subject_cost(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
             viewer = aim_at(viewer, agents[:, s])
         poses[b] = viewer
         worlds[b] = world_of(prob, b, agents)
-    return _perspectives(prob, prob.im[s], poses, worlds)
+    return CostRequest(prob.im[s], poses, worlds)
 
 
-def other_cost(prob: PlanningProblem, agent: int, agents: np.ndarray) -> np.ndarray:
+def other_request(prob: PlanningProblem, agent: int, agents: np.ndarray) -> CostRequest:
     """The cost the subject predicts ``agent`` minimises, (N,) (first-order ToM).
 
     The other is given the subject's beliefs: preferences p_{s,.,.}, its action
@@ -115,7 +134,17 @@ def other_cost(prob: PlanningProblem, agent: int, agents: np.ndarray) -> np.ndar
     """
     world = world_of(prob, agent, agents)
     a = prob.scene.n_agents
-    return _perspectives(prob, prob.im[agent], {b: world[:, b] for b in range(a)}, {b: world for b in range(a)})
+    return CostRequest(prob.im[agent], {b: world[:, b] for b in range(a)}, {b: world for b in range(a)})
+
+
+def subject_cost(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
+    """C_s of each state in ``agents`` (N, A, 3)."""
+    return evaluate(prob, [subject_request(prob, agents)])[0]
+
+
+def other_cost(prob: PlanningProblem, agent: int, agents: np.ndarray) -> np.ndarray:
+    """The predicted cost of ``agent`` in each state."""
+    return evaluate(prob, [other_request(prob, agent, agents)])[0]
 
 
 def candidate_poses(prob: PlanningProblem, mover: int, world: np.ndarray) -> np.ndarray:
