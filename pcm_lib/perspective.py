@@ -91,25 +91,34 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
     entity_poses = np.asarray(entity_poses, dtype=float)
     n, e = entity_poses.shape[:2]
     v_p = np.zeros(n * e)
-    tris, pair_ids = [], []
+    straddling, scatter = [], []
     for body, idx in scene.groups:
         rows, cols = np.nonzero(viewers[:, None] != idx[None, :])
         if rows.size == 0:
             continue
         pair = rows * e + idx[cols]
+        # a planning batch repeats placements (siblings share the other's pose): do each once
+        keys = np.ascontiguousarray(np.concatenate([viewer_poses[rows], entity_poses[rows, idx[cols]]], axis=1))
+        _, first, back = np.unique(keys.view(np.dtype((np.void, keys.itemsize * 6))).ravel(),
+                                   return_index=True, return_inverse=True)
         verts = world_to_local(
-            body_vertices_world(body.vertices, entity_poses[rows, idx[cols]]), viewer_poses[rows, None, :], p
+            body_vertices_world(body.vertices, keys[first, 3:]), keys[first, None, :3], p
         )
         inside, outside = classify_placements(verts, p)
+        vol = np.zeros(first.size)
         if inside.any():
-            v_p[pair[inside]] = inside_mesh_volumes(verts[inside], body.faces, p)
+            vol[inside] = inside_mesh_volumes(verts[inside], body.faces, p)
         rest = np.flatnonzero(~(inside | outside))
         if rest.size:
-            tris.append(verts[rest][:, body.faces].reshape(-1, 3, 3))
-            pair_ids.append(np.repeat(pair[rest], len(body.faces)))
-    if tris:  # every straddling placement of the batch in one clipping pass
-        vol = triangle_cone_volumes(np.concatenate(tris), p)
-        v_p += np.bincount(np.concatenate(pair_ids), weights=vol, minlength=n * e)
+            straddling.append((vol, rest, verts[rest][:, body.faces].reshape(-1, 3, 3), len(body.faces)))
+        scatter.append((pair, vol, back.ravel()))
+    if straddling:  # every straddling triangle of the batch in one clipping pass
+        cones = np.split(triangle_cone_volumes(np.concatenate([t for _, _, t, _ in straddling]), p),
+                         np.cumsum([len(t) for _, _, t, _ in straddling])[:-1])
+        for (vol, rest, _, f), c in zip(straddling, cones):
+            vol[rest] = c.reshape(-1, f).sum(axis=1)
+    for pair, vol, back in scatter:
+        v_p[pair] = vol[back]
     v_p = v_p.reshape(n, e)
     centres = place(scene.centroids, entity_poses)  # (N, E, 3)
     vp_b = viewer_poses[:, None, :]

@@ -183,9 +183,14 @@ def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams
         vol[inside] = inside_mesh_volumes(verts[inside], faces, params)
     rest = np.flatnonzero(~(inside | outside))
     if rest.size:
-        tris = verts[rest][:, faces].reshape(-1, 3, 3)
-        vol[rest] = triangle_cone_volumes(tris, params).reshape(rest.size, len(faces)).sum(axis=1)
+        vol[rest] = mesh_cone_volumes(verts[rest], faces, params)
     return vol
+
+
+def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
+    """v_p of placements (P, V, 3) by clipping every triangle: exact in every case."""
+    tris = verts[:, faces].reshape(-1, 3, 3)
+    return triangle_cone_volumes(tris, params).reshape(verts.shape[0], len(faces)).sum(axis=1)
 
 
 def apparent_volume(body: Body, body_poses: np.ndarray, viewer_poses: np.ndarray, params: ModelParams) -> np.ndarray:
