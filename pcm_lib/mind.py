@@ -124,3 +124,33 @@ class Mind:
         mu[s] = sc.params.q_n
         return Decision(tick, move, self.moves.names[move], float(e_pos - e_neg), float(e_pos), float(e_neg),
                         fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy())
+
+
+def mind_state(mind: Mind) -> dict:
+    """Everything a mind has learnt, as JSON-ready data (for checkpoints)."""
+    b = mind.beliefs
+    return {
+        "tick": mind.tick,
+        "prefs": mind.prefs.tolist(),
+        "own": {"poses": b.own.poses.tolist(), "last_seen": b.own.last_seen.tolist()},
+        "attributed": [{"poses": w.poses.tolist(), "last_seen": w.last_seen.tolist()} for w in b.attributed],
+        "witnessing": b.witnessing.tolist(),
+        "rng": mind.rng.bit_generator.state,
+    }
+
+
+def restore_mind(mind: Mind, state: dict) -> None:
+    """Put a mind back where ``mind_state`` found it."""
+    from .beliefs import WorldModel
+
+    b = mind.beliefs
+    prefs = np.array(state["prefs"], dtype=float)
+    if prefs.shape != mind.prefs.shape:
+        raise ValueError("checkpoint does not match this scene")
+    mind.tick = int(state["tick"])
+    mind.prefs = prefs
+    b.own = WorldModel(np.array(state["own"]["poses"], dtype=float), np.array(state["own"]["last_seen"], dtype=int))
+    b.attributed = [WorldModel(np.array(w["poses"], dtype=float), np.array(w["last_seen"], dtype=int))
+                    for w in state["attributed"]]
+    b.witnessing = np.array(state["witnessing"], dtype=bool)
+    mind.rng.bit_generator.state = state["rng"]

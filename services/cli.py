@@ -1,76 +1,127 @@
-"""The ``pcm`` command."""
+"""The ``pcm`` command: run, a single service, inspect."""
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
+import logging
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from pcm_lib.scenario import ScenarioError, build, draw_layout, load_scenario
-from pcm_lib.simulation import run, tick_metrics
+from pcm_lib.scenario import ScenarioError, load_scenario
+from pcm_lib.simulation import run as run_direct
+
+from .node import SERVICES, RunSpec, resolve, serve
 
 
-def _layout_rng(seed: int) -> np.random.Generator:
-    # the layout draw is independent of the agents' tie-breaking streams
-    return np.random.default_rng(np.random.SeedSequence([seed, 0x1A70]))
+def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
+    sc = load_scenario(args.scenario)
+    condition = args.condition or next(iter(sc.conditions))
+    if condition not in sc.conditions:
+        raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
+    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{condition}-s{args.seed}-{run_id}"
+    return RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
+                   args.period)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from .launcher import Launcher, new_run_id, run_inproc
+
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        sc = load_scenario(args.scenario)
-        condition = args.condition or next(iter(sc.conditions))
-        setup = build(sc, condition)
-        initial = draw_layout(sc, setup.scene, _layout_rng(args.seed))
+        spec = _spec(args, args.run_id or new_run_id())
+        setup, initial = resolve(spec)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    names = setup.scene.names
-    agents = names[: setup.scene.n_agents]
-    print(f"# {sc.name} / {condition}, seed {args.seed}, {setup.iterations} iterations, planner {args.planner}")
-    head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y", "theta")]
-    print(" ".join(f"{h:>14}" for h in head))
+    if args.service:
+        if not args.connect:
+            print("error: --service needs --connect ENDPOINT (the router to join)", file=sys.stderr)
+            return 2
+        return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+    print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
+          f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
+    start = time.perf_counter()
+    if args.transport == "direct":
+        rc = _run_direct(setup, initial, spec)
+    elif args.transport == "inproc":
+        rc, _ = asyncio.run(run_inproc(spec))
+    else:
+        rc = asyncio.run(Launcher(spec, args.connect).run())
+    print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
+          f"recording and summary in {spec.out}", flush=True)
+    return rc
+
+
+def _run_direct(setup, initial, spec: RunSpec) -> int:
+    """The pure pcm_lib loop (no services, no bus): the oracle of the other transports."""
+    agents = setup.scene.names[: setup.scene.n_agents]
+    print(" ".join(f"{h:>13}" for h in ["tick"] + [f"{a}.{k}" for a in agents for k in
+                                                    ("fe", "valence", "move", "x", "y")]))
     rows = []
 
     def show(rec):
-        cells = [f"{rec.tick:>14d}"]
+        cells = [f"{rec.tick:13d}"]
         for i, _ in enumerate(agents):
             d = rec.decisions[i]
-            x, y, th = rec.poses[i]
-            cells += [f"{d.fe:14.6f}", f"{d.valence:14.6f}", f"{d.move_name:>14}", f"{x:14.4f}", f"{y:14.4f}",
-                      f"{np.degrees(th):14.1f}"]
+            cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move_name:>13}", f"{rec.poses[i][0]:13.4f}",
+                      f"{rec.poses[i][1]:13.4f}"]
         print(" ".join(cells), flush=True)
-        rows.append({"tick": rec.tick, **tick_metrics(setup, rec), "poses": rec.poses.tolist(),
-                     "moves": [d.move_name for d in rec.decisions], "events": rec.events})
+        rows.append({"tick": rec.tick, "poses": {a: rec.poses[i].tolist() for i, a in enumerate(agents)},
+                     **{a: {"fe": rec.decisions[i].fe, "valence": rec.decisions[i].valence,
+                            "move": rec.decisions[i].move_name} for i, a in enumerate(agents)}})
 
-    start = time.perf_counter()
-    run(setup, initial, args.seed, args.planner, on_tick=show)
-    elapsed = time.perf_counter() - start
-    print(f"# {setup.iterations} iterations in {elapsed:.2f} s")
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "trajectory.json").write_text(json.dumps(
-            {"scenario": sc.name, "condition": condition, "seed": args.seed, "entities": list(names),
-             "initial": initial.tolist(), "ticks": rows}, indent=1))
-        print(f"# wrote {out / 'trajectory.json'}")
+    run_direct(setup, initial, spec.seed, spec.planner, on_tick=show)
+    spec.out.mkdir(parents=True, exist_ok=True)
+    (spec.out / "trajectory.json").write_text(json.dumps(rows))
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from .inspect import inspect_table
+
+    try:
+        print(inspect_table(Path(args.recording)))
+    except FileNotFoundError:
+        print(f"error: {args.recording}: no such file", file=sys.stderr)
+        return 2
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
-    p_run = sub.add_parser("run", help="run one condition of a scenario and print each iteration")
-    p_run.add_argument("scenario", help="situation1..situation4 or a scenario TOML file")
-    p_run.add_argument("--condition", help="condition name (default: the scenario's first)")
-    p_run.add_argument("--seed", type=int, default=0)
-    p_run.add_argument("--out", help="directory to write trajectory.json")
-    p_run.add_argument("--planner", choices=["fast", "reference"], default="fast")
-    p_run.set_defaults(func=cmd_run)
-    args = parser.parse_args(argv)
+    p = sub.add_parser("run", help="run a scenario (every service, or one with --service)")
+    p.add_argument("scenario", help="situation1..situation4 or a scenario TOML file")
+    p.add_argument("--condition", help="condition name (default: the scenario's first)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="directory for run.mcap, summary.json, trajectory.json")
+    p.add_argument("--connect", help="join this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of an embedded one")
+    p.add_argument("--transport", choices=["zenoh", "inproc", "direct"], default="zenoh",
+                   help="zenoh: a process per service; inproc: the same services in one process; "
+                        "direct: the pure pcm_lib loop")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--deadline", type=float, default=10.0, help="lockstep: seconds to wait for the agents' moves")
+    p.add_argument("--period", type=float, default=0.5, help="realtime: seconds per tick")
+    p.add_argument("--planner", choices=["fast", "reference"], default="fast")
+    p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
+    p.add_argument("--agent", help="the agent id, with --service agent")
+    p.add_argument("--run-id", help="run id shared by every service of a run")
+    p.add_argument("--user", help="Zenoh user name, for a router with authentication")
+    p.add_argument("--password", help="Zenoh password")
+    p.set_defaults(func=cmd_run)
+    q = sub.add_parser("inspect", help="print a per-tick table of a recording")
+    q.add_argument("recording", help="a run.mcap")
+    q.set_defaults(func=cmd_inspect)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     return args.func(args)
 
 

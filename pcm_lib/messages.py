@@ -1,0 +1,163 @@
+"""The one contract between processes: versioned message models.
+
+Every message carries its schema name and version, the run id, the tick and its
+sender.  Decoding is strict: unknown fields, wrong types, out-of-range values,
+another schema or another version are rejected with ``MessageError``; services
+count and log rejections and go on.  The key expressions live in ``topics``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Annotated, ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+SCHEMA_VERSION = 1
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Pose = tuple[Finite, Finite, Finite]
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected schema."""
+
+
+class Message(BaseModel):
+    """Fields common to every message."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    SCHEMA: ClassVar[str] = "pcm.Message"
+
+    schema_name: str = Field(alias="schema")
+    version: int
+    run_id: str = Field(min_length=1, max_length=128)
+    tick: int = Field(ge=-1)
+    sender: str = Field(min_length=1, max_length=128)
+
+    @classmethod
+    def make(cls, **fields):
+        return cls(schema=cls.SCHEMA, version=SCHEMA_VERSION, **fields)
+
+    @field_validator("schema_name")
+    @classmethod
+    def _schema(cls, v: str) -> str:
+        if v != cls.SCHEMA:
+            raise ValueError(f"expected schema {cls.SCHEMA!r}, got {v!r}")
+        return v
+
+    @field_validator("version")
+    @classmethod
+    def _version(cls, v: int) -> int:
+        if v != SCHEMA_VERSION:
+            raise ValueError(f"unsupported schema version {v} (this build speaks {SCHEMA_VERSION})")
+        return v
+
+    def encode(self) -> bytes:
+        return self.model_dump_json(by_alias=True).encode()
+
+    @classmethod
+    def decode(cls, payload: bytes | bytearray | memoryview | str):
+        try:
+            raw = payload if isinstance(payload, str) else bytes(payload).decode("utf-8")
+            data = json.loads(raw)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise MessageError(f"{cls.SCHEMA}: not JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise MessageError(f"{cls.SCHEMA}: expected a JSON object")
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            loc = ".".join(str(x) for x in first["loc"]) or "(message)"
+            raise MessageError(f"{cls.SCHEMA}: {loc}: {first['msg']}") from None
+
+    @classmethod
+    def json_schema(cls) -> dict:
+        return cls.model_json_schema(by_alias=True)
+
+
+class SightingMsg(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    entity: str | None = None  # None: an anonymous look-alike
+    kind: str | None = None
+    pose: Pose
+
+
+class WorldState(Message):
+    """Ground truth at the start of a tick (world -> perception, recorders)."""
+
+    SCHEMA: ClassVar[str] = "pcm.WorldState"
+    poses: dict[str, Pose]
+    held: list[str] = []
+    acted: list[str] = Field(default_factory=list, description="agents whose move of the previous tick arrived")
+    blocked: list[str] = Field(default_factory=list, description="agents whose previous move was blocked")
+    events: list[str] = []
+    done: bool = False
+
+
+class Observation(Message):
+    """What one agent perceives at a tick (perception -> that agent only)."""
+
+    SCHEMA: ClassVar[str] = "pcm.Observation"
+    agent: str
+    own_pose: Pose
+    pose_source: Literal["odometry", "markers", "simulation"] = "simulation"
+    sightings: list[SightingMsg]
+    hold: bool = False
+    peers: list[str] = Field(default_factory=list, description="agents whose valence of the previous tick to await")
+    done: bool = False
+
+
+class MoveMsg(Message):
+    """An agent's move for a tick (agent -> world)."""
+
+    SCHEMA: ClassVar[str] = "pcm.Move"
+    agent: str
+    move: str = Field(min_length=1, max_length=32)
+
+
+class ValenceMsg(Message):
+    """The valence an agent expresses (agent -> everyone); the only thing agents hear of each other."""
+
+    SCHEMA: ClassVar[str] = "pcm.Valence"
+    agent: str
+    valence: Finite = Field(ge=-1.0, le=1.0)
+
+
+class Diagnostics(Message):
+    """An agent's internal state, for recorders only (agent -> recorder)."""
+
+    SCHEMA: ClassVar[str] = "pcm.Diagnostics"
+    agent: str
+    fe: Finite
+    plan_fe: Finite
+    valence: Finite
+    e_pos: Finite
+    e_neg: Finite
+    move: str
+    mu: list[Finite]
+    sigma: list[Finite]
+    prefs: list[list[Finite]]
+    believed: dict[str, Pose]
+
+
+class Status(Message):
+    """A service's health: rejected-message counts and state."""
+
+    SCHEMA: ClassVar[str] = "pcm.Status"
+    service: str
+    state: str
+    rejected: dict[str, int] = {}
+    detail: str = ""
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (WorldState, Observation, MoveMsg, ValenceMsg, Diagnostics, Status)
+
+
+def finite_pose(p) -> tuple[float, float, float]:
+    out = tuple(float(x) for x in p)
+    if len(out) != 3 or not all(math.isfinite(x) for x in out):
+        raise MessageError(f"bad pose {p!r}")
+    return out

@@ -1,0 +1,92 @@
+"""Every key expression of the bus, in one place (documented in docs/bus.md).
+
+    pcm/<run>/world/state               WorldState     world -> perception, recorders
+    pcm/<run>/agent/<id>/observation    Observation    perception -> agent <id>
+    pcm/<run>/agent/<id>/move           MoveMsg        agent <id> -> world
+    pcm/<run>/agent/<id>/valence        ValenceMsg     agent <id> -> other agents, recorders
+    pcm/<run>/agent/<id>/diagnostics    Diagnostics    agent <id> -> recorders only
+    pcm/<run>/status/<service>          Status         any service -> launcher, recorders
+    pcm/<run>/alive/<service>           liveliness token of each live service
+
+An agent publishes only under ``pcm/<run>/agent/<id>/`` and subscribes only to
+its own observation and to every agent's valence: ``agent_subscriptions`` is
+the whole list, and the access-control rules are derived from these functions.
+"""
+
+from __future__ import annotations
+
+import re
+
+_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def check_id(name: str) -> str:
+    """Ids are key-expression chunks: no '/', '*', '$', '?', '#' or spaces."""
+    if not _ID.match(name):
+        raise ValueError(f"invalid id {name!r}: use 1-64 letters, digits, '_' or '-'")
+    return name
+
+
+def root(run: str) -> str:
+    return f"pcm/{check_id(run)}"
+
+
+def world_state(run: str) -> str:
+    return f"{root(run)}/world/state"
+
+
+def observation(run: str, agent: str) -> str:
+    return f"{root(run)}/agent/{check_id(agent)}/observation"
+
+
+def move(run: str, agent: str) -> str:
+    return f"{root(run)}/agent/{check_id(agent)}/move"
+
+
+def valence(run: str, agent: str) -> str:
+    return f"{root(run)}/agent/{check_id(agent)}/valence"
+
+
+def diagnostics(run: str, agent: str) -> str:
+    return f"{root(run)}/agent/{check_id(agent)}/diagnostics"
+
+
+def status(run: str, service: str) -> str:
+    return f"{root(run)}/status/{check_id(service)}"
+
+
+def alive(run: str, service: str) -> str:
+    return f"{root(run)}/alive/{check_id(service)}"
+
+
+def all_moves(run: str) -> str:
+    return f"{root(run)}/agent/*/move"
+
+
+def all_valences(run: str) -> str:
+    return f"{root(run)}/agent/*/valence"
+
+
+def all_alive(run: str) -> str:
+    return f"{root(run)}/alive/*"
+
+
+def everything(run: str) -> str:
+    return f"{root(run)}/**"
+
+
+def agent_subscriptions(run: str, agent: str) -> list[str]:
+    """What an agent process listens to: its own observation and every valence."""
+    return [observation(run, agent), all_valences(run)]
+
+
+def agent_publications(run: str, agent: str) -> list[str]:
+    return [move(run, agent), valence(run, agent), diagnostics(run, agent), status(run, agent)]
+
+
+def agent_of(key: str) -> str | None:
+    """The agent id in an ``.../agent/<id>/...`` key, else None."""
+    parts = key.split("/")
+    if len(parts) >= 4 and parts[0] == "pcm" and parts[2] == "agent":
+        return parts[3]
+    return None

@@ -1,0 +1,138 @@
+"""The agent service: one process, one mind.
+
+It hears only its own observations and the valence the others express; it
+publishes its move, its valence, and diagnostics that only recorders read.  Its
+beliefs are checkpointed after every tick, so a restarted agent rejoins with
+what it last knew.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pcm_lib import topics
+from pcm_lib.beliefs import Sighting
+from pcm_lib.messages import Diagnostics, MoveMsg, Observation, ValenceMsg
+from pcm_lib.mind import Mind, mind_state, restore_mind
+from pcm_lib.scenario import Setup
+from pcm_lib.simulation import agent_seeds
+
+from ..base import Service
+from ..bus import Bus
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class AgentService(Service):
+    def __init__(self, bus: Bus, run_id: str, setup: Setup, agent: str, initial: np.ndarray, seed: int,
+                 checkpoint: Path | None = None, valence_timeout_s: float = 5.0, planner: str = "fast"):
+        super().__init__(bus, run_id, agent)
+        sc = setup.scene
+        self.setup = setup
+        self.index = sc.names.index(agent)
+        if self.index >= sc.n_agents:
+            raise ValueError(f"{agent!r} is not an agent of {setup.scenario}")
+        self.names = list(sc.names)
+        self.others = [a for a in self.names[: sc.n_agents] if a != agent]
+        seeds = agent_seeds(seed, sc.n_agents)
+        self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
+        self.checkpoint = checkpoint
+        self.resumed = False
+        if checkpoint is not None and checkpoint.exists():
+            restore_mind(self.mind, json.loads(checkpoint.read_text()))
+            self.resumed = True
+            self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
+        self.valence_timeout_s = valence_timeout_s
+        self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
+        self.queue: asyncio.Queue[Observation] = asyncio.Queue()
+        self._valence_arrived = asyncio.Event()
+        self.decisions = 0
+
+    def _on_observation(self, key: str, msg: Observation) -> None:
+        if msg.agent != self.name or msg.sender != "perception":
+            self.reject(Observation.SCHEMA, f"observation for {msg.agent!r} from {msg.sender!r} on {key}")
+            return
+        if any(s.entity is not None and s.entity not in self.names for s in msg.sightings):
+            self.reject(Observation.SCHEMA, "sighting of an unknown entity")
+            return
+        self.queue.put_nowait(msg)
+
+    def _on_valence(self, key: str, msg: ValenceMsg) -> None:
+        who = topics.agent_of(key)
+        if who == self.name:
+            return
+        if msg.agent != who or msg.sender != who or who not in self.heard:
+            self.reject(ValenceMsg.SCHEMA, f"valence on {key} claims {msg.agent!r} / sender {msg.sender!r}")
+            return
+        self.heard[who][msg.tick] = msg.valence
+        self._valence_arrived.set()
+
+    def _heard_at(self, agent: str, tick: int) -> float:
+        """The valence ``agent`` expressed at ``tick``, else its latest before, else 0 (Table 2)."""
+        known = self.heard[agent]
+        if tick in known:
+            return known[tick]
+        earlier = [t for t in known if t < tick]
+        return known[max(earlier)] if earlier else 0.0
+
+    async def _await_valences(self, peers: list[str], tick: int) -> None:
+        end = time.monotonic() + self.valence_timeout_s
+        while any(tick not in self.heard.get(p, {}) for p in peers):
+            left = end - time.monotonic()
+            if left <= 0:
+                self.log.warning("tick %d: no valence from %s", tick + 1,
+                                 [p for p in peers if tick not in self.heard.get(p, {})])
+                return
+            self._valence_arrived.clear()
+            try:
+                await asyncio.wait_for(self._valence_arrived.wait(), left)
+            except asyncio.TimeoutError:
+                return
+
+    def act(self, obs: Observation) -> None:
+        t = obs.tick
+        sights = [Sighting(np.array(s.pose, dtype=float), None if s.entity is None else self.names.index(s.entity),
+                           s.kind) for s in obs.sightings]
+        heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
+        d = self.mind.step(t, np.array(obs.own_pose, dtype=float), sights, heard, hold=obs.hold)
+        common = {"run_id": self.run_id, "tick": t, "sender": self.name, "agent": self.name}
+        self.publish(topics.valence(self.run_id, self.name), ValenceMsg.make(**common, valence=d.valence))
+        self.publish(topics.move(self.run_id, self.name), MoveMsg.make(**common, move=d.move_name))
+        own = self.mind.beliefs.own.poses
+        self.publish(topics.diagnostics(self.run_id, self.name), Diagnostics.make(
+            **common, fe=d.fe, plan_fe=d.plan_fe, valence=d.valence, e_pos=d.e_pos, e_neg=d.e_neg, move=d.move_name,
+            mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
+            believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)}))
+        if self.checkpoint is not None:
+            write_atomic(self.checkpoint, json.dumps(mind_state(self.mind)))
+        self.decisions += 1
+
+    async def run(self) -> None:
+        for key in topics.agent_subscriptions(self.run_id, self.name):
+            if key.endswith("/observation"):
+                self.on(key, Observation, self._on_observation)
+            else:
+                self.on(key, ValenceMsg, self._on_valence)
+        self.announce()
+        while True:
+            obs = await self.queue.get()
+            if obs.done:
+                break
+            if obs.tick <= self.mind.tick:
+                continue  # already acted on it before a restart
+            await self._await_valences(obs.peers, obs.tick - 1)
+            self.act(obs)
+        self.status("done", self.mind.tick)

@@ -1,0 +1,183 @@
+"""The bus seen by a service: publish, subscribe, liveliness — over Zenoh or in process.
+
+Services are asyncio programs; callbacks are always delivered on the service's
+event loop (Zenoh calls back from its own threads, so samples are handed over
+with ``call_soon_threadsafe``).  ``InProcBus`` runs the very same services in
+one process with no sockets, for fast batch runs and as the oracle of the
+distributed run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from dataclasses import dataclass, field
+from typing import Callable
+
+import zenoh
+
+log = logging.getLogger("pcm.bus")
+
+Callback = Callable[[str, bytes], None]
+AliveCallback = Callable[[str, bool], None]
+
+
+def zenoh_config(connect: str | None = None, listen: str | None = None, mode: str = "client",
+                 user: str | None = None, password: str | None = None) -> zenoh.Config:
+    """A session configuration with multicast scouting off (loopback runs stay private)."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    if connect:
+        cfg.insert_json5("connect/endpoints", json.dumps([connect]))
+    if listen:
+        cfg.insert_json5("listen/endpoints", json.dumps([listen]))
+    if user is not None:
+        cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password or ""))
+    return cfg
+
+
+class Bus:
+    """The interface every service uses."""
+
+    def publish(self, key: str, payload: bytes) -> None:
+        raise NotImplementedError
+
+    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+        raise NotImplementedError
+
+    def declare_alive(self, key: str) -> None:
+        raise NotImplementedError
+
+    def watch_alive(self, keyexpr: str, callback: AliveCallback) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class ZenohBus(Bus):
+    """A Zenoh session; every declared entity is undeclared on close (an open
+    Python-callback subscriber at exit would hang the interpreter)."""
+
+    def __init__(self, config: zenoh.Config, loop: asyncio.AbstractEventLoop | None = None):
+        self.loop = loop or asyncio.get_event_loop()
+        self.session = zenoh.open(config)
+        self._entities: list = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._closed = False
+
+    def publish(self, key: str, payload: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key] = pub
+        pub.put(payload)
+
+    def _deliver(self, callback: Callback, key: str, payload: bytes) -> None:
+        if not self._closed:
+            callback(key, payload)
+
+    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+        loop = self.loop
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                loop.call_soon_threadsafe(self._deliver, callback, str(sample.key_expr), sample.payload.to_bytes())
+            except RuntimeError:  # loop closed while shutting down
+                pass
+
+        self._entities.append(self.session.declare_subscriber(keyexpr, on_sample))
+
+    def declare_alive(self, key: str) -> None:
+        self._entities.append(self.session.liveliness().declare_token(key))
+
+    def watch_alive(self, keyexpr: str, callback: AliveCallback) -> None:
+        loop = self.loop
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            alive = sample.kind == zenoh.SampleKind.PUT
+            try:
+                loop.call_soon_threadsafe(self._deliver_alive, callback, str(sample.key_expr), alive)
+            except RuntimeError:
+                pass
+
+        self._entities.append(self.session.liveliness().declare_subscriber(keyexpr, on_sample, history=True))
+
+    def _deliver_alive(self, callback: AliveCallback, key: str, alive: bool) -> None:
+        if not self._closed:
+            callback(key, alive)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for ent in [*self._entities, *self._publishers.values()]:
+            try:
+                ent.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self.session.close()
+
+
+@dataclass
+class Hub:
+    """The in-process medium shared by every ``InProcBus`` of one run."""
+
+    subscribers: list[tuple[zenoh.KeyExpr, Callback, asyncio.AbstractEventLoop]] = field(default_factory=list)
+    alive: set[str] = field(default_factory=set)
+    watchers: list[tuple[zenoh.KeyExpr, AliveCallback, asyncio.AbstractEventLoop]] = field(default_factory=list)
+    taps: list[Callable[[str, bytes], None]] = field(default_factory=list)
+
+
+class InProcBus(Bus):
+    """Same semantics as ``ZenohBus``: deliveries are scheduled, never re-entrant."""
+
+    def __init__(self, hub: Hub, loop: asyncio.AbstractEventLoop | None = None):
+        self.hub = hub
+        self.loop = loop or asyncio.get_event_loop()
+        self._mine: list = []
+        self._tokens: list[str] = []
+
+    def publish(self, key: str, payload: bytes) -> None:
+        ke = zenoh.KeyExpr(key)
+        for tap in self.hub.taps:
+            tap(key, payload)
+        for sub_ke, cb, loop in list(self.hub.subscribers):
+            if sub_ke.intersects(ke):
+                loop.call_soon(cb, key, payload)
+
+    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+        entry = (zenoh.KeyExpr(keyexpr), callback, self.loop)
+        self.hub.subscribers.append(entry)
+        self._mine.append(("sub", entry))
+
+    def declare_alive(self, key: str) -> None:
+        self.hub.alive.add(key)
+        self._tokens.append(key)
+        self._notify(key, True)
+
+    def _notify(self, key: str, alive: bool) -> None:
+        ke = zenoh.KeyExpr(key)
+        for w_ke, cb, loop in list(self.hub.watchers):
+            if w_ke.intersects(ke):
+                loop.call_soon(cb, key, alive)
+
+    def watch_alive(self, keyexpr: str, callback: AliveCallback) -> None:
+        entry = (zenoh.KeyExpr(keyexpr), callback, self.loop)
+        self.hub.watchers.append(entry)
+        self._mine.append(("watch", entry))
+        for key in sorted(self.hub.alive):
+            if entry[0].intersects(zenoh.KeyExpr(key)):
+                self.loop.call_soon(callback, key, True)
+
+    def close(self) -> None:
+        for kind, entry in self._mine:
+            (self.hub.subscribers if kind == "sub" else self.hub.watchers).remove(entry)
+        self._mine.clear()
+        for key in self._tokens:
+            self.hub.alive.discard(key)
+            self._notify(key, False)
+        self._tokens.clear()

@@ -1,0 +1,54 @@
+"""``pcm inspect``: a recording as a per-tick table (positions, moves, valence, FE)."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+from .recorder import read_messages
+
+
+def load_ticks(path: Path) -> tuple[list[str], dict[int, dict]]:
+    """Per tick: world poses, and per agent its move, valence and FE, from a run.mcap."""
+    ticks: dict[int, dict] = defaultdict(lambda: {"poses": {}, "agents": defaultdict(dict)})
+    agents: list[str] = []
+    for topic, schema, _, data in read_messages(path):
+        if schema is None:
+            continue
+        msg = json.loads(data)
+        t = msg["tick"]
+        if schema == "pcm.WorldState" and not msg.get("done"):
+            ticks[t]["poses"] = msg["poses"]
+        elif schema in ("pcm.Move", "pcm.Valence", "pcm.Diagnostics"):
+            a = msg["agent"]
+            if a not in agents:
+                agents.append(a)
+            rec = ticks[t]["agents"][a]
+            if schema == "pcm.Move":
+                rec["move"] = msg["move"]
+            elif schema == "pcm.Valence":
+                rec["valence"] = msg["valence"]
+            else:
+                rec["fe"] = msg["fe"]
+    return sorted(agents), dict(ticks)
+
+
+def inspect_table(path: Path) -> str:
+    if not Path(path).exists():
+        raise FileNotFoundError(path)
+    agents, ticks = load_ticks(path)
+    head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("x", "y", "move", "valence", "fe")]
+    lines = [" ".join(f"{h:>13}" for h in head)]
+    for t in sorted(ticks):
+        row = ticks[t]
+        cells = [f"{t:13d}"]
+        for a in agents:
+            x, y = (row["poses"].get(a) or [float("nan")] * 3)[:2]
+            r = row["agents"].get(a, {})
+            cells += [f"{x:13.4f}", f"{y:13.4f}", f"{r.get('move', '-'):>13}",
+                      f"{r['valence']:13.6f}" if "valence" in r else f"{'-':>13}",
+                      f"{r['fe']:13.6f}" if "fe" in r else f"{'-':>13}"]
+        lines.append(" ".join(cells))
+    lines.append(f"# {len(ticks)} ticks, agents {', '.join(agents)}")
+    return "\n".join(lines)

@@ -1,0 +1,315 @@
+"""The launcher: a whole run, each service in its own process, supervised.
+
+With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
+(nothing to install); with ``--connect ENDPOINT`` the services join that
+router instead.  It restarts a crashed agent (which resumes from its
+checkpoint), stops everything cleanly on Ctrl-C, prints each tick as it
+completes, and writes ``summary.json`` beside the recording.  ``inproc`` runs
+the same services as tasks of one process on an in-process bus.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import sys
+import time
+import uuid
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from pcm_lib import topics
+from pcm_lib.messages import Diagnostics, MessageError, Status, WorldState
+
+from .agent.service import AgentService
+from .bus import Hub, InProcBus, ZenohBus, zenoh_config
+from .node import RunSpec, resolve
+from .perception.service import PerceptionService
+from .recorder import McapLog
+from .world.service import WorldService
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def open_router(port: int) -> zenoh.Session:
+    return zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
+
+
+class TickTable:
+    """Prints one line per tick once its state and every acting agent's diagnostics are in."""
+
+    def __init__(self, agents: list[str], quiet: bool = False):
+        self.agents = agents
+        self.quiet = quiet
+        self.states: dict[int, WorldState] = {}
+        self.diag: dict[int, dict[str, Diagnostics]] = {}
+        self.printed = -1
+        self.rows: list[dict] = []
+        if not quiet:
+            head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y")]
+            print(" ".join(f"{h:>13}" for h in head), flush=True)
+
+    def feed(self, key: str, payload: bytes) -> None:
+        try:
+            if key.endswith("/world/state"):
+                st = WorldState.decode(payload)
+                self.states[st.tick] = st
+            elif key.endswith("/diagnostics"):
+                d = Diagnostics.decode(payload)
+                self.diag.setdefault(d.tick, {})[d.agent] = d
+            else:
+                return
+        except MessageError:
+            return
+        self._flush()
+
+    def _flush(self, force: bool = False) -> None:
+        while True:
+            t = self.printed + 1
+            st, nxt = self.states.get(t), self.states.get(t + 1)
+            if st is None or st.done:
+                return
+            have = self.diag.get(t, {})
+            # an agent that acted at t has its diagnostics of t on the way: wait for them
+            expected = set(nxt.acted) if nxt is not None else set(self.agents)
+            if not (expected <= set(have) or force):
+                return
+            row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents}}
+            cells = [f"{t:13d}"]
+            for a in self.agents:
+                d = have.get(a)
+                x, y, _ = st.poses[a]
+                row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
+                cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move:>13}"] if d else [f"{'-':>13}"] * 2 + [
+                    f"{'absent':>13}"]
+                cells += [f"{x:13.4f}", f"{y:13.4f}"]
+            self.rows.append(row)
+            if not self.quiet:
+                print(" ".join(cells), flush=True)
+            self.printed = t
+
+    def finish(self) -> None:
+        self._flush(force=True)
+
+
+@dataclass
+class Proc:
+    name: str
+    argv: list[str]
+    process: asyncio.subprocess.Process | None = None
+    restarts: int = 0
+    exits: list[int] = field(default_factory=list)
+    pids: list[int] = field(default_factory=list)
+
+
+class Launcher:
+    def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False):
+        self.spec = spec
+        self.connect = connect
+        self.max_restarts = max_restarts
+        self.quiet = quiet
+        setup, _ = resolve(spec)  # refuse a bad scenario before starting anything
+        self.agents = list(setup.scene.names[: setup.scene.n_agents])
+        self.iterations = setup.iterations
+        self.procs: dict[str, Proc] = {}
+        self.statuses: dict[str, Status] = {}
+        self.interrupted = False
+
+    def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
+        s = self.spec
+        argv = [sys.executable, "-m", "services.cli", "run", s.scenario, "--service", kind, "--condition", s.condition,
+                "--seed", str(s.seed), "--run-id", s.run_id, "--out", str(s.out), "--connect", endpoint,
+                "--clock", s.clock, "--planner", s.planner, "--deadline", str(s.deadline_s),
+                "--period", str(s.period_s)]
+        return argv + (["--agent", agent] if agent else [])
+
+    async def _start(self, p: Proc) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env)
+        p.pids.append(p.process.pid)
+
+    async def _wait_alive(self, alive: set[str], names: set[str], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while not names <= alive:
+            if time.monotonic() > end:
+                return False
+            await asyncio.sleep(0.02)
+        return True
+
+    async def run(self) -> int:
+        s = self.spec
+        s.out.mkdir(parents=True, exist_ok=True)
+        router = None
+        endpoint = self.connect
+        if endpoint is None:
+            port = free_port()
+            router = open_router(port)
+            endpoint = f"tcp/127.0.0.1:{port}"
+        loop = asyncio.get_running_loop()
+        bus = ZenohBus(zenoh_config(connect=endpoint), loop)
+        alive: set[str] = set()
+        table = TickTable(self.agents, self.quiet)
+        bus.watch_alive(topics.all_alive(s.run_id),
+                        lambda k, up: (alive.add if up else alive.discard)(k.rsplit("/", 1)[-1]))
+        bus.subscribe(topics.world_state(s.run_id), table.feed)
+        bus.subscribe(f"{topics.root(s.run_id)}/agent/*/diagnostics", table.feed)
+        bus.subscribe(f"{topics.root(s.run_id)}/status/*", self._on_status)
+        stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, lambda: (setattr(self, "interrupted", True), stop.set()))
+        started = time.time()
+        world_rc: int | None = None
+        try:
+            order = [("recorder", None), ("perception", None)] + [(f"agent:{a}", a) for a in self.agents]
+            for name, agent in order:
+                kind = name.split(":")[0]
+                self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
+                await self._start(self.procs[name])
+            await self._wait_alive(alive, {"recorder", "perception", *self.agents}, 30.0)
+            self.procs["world"] = Proc("world", self._argv("world", endpoint))
+            await self._start(self.procs["world"])
+            world_rc = await self._supervise(stop)
+            table.finish()
+        finally:
+            await self._shutdown()
+            bus.close()
+            if router is not None:
+                router.close()
+        ticks = self._ticks(table)
+        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations
+        self._write_summary(started, ticks, completed, endpoint, table)
+        if self.interrupted:
+            return 130
+        return 0 if completed else 1
+
+    def _on_status(self, key: str, payload: bytes) -> None:
+        try:
+            st = Status.decode(payload)
+        except MessageError:
+            return
+        self.statuses[st.service] = st
+
+    def _ticks(self, table: TickTable) -> int:
+        world = self.statuses.get("world")
+        return world.tick if world is not None and world.state == "done" else table.printed + 1
+
+    async def _supervise(self, stop: asyncio.Event) -> int | None:
+        """Until the world finishes: restart crashed agents; return the world's exit code."""
+        while not stop.is_set():
+            for p in list(self.procs.values()):
+                if p.process is None or p.process.returncode is None or len(p.exits) == len(p.pids):
+                    continue
+                rc = p.process.returncode
+                p.exits.append(rc)
+                if p.name == "world":
+                    return rc
+                if p.name.startswith("agent:") and rc != 0 and p.restarts < self.max_restarts:
+                    p.restarts += 1
+                    print(f"# {p.name} exited with {rc}; restarting ({p.restarts}/{self.max_restarts})",
+                          file=sys.stderr, flush=True)
+                    await self._start(p)
+            try:
+                await asyncio.wait_for(stop.wait(), 0.05)
+            except asyncio.TimeoutError:
+                pass
+        return None
+
+    async def _shutdown(self) -> None:
+        """Let services finish (they see the world's 'done'), then stop the rest; the recorder last."""
+        others = [p for n, p in self.procs.items() if n != "recorder"]
+        await self._reap(others, grace=5.0 if not self.interrupted else 0.0)
+        rec = self.procs.get("recorder")
+        if rec is not None:
+            await asyncio.sleep(0.2 if not self.interrupted else 0.0)  # the last messages reach it
+            await self._reap([rec], grace=0.0)
+
+    async def _reap(self, procs: list[Proc], grace: float) -> None:
+        end = time.monotonic() + grace
+        for p in procs:
+            if p.process is None:
+                continue
+            while p.process.returncode is None and time.monotonic() < end:
+                await asyncio.sleep(0.05)
+            if p.process.returncode is None:
+                p.process.send_signal(signal.SIGTERM)
+                try:
+                    await asyncio.wait_for(p.process.wait(), 5.0)
+                except asyncio.TimeoutError:
+                    p.process.kill()
+                    await p.process.wait()
+            if len(p.exits) < len(p.pids):
+                p.exits.append(p.process.returncode)
+
+    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> None:
+        s = self.spec
+        rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
+        summary = {
+            "scenario": s.scenario, "condition": s.condition, "seed": s.seed, "run_id": s.run_id,
+            "transport": "zenoh", "endpoint": endpoint, "clock": s.clock,
+            "processes": {n: {"pids": p.pids, "exit_codes": p.exits, "restarts": p.restarts}
+                          for n, p in self.procs.items()},
+            "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
+            "interrupted": self.interrupted, "messages_rejected": rejected,
+            "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
+            "wall_time_s": round(time.time() - started, 3),
+        }
+        (s.out / "summary.json").write_text(json.dumps(summary, indent=1))
+        (s.out / "trajectory.json").write_text(json.dumps(table.rows))
+
+
+async def run_inproc(spec: RunSpec, quiet: bool = False) -> tuple[int, list[dict]]:
+    """The same services as tasks of this process, over an in-process bus."""
+    setup, initial = resolve(spec)
+    loop = asyncio.get_running_loop()
+    hub = Hub()
+    spec.out.mkdir(parents=True, exist_ok=True)
+    mcap = McapLog(spec.out / "run.mcap")
+    table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet)
+    hub.taps.append(mcap.write)
+    hub.taps.append(table.feed)
+    buses = []
+
+    def bus() -> InProcBus:
+        buses.append(InProcBus(hub, loop))
+        return buses[-1]
+
+    started = time.time()
+    world = WorldService(bus(), spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s)
+    services = [PerceptionService(bus(), spec.run_id, setup)] + [
+        AgentService(bus(), spec.run_id, setup, a, initial, spec.seed, None, planner=spec.planner)
+        for a in setup.scene.names[: setup.scene.n_agents]
+    ]
+    try:
+        tasks = [asyncio.ensure_future(sv.run()) for sv in services]
+        await asyncio.sleep(0)
+        ticks = await world.run()
+        await asyncio.wait_for(asyncio.gather(*tasks), 10.0)
+    finally:
+        for b in buses:
+            b.close()
+        mcap.close()
+    table.finish()
+    summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
+               "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
+               "ticks_completed": ticks, "iterations": setup.iterations, "completed": ticks == setup.iterations,
+               "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
+               "wall_time_s": round(time.time() - started, 3)}
+    (spec.out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (spec.out / "trajectory.json").write_text(json.dumps(table.rows))
+    return (0 if ticks == setup.iterations else 1), table.rows
+
+
+def new_run_id() -> str:
+    return uuid.uuid4().hex[:12]
+
+
+__all__ = ["Launcher", "run_inproc", "new_run_id", "asdict"]

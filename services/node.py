@@ -1,0 +1,99 @@
+"""One service in one process: ``pcm run --service KIND ...``.
+
+Every process rebuilds the run's setup from the scenario, the condition and
+the seed (the initial layout is part of the experiment's design, known to
+every participant as its prior), then joins the bus and plays its part.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pcm_lib.scenario import Setup, build, draw_layout, load_scenario
+
+from .agent.service import AgentService
+from .bus import Bus, ZenohBus, zenoh_config
+from .perception.service import PerceptionService
+from .recorder import RecorderService
+from .world.service import WorldService
+
+SERVICES = ("world", "perception", "agent", "recorder")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What identifies a run, shared by the launcher and every service."""
+
+    scenario: str
+    condition: str
+    seed: int
+    run_id: str
+    out: Path
+    clock: str = "lockstep"
+    planner: str = "fast"
+    deadline_s: float = 10.0
+    period_s: float = 0.5
+
+
+def layout_rng(seed: int) -> np.random.Generator:
+    """The initial layout's own stream, independent of the agents' tie-breaking."""
+    return np.random.default_rng(np.random.SeedSequence([seed, 0x1A70]))
+
+
+def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
+    sc = load_scenario(spec.scenario)
+    setup = build(sc, spec.condition)
+    return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed))
+
+
+def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
+    setup, initial = resolve(spec)
+    if kind == "world":
+        return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s)
+    if kind == "perception":
+        return PerceptionService(bus, spec.run_id, setup)
+    if kind == "agent":
+        if agent is None:
+            raise ValueError("--service agent needs --agent ID")
+        ckpt = spec.out / "checkpoints" / f"{agent}.json"
+        ckpt.parent.mkdir(parents=True, exist_ok=True)
+        return AgentService(bus, spec.run_id, setup, agent, initial, spec.seed, ckpt, planner=spec.planner)
+    if kind == "recorder":
+        spec.out.mkdir(parents=True, exist_ok=True)
+        return RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+    raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
+
+
+async def serve(kind: str, spec: RunSpec, connect: str, agent: str | None = None,
+                user: str | None = None, password: str | None = None) -> int:
+    """Run one service against a Zenoh router until it finishes or is told to stop."""
+    loop = asyncio.get_running_loop()
+    bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
+    try:
+        service = make_service(kind, bus, spec, agent)
+        task = asyncio.ensure_future(service.run())
+
+        def stop() -> None:
+            if isinstance(service, RecorderService):
+                service.stop.set()
+            else:
+                task.cancel()
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, stop)
+        try:
+            await task
+        except asyncio.CancelledError:
+            logging.getLogger("pcm").info("%s stopped", kind)
+            return 143
+        return 0
+    finally:
+        if kind == "recorder" and "service" in locals():
+            service.log_file.close()
+        bus.close()
