@@ -95,3 +95,27 @@ def test_perceived_value_is_a_mean_of_preference_and_neutral(p, g, v):
 def test_uncertainty_eases_a_disliked_view():
     """The other side of curiosity: for mu well below q_n, more uncertainty costs less."""
     assert kl_truncated_normal(0.2, 0.5, P.mu0, P.sigma0) < kl_truncated_normal(0.2, 0.05, P.mu0, P.sigma0)
+
+
+def test_attended_share_falls_with_eccentricity_and_distance():
+    """gamma (v_p / v_tot)^(1/4), what weighs a preference in mu, falls off-axis and with distance.
+
+    (v_p alone does not fall with bearing at a fixed Euclidean distance: the chart's depth is the
+    front coordinate, which shrinks off-axis; the attention gamma more than makes up for it.)
+    """
+    from pcm_lib.bodies import cozmo_body, cube_body
+    from pcm_lib.perspective import Scene, view_fields
+
+    sc = Scene(("viewer", "cube"), (cozmo_body(), cube_body()), 1, P)
+
+    def share(d, b):
+        ents = np.array([[[0, 0, 0], [d * np.cos(b), d * np.sin(b), 0]]])
+        v = view_fields(sc, np.zeros(1, int), ents[:, 0], ents)
+        return float(v.gamma[0, 1] * (v.v_p[0, 1] / sc.v_tot) ** 0.25)
+
+    for d in (0.12, 0.3, 0.6, 1.2):
+        w = [share(d, b) for b in np.radians(np.arange(0, 60, 3))]
+        assert all(x >= y - 1e-12 for x, y in zip(w, w[1:]))
+        assert w[0] > 0 and w[-1] < w[0]
+    dist = [share(d, 0.2) for d in np.linspace(0.12, 2.0, 30)]
+    assert all(x > y for x, y in zip(dist, dist[1:]))
