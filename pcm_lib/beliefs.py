@@ -44,11 +44,18 @@ class WorldModel:
 
 @dataclass(frozen=True)
 class Sighting:
-    """One entity seen by an observer: with identity, or only its look-alike class."""
+    """One entity seen by an observer.
+
+    A distinguishable entity comes with its identity.  A look-alike comes with
+    its kind and a track id only: the id stays the same while the observer
+    keeps it in view, and is new when it is re-acquired, so identity has to be
+    inferred by the observer (Situation 4).
+    """
 
     pose: np.ndarray
-    entity: int | None = None  # None: anonymous look-alike
+    entity: int | None = None
     kind: str | None = None
+    track: int | None = None
 
 
 def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams) -> np.ndarray:
@@ -61,7 +68,7 @@ def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams
 def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """Match anonymous sightings (k, 2) to believed look-alikes (m, 2) by nearest total distance.
 
-    Returns, for each sighting, the index into ``believed`` it is taken for.
+    Returns, for each sighting, the index into ``believed`` it is taken for (-1 if none is left).
     """
     cost = np.linalg.norm(seen[:, None, :2] - believed[None, :, :2], axis=-1)
     rows, cols = linear_sum_assignment(cost)
@@ -70,30 +77,31 @@ def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:
     return out
 
 
-def resolve_sightings(kinds: tuple[str | None, ...], model: WorldModel,
-                      sightings: list[Sighting]) -> list[tuple[int, np.ndarray]]:
-    """Identities of sightings in ``model``: given, or by association for look-alikes."""
-    out = [(s.entity, np.asarray(s.pose, dtype=float)) for s in sightings if s.entity is not None]
-    anon: dict[str, list[np.ndarray]] = {}
-    for s in sightings:
-        if s.entity is None:
-            if s.kind is None:
-                raise ValueError("an anonymous sighting needs a look-alike kind")
-            anon.setdefault(s.kind, []).append(np.asarray(s.pose, dtype=float))
-    taken = {e for e, _ in out}
-    for kind, poses in anon.items():
-        cands = [i for i, k in enumerate(kinds) if k == kind and i not in taken]
+def assign_lookalikes(kinds: tuple[str | None, ...], model: WorldModel, seen: list[tuple[str, np.ndarray]],
+                      taken: set[int]) -> list[int]:
+    """Labels for re-acquired look-alikes ``(kind, pose)``: nearest believed ones not ``taken``."""
+    out = [-1] * len(seen)
+    for kind in {k for k, _ in seen}:
+        idx = [i for i, (k, _) in enumerate(seen) if k == kind]
+        cands = [e for e, k in enumerate(kinds) if k == kind and e not in taken]
         if not cands:
             continue
-        seen = np.stack(poses)
-        match = associate(model.poses[cands], seen)
-        out += [(cands[j], seen[i]) for i, j in enumerate(match) if j >= 0]
+        match = associate(model.poses[cands], np.stack([seen[i][1] for i in idx]))
+        for i, j in zip(idx, match):
+            if j >= 0:
+                out[i] = cands[j]
     return out
 
 
 @dataclass
 class Beliefs:
-    """A subject's own world model and those it attributes to each agent."""
+    """A subject's own world model and those it attributes to each agent.
+
+    ``tracks`` maps the subject's current look-alike tracks to its labels.
+    ``labels[a, e]`` is the label agent a gives (as the subject believes) to
+    what the subject calls e: the identity for distinguishable entities, and for
+    look-alikes whatever a's own association made of them.
+    """
 
     subject: int
     n_agents: int
@@ -101,9 +109,13 @@ class Beliefs:
     own: WorldModel
     attributed: list[WorldModel]  # one per agent (the subject's own entry mirrors ``own``)
     witnessing: np.ndarray = field(init=False)  # (A, E) bool: agent a saw e last tick (as s believes)
+    labels: np.ndarray = field(init=False)  # (A, E) int
+    tracks: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.witnessing = np.zeros((self.n_agents, len(self.kinds)), dtype=bool)
+        e = len(self.kinds)
+        self.witnessing = np.zeros((self.n_agents, e), dtype=bool)
+        self.labels = np.tile(np.arange(e), (self.n_agents, 1))
 
     @classmethod
     def initial(cls, subject: int, n_agents: int, kinds: tuple[str | None, ...], poses: np.ndarray) -> "Beliefs":
@@ -116,46 +128,83 @@ class Beliefs:
         worlds[self.subject] = self.own.poses
         return worlds
 
+    def _resolve_own(self, sightings: list[Sighting]) -> list[tuple[int, np.ndarray]]:
+        """The subject's labels for its sightings: given, kept along a track, or associated."""
+        out: list[tuple[int, np.ndarray]] = []
+        fresh: list[Sighting] = []
+        tracks: dict[int, int] = {}
+        for sg in sightings:
+            pose = np.asarray(sg.pose, dtype=float)
+            if sg.entity is not None:
+                out.append((sg.entity, pose))
+            elif sg.kind is None or sg.track is None:
+                raise ValueError("an anonymous sighting needs a look-alike kind and a track id")
+            elif sg.track in self.tracks:
+                out.append((self.tracks[sg.track], pose))
+                tracks[sg.track] = self.tracks[sg.track]
+            else:
+                fresh.append(sg)
+        taken = {e for e, _ in out}
+        labels = assign_lookalikes(self.kinds, self.own, [(sg.kind, np.asarray(sg.pose, float)) for sg in fresh],
+                                   taken)
+        for sg, e in zip(fresh, labels):
+            if e >= 0:
+                out.append((e, np.asarray(sg.pose, dtype=float)))
+                tracks[sg.track] = e
+        self.tracks = tracks  # a track ends when its entity leaves the view
+        return out
+
+    def _relabel(self, a: int, e: int, label: int) -> None:
+        """Agent a now calls the subject's e ``label``; whoever a called so keeps a permutation."""
+        row = self.labels[a]
+        other = int(np.flatnonzero(row == label)[0])
+        row[other], row[e] = row[e], label
+
     def update(self, own_pose: np.ndarray, sightings: list[Sighting], tick: int, params: ModelParams) -> None:
         """correctPredictions (Algorithm 3): correct what was witnessed, keep the rest.
 
         The subject corrects its own model with its pose and its sightings.  For
         each other agent a, it corrects the model it attributes to a with each
         entity it saw now that it believes a could witness (inside a's field at
-        a's believed pose); a look-alike that a re-acquires after not
-        witnessing it is assigned as a would assign it, by nearest position in
-        a's model.
+        a's believed pose), under a's label for it; a look-alike that a
+        re-acquires after not witnessing it is labelled as a would label it, by
+        nearest position in a's model.  Agents' poses in every attributed model
+        are the subject's own beliefs (only what is believed of objects differs).
         """
         s = self.subject
         self.own.poses[s] = own_pose
         self.own.last_seen[s] = tick
-        resolved = resolve_sightings(self.kinds, self.own, sightings)
+        resolved = self._resolve_own(sightings)
         for e, pose in resolved:
             self.own.poses[e] = pose
             self.own.last_seen[e] = tick
+        agents = slice(0, self.n_agents)
         for a in range(self.n_agents):
             if a == s:
                 continue
             model = self.attributed[a]
+            model.poses[agents] = self.own.poses[agents]
+            model.last_seen[agents] = self.own.last_seen[agents]
             a_pose = self.own.poses[a]
-            # agents' poses: a knows its own; of the others it knows what it sees
-            model.poses[a] = a_pose
-            model.last_seen[a] = tick
             now = np.zeros(len(self.kinds), dtype=bool)
-            tracked, reacquired = [], []
+            kept, fresh = [], []
             for e, pose in resolved:
-                if e == a or not bool(in_field(a_pose, pose[None, :2], params)[0]):
+                if e < self.n_agents or not bool(in_field(a_pose, pose[None, :2], params)[0]):
                     continue
                 now[e] = True
-                if self.kinds[e] is not None and not self.witnessing[a, e]:
-                    reacquired.append(Sighting(pose, None, self.kinds[e]))
+                if self.kinds[e] is None or self.witnessing[a, e]:
+                    kept.append((e, pose))
                 else:
-                    tracked.append((e, pose))
-            if reacquired:
-                # a's own data association of what it re-acquires, in a's model
-                tracked += resolve_sightings(self.kinds, model, reacquired)
-            for e, pose in tracked:
-                model.poses[e] = pose
-                model.last_seen[e] = tick
+                    fresh.append((e, pose))
+            if fresh:  # a's own association of what it re-acquires, in a's model
+                taken = {int(self.labels[a, e]) for e, _ in kept}
+                labels = assign_lookalikes(self.kinds, model, [(self.kinds[e], p) for e, p in fresh], taken)
+                for (e, _), lab in zip(fresh, labels):
+                    if lab >= 0:
+                        self._relabel(a, e, lab)
+            for e, pose in kept + fresh:
+                lab = int(self.labels[a, e])
+                model.poses[lab] = pose
+                model.last_seen[lab] = tick
             self.witnessing[a] = now
         self.attributed[s] = self.own.copy()

@@ -80,8 +80,9 @@ class Message(BaseModel):
 
 class SightingMsg(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    entity: str | None = None  # None: an anonymous look-alike
+    entity: str | None = None  # None: a look-alike, known by kind and track only
     kind: str | None = None
+    track: int | None = Field(None, ge=0)
     pose: Pose
 
 

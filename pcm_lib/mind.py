@@ -16,7 +16,7 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import Scene, field_free_energy, field_values, view_fields
+from .perspective import Scene, field_values, view_fields
 from .planning import PlanningProblem, plan_fast, plan_reference, subject_cost
 
 
@@ -81,6 +81,7 @@ class Mind:
     def infer(self, valences: dict[int, float]) -> None:
         """Update p_{s,a,.} from each other agent's expressed valence, then q_s by I^p."""
         s, sc = self.subject, self.scene
+        before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
         own = self.beliefs.own.poses
         worlds = self.beliefs.attributed_poses()
         my_view = view_fields(sc, np.array([s]), own[None, s], own[None])
@@ -92,7 +93,7 @@ class Mind:
             c[a] = 0.0  # an agent's self-image is not read from its valence
             p = sc.params
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
-        self.prefs[s] = update_own(self.prefs, self.spec.ip[s], s)
+        self.prefs[s] = update_own(before, self.spec.ip[s], s)
 
     # --- one tick -------------------------------------------------------------------
     def problem(self) -> PlanningProblem:
@@ -135,6 +136,8 @@ def mind_state(mind: Mind) -> dict:
         "own": {"poses": b.own.poses.tolist(), "last_seen": b.own.last_seen.tolist()},
         "attributed": [{"poses": w.poses.tolist(), "last_seen": w.last_seen.tolist()} for w in b.attributed],
         "witnessing": b.witnessing.tolist(),
+        "labels": b.labels.tolist(),
+        "tracks": {str(k): v for k, v in b.tracks.items()},
         "rng": mind.rng.bit_generator.state,
     }
 
@@ -153,4 +156,6 @@ def restore_mind(mind: Mind, state: dict) -> None:
     b.attributed = [WorldModel(np.array(w["poses"], dtype=float), np.array(w["last_seen"], dtype=int))
                     for w in state["attributed"]]
     b.witnessing = np.array(state["witnessing"], dtype=bool)
+    b.labels = np.array(state["labels"], dtype=int)
+    b.tracks = {int(k): int(v) for k, v in state["tracks"].items()}
     mind.rng.bit_generator.state = state["rng"]

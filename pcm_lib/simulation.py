@@ -14,7 +14,7 @@ import numpy as np
 from .metrics import aa_look, aa_move, joint_attention
 from .mind import Decision, Mind
 from .scenario import Setup
-from .visibility import sightings
+from .visibility import Tracks, sightings
 from .world import World
 
 
@@ -46,7 +46,7 @@ def run(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast", on_
     sc = setup.scene
     world = World(sc, initial, setup.events)
     minds = make_minds(setup, initial, seed, planner)
-    seen = [np.zeros(sc.n_entities, dtype=bool) for _ in minds]
+    tracks = [Tracks.new(sc.n_entities) for _ in minds]
     valence = {i: 0.0 for i in range(sc.n_agents)}  # Table 2: v^0 = 0
     records = []
     for t in range(setup.iterations):
@@ -55,7 +55,7 @@ def run(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast", on_
         poses = world.poses.copy()
         decisions = []
         for i, mind in enumerate(minds):
-            sights, seen[i] = sightings(sc, poses, i, seen[i], setup.kinds)
+            sights = sightings(sc, poses, i, tracks[i], setup.kinds)
             heard = {j: v for j, v in valence.items() if j != i}
             decisions.append(mind.step(t, poses[i], sights, heard, hold=i in held))
         blocked = [world.apply_move(i, d.move).blocked for i, d in enumerate(decisions)]

@@ -2,12 +2,15 @@
 
 An entity is seen when its centre is inside the observer's field (horizontal
 aperture and range, ``beliefs.in_field``) and the line of sight from the eye to
-that centre crosses no other body's footprint core.  Look-alike entities keep
-their identity only while continuously seen; re-acquired, they are reported by
-kind alone (Situation 4).  What is not seen is not reported at all.
+that centre crosses no other body's footprint core.  Look-alike entities are
+reported by kind and a track id that lasts while they stay in view; the
+observer has to infer which is which (Situation 4).  What is not seen is not
+reported at all.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,12 +42,37 @@ def visible(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
     return out
 
 
-def sightings(scene: Scene, poses: np.ndarray, observer: int, seen_before: np.ndarray,
-              kinds: tuple[str | None, ...]) -> tuple[list[Sighting], np.ndarray]:
-    """The observer's sightings now, and the new ``seen_before`` mask to carry."""
+@dataclass
+class Tracks:
+    """An observer's tracking state: what it saw last tick and the track id of each look-alike."""
+
+    seen: np.ndarray  # (E,) bool
+    ids: np.ndarray  # (E,) int, -1 when not tracked
+    next_id: int = 0
+
+    @classmethod
+    def new(cls, n_entities: int) -> "Tracks":
+        return cls(np.zeros(n_entities, dtype=bool), np.full(n_entities, -1))
+
+
+def sightings(scene: Scene, poses: np.ndarray, observer: int, tracks: Tracks,
+              kinds: tuple[str | None, ...]) -> list[Sighting]:
+    """The observer's sightings now; ``tracks`` is carried from tick to tick.
+
+    Look-alikes are reported by kind and track id only; the id is kept while the
+    entity stays in view and renewed when it is re-acquired.
+    """
     now = visible(scene, poses, observer)
     out = []
     for e in np.flatnonzero(now):
-        tracked = kinds[e] is None or bool(seen_before[e])
-        out.append(Sighting(np.array(poses[e], dtype=float), int(e) if tracked else None, kinds[e]))
-    return out, now
+        pose = np.array(poses[e], dtype=float)
+        if kinds[e] is None:
+            out.append(Sighting(pose, int(e)))
+            continue
+        if not tracks.seen[e] or tracks.ids[e] < 0:
+            tracks.ids[e] = tracks.next_id
+            tracks.next_id += 1
+        out.append(Sighting(pose, None, kinds[e], int(tracks.ids[e])))
+    tracks.ids[~now] = -1
+    tracks.seen = now
+    return out

@@ -60,8 +60,13 @@ def test_anonymous_lookalikes_are_associated_by_position():
     b = Beliefs.initial(0, 2, KINDS, poses)
     moved = poses.copy()
     moved[2, :2] += 0.02
-    b.update(poses[0], [Sighting(moved[3], None, "cube"), Sighting(moved[2], None, "cube")], 0, P)
+    b.update(poses[0], [Sighting(moved[3], None, "cube", 7), Sighting(moved[2], None, "cube", 8)], 0, P)
     np.testing.assert_allclose(b.own.poses[2:], moved[2:])
+    assert b.tracks == {7: 3, 8: 2}
+    far = moved.copy()
+    far[2, :2] = moved[3, :2] + 0.3  # along a kept track, identity holds however far it moves
+    b.update(poses[0], [Sighting(far[3], None, "cube", 7), Sighting(far[2], None, "cube", 8)], 1, P)
+    np.testing.assert_allclose(b.own.poses[2:], far[2:])
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -128,3 +133,25 @@ def test_in_process_run_is_reproducible_and_moves():
     assert not np.allclose(a[-1].poses[0], init[0])
     m = tick_metrics(setup, a[-1])
     assert set(m) >= {"fe", "valence", "aa_move_cube1", "aa_look_cube1", "ja_cube1"}
+
+
+@pytest.mark.parametrize("condition", ["tb", "fb"])
+def test_situation4_false_belief_arises_only_when_the_swap_is_not_seen(condition, monkeypatch):
+    """End to end: after the swap, the other's own map, and the map the subject attributes to it,
+    are true in 'tb' and swapped in 'fb'; the subject's own map is true in both."""
+    import pcm_lib.simulation as simulation
+
+    sc = load_scenario("situation4")
+    made = {}
+    real = simulation.make_minds
+    monkeypatch.setattr(simulation, "make_minds", lambda *a, **k: made.setdefault("minds", real(*a, **k)))
+    for seed in range(3):
+        made.clear()
+        setup = build(sc, condition).model_copy(update={"iterations": 33})
+        recs = run(setup, draw_layout(sc, setup.scene, np.random.default_rng(seed)), seed)
+        subject, other = made["minds"]
+        truth = recs[-1].poses[2:, :2]
+        expected = truth if condition == "tb" else truth[::-1]
+        np.testing.assert_allclose(subject.beliefs.own.poses[2:, :2], truth, atol=1e-9)
+        np.testing.assert_allclose(other.beliefs.own.poses[2:, :2], expected, atol=1e-9)
+        np.testing.assert_allclose(subject.beliefs.attributed[1].poses[2:, :2], expected, atol=1e-9)

@@ -12,7 +12,7 @@ from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
 from pcm_lib.perspective import Scene
 from pcm_lib.planning import PlanningProblem, plan_fast, plan_reference
-from pcm_lib.visibility import sightings
+from pcm_lib.visibility import Tracks, sightings
 from pcm_lib.world import World
 
 PARAMS = ModelParams()
@@ -69,9 +69,9 @@ def run_alone(pref, dp=1, ticks=25):
     scene = Scene(("agent", "cube"), (ROBOT, CUBE), 1, PARAMS)
     init = np.array([[0.0, 0.0, 0.2], [0.3, 0.05, 0.0]])
     mind = Mind(scene, 0, AgentSpec("agent", np.array([[0.5, pref]]), np.eye(1), np.eye(1), dp), init, seed=0)
-    world, seen, dist = World(scene, init), np.zeros(2, bool), []
+    world, tracks, dist = World(scene, init), Tracks.new(2), []
     for t in range(ticks):
-        sights, seen = sightings(scene, world.poses, 0, seen, (None, None))
+        sights = sightings(scene, world.poses, 0, tracks, (None, None))
         world.apply_move(0, mind.step(t, world.poses[0], sights, {}).move)
         dist.append(float(aa_move(world.poses[0], world.poses[1])))
     return world.poses, np.array(dist)

@@ -68,6 +68,9 @@ class AgentService(Service):
         if any(s.entity is not None and s.entity not in self.names for s in msg.sightings):
             self.reject(Observation.SCHEMA, "sighting of an unknown entity")
             return
+        if any(s.entity is None and (s.kind is None or s.track is None) for s in msg.sightings):
+            self.reject(Observation.SCHEMA, "anonymous sighting without kind and track")
+            return
         self.queue.put_nowait(msg)
 
     def _on_valence(self, key: str, msg: ValenceMsg) -> None:
@@ -105,7 +108,7 @@ class AgentService(Service):
     def act(self, obs: Observation) -> None:
         t = obs.tick
         sights = [Sighting(np.array(s.pose, dtype=float), None if s.entity is None else self.names.index(s.entity),
-                           s.kind) for s in obs.sightings]
+                           s.kind, s.track) for s in obs.sightings]
         heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
         d = self.mind.step(t, np.array(obs.own_pose, dtype=float), sights, heard, hold=obs.hold)
         common = {"run_id": self.run_id, "tick": t, "sender": self.name, "agent": self.name}

@@ -15,7 +15,7 @@ import numpy as np
 from pcm_lib import topics
 from pcm_lib.messages import Observation, SightingMsg, WorldState
 from pcm_lib.scenario import Setup
-from pcm_lib.visibility import sightings
+from pcm_lib.visibility import Tracks, sightings
 
 from ..base import Service
 from ..bus import Bus
@@ -28,7 +28,7 @@ class PerceptionService(Service):
         sc = setup.scene
         self.names = list(sc.names)
         self.agents = self.names[: sc.n_agents]
-        self.seen = {a: np.zeros(sc.n_entities, dtype=bool) for a in self.agents}
+        self.tracks = {a: Tracks.new(sc.n_entities) for a in self.agents}
         self.last_tick = -1
         self.done = asyncio.Event()
 
@@ -49,12 +49,12 @@ class PerceptionService(Service):
             if msg.done:
                 sights = []
             else:
-                sights, self.seen[agent] = sightings(sc, poses, i, self.seen[agent], self.setup.kinds)
+                sights = sightings(sc, poses, i, self.tracks[agent], self.setup.kinds)
             obs = Observation.make(
                 run_id=self.run_id, tick=msg.tick, sender=self.name, agent=agent,
                 own_pose=tuple(map(float, poses[i])),
                 sightings=[SightingMsg(entity=None if s.entity is None else self.names[s.entity], kind=s.kind,
-                                       pose=tuple(map(float, s.pose))) for s in sights],
+                                       track=s.track, pose=tuple(map(float, s.pose))) for s in sights],
                 hold=agent in msg.held, peers=[a for a in msg.acted if a != agent], done=msg.done,
             )
             self.publish(topics.observation(self.run_id, agent), obs)
