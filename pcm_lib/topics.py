@@ -28,7 +28,12 @@ def check_id(name: str) -> str:
 
 
 def root(run: str) -> str:
-    return f"pcm/{check_id(run)}"
+    """``run`` may be '*' to build patterns over every run (access control)."""
+    return f"pcm/{run if run == '*' else check_id(run)}"
+
+
+def agent_root(run: str, agent: str) -> str:
+    return f"{root(run)}/agent/{check_id(agent)}"
 
 
 def world_state(run: str) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import logging
 import sys
 import time
@@ -31,7 +32,7 @@ def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
 def cmd_run(args: argparse.Namespace) -> int:
     from .launcher import Launcher, new_run_id, run_inproc
 
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         spec = _spec(args, args.run_id or new_run_id())
         setup, initial = resolve(spec)

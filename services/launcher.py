@@ -44,6 +44,15 @@ def open_router(port: int) -> zenoh.Session:
     return zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
 
 
+def launched_services(agents: list[str]) -> list[tuple[str, str, str | None]]:
+    """(process name, service kind, agent id) of every process a run starts, in start order.
+
+    The world comes last: it starts the clock once the others are alive.
+    """
+    return ([("recorder", "recorder", None), ("perception", "perception", None)]
+            + [(f"agent:{a}", "agent", a) for a in agents] + [("world", "world", None)])
+
+
 class TickTable:
     """Prints one line per tick once its state and every acting agent's diagnostics are in."""
 
@@ -169,14 +178,11 @@ class Launcher:
         started = time.time()
         world_rc: int | None = None
         try:
-            order = [("recorder", None), ("perception", None)] + [(f"agent:{a}", a) for a in self.agents]
-            for name, agent in order:
-                kind = name.split(":")[0]
+            for name, kind, agent in launched_services(self.agents):
+                if kind == "world":
+                    await self._wait_alive(alive, {"recorder", "perception", *self.agents}, 30.0)
                 self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
                 await self._start(self.procs[name])
-            await self._wait_alive(alive, {"recorder", "perception", *self.agents}, 30.0)
-            self.procs["world"] = Proc("world", self._argv("world", endpoint))
-            await self._start(self.procs["world"])
             world_rc = await self._supervise(stop)
             table.finish()
         finally:

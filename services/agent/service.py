@@ -51,12 +51,16 @@ class AgentService(Service):
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
         self.resumed = False
-        if checkpoint is not None and checkpoint.exists():
-            restore_mind(self.mind, json.loads(checkpoint.read_text()))
-            self.resumed = True
-            self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
+        if checkpoint is not None and checkpoint.exists():
+            saved = json.loads(checkpoint.read_text())
+            restore_mind(self.mind, saved["mind"])
+            for a, v in saved["heard"].items():
+                self.heard[a] = {int(t): float(x) for t, x in v.items()}
+            self.resumed = True
+            self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
+        self.first_tick: int | None = None  # valences published before we listened cannot be awaited
         self.queue: asyncio.Queue[Observation] = asyncio.Queue()
         self._valence_arrived = asyncio.Event()
         self.decisions = 0
@@ -71,6 +75,7 @@ class AgentService(Service):
         if any(s.entity is None and (s.kind is None or s.track is None) for s in msg.sightings):
             self.reject(Observation.SCHEMA, "anonymous sighting without kind and track")
             return
+        self.log.debug("observation of tick %d", msg.tick)
         self.queue.put_nowait(msg)
 
     def _on_valence(self, key: str, msg: ValenceMsg) -> None:
@@ -120,22 +125,31 @@ class AgentService(Service):
             mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
             believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)}))
         if self.checkpoint is not None:
-            write_atomic(self.checkpoint, json.dumps(mind_state(self.mind)))
+            latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
+            write_atomic(self.checkpoint, json.dumps({"mind": mind_state(self.mind), "heard": latest}))
         self.decisions += 1
 
-    async def run(self) -> None:
+    def declare(self) -> None:
+        """Subscribe to exactly ``topics.agent_subscriptions``, then announce liveliness."""
         for key in topics.agent_subscriptions(self.run_id, self.name):
             if key.endswith("/observation"):
                 self.on(key, Observation, self._on_observation)
             else:
                 self.on(key, ValenceMsg, self._on_valence)
         self.announce()
+        self.log.info("listening on %s", topics.agent_subscriptions(self.run_id, self.name))
+
+    async def run(self) -> None:
+        self.declare()
         while True:
             obs = await self.queue.get()
             if obs.done:
                 break
             if obs.tick <= self.mind.tick:
                 continue  # already acted on it before a restart
-            await self._await_valences(obs.peers, obs.tick - 1)
+            if self.first_tick is None:
+                self.first_tick = obs.tick
+            else:
+                await self._await_valences(obs.peers, obs.tick - 1)
             self.act(obs)
         self.status("done", self.mind.tick)

@@ -36,6 +36,7 @@ class WorldService(Service):
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
         self.clock, self.deadline_s, self.period_s, self.start_timeout_s = clock, deadline_s, period_s, start_timeout_s
         self.live: set[str] = set()
+        self._tokens: dict[str, int] = {}
         self.pending: dict[str, str] = {}
         self.tick = -1
         self.ticks_done = 0
@@ -44,8 +45,10 @@ class WorldService(Service):
         self.history: list[dict] = []
 
     def _on_alive(self, key: str, alive: bool) -> None:
+        # count tokens: a restarted process may announce before its dead predecessor's token is gone
         name = key.rsplit("/", 1)[-1]
-        (self.live.add if alive else self.live.discard)(name)
+        self._tokens[name] = max(0, self._tokens.get(name, 0) + (1 if alive else -1))
+        (self.live.add if self._tokens[name] else self.live.discard)(name)
         self._arrived.set()
 
     def _on_move(self, key: str, msg: MoveMsg) -> None:
