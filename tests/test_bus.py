@@ -276,3 +276,52 @@ def test_compose_deployment_lists_the_launcher_services():
     router = json.loads((Path(__file__).parent.parent / "compose" / "zenoh" / "router.json5").read_text())
     assert router["access_control"] == router_acl(agents)
     assert router["mode"] == "router" and router["transport"]["auth"]["usrpwd"]["dictionary_file"]
+
+
+def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation1", "--condition", "dp2",
+                             "--clock", "realtime", "--period", "0.1", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=Path(__file__).parent.parent)
+    ckpt = out / "checkpoints" / "agent1.json"
+    end = time.monotonic() + 60
+    while not (ckpt.exists() and json.loads(ckpt.read_text())["mind"]["tick"] >= 10):
+        assert time.monotonic() < end and proc.poll() is None
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(30) == 130
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and not summary["completed"]
+    for p in summary["processes"].values():
+        for pid in p["pids"]:
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)
+    ticks = [json.loads(d)["tick"] for _, sch, _, d in read_messages(out / "run.mcap") if sch == "pcm.WorldState"]
+    assert len(ticks) >= 10 and ticks == sorted(ticks)
+
+
+def test_a_killed_recorder_leaves_a_readable_recording(tmp_path):
+    s = spec(tmp_path, "situation1", "dp1", 6, clock="realtime", period_s=0.05)
+
+    async def go():
+        launcher = Launcher(s, quiet=True)
+        task = asyncio.ensure_future(launcher.run())
+        mcap = s.out / "run.mcap"
+        await _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 64 * 1024, 60)
+        launcher.procs["recorder"].process.send_signal(signal.SIGKILL)
+        return await task
+
+    assert asyncio.run(go()) == 0  # the run itself completes without its recorder
+    from mcap.reader import make_reader
+
+    with open(s.out / "run.mcap", "rb") as f, pytest.raises(Exception):
+        list(make_reader(f).iter_messages())  # no footer: the summary-based reader gives up
+    msgs = list(read_messages(s.out / "run.mcap"))
+    ticks = [json.loads(d)["tick"] for _, sch, _, d in msgs if sch == "pcm.WorldState"]
+    assert len(msgs) > 50 and ticks == list(range(len(ticks)))
