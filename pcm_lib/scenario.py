@@ -100,6 +100,16 @@ class ConditionDef(_Strict):
     params: dict = Field(default_factory=dict)
 
 
+class EffectDef(_Strict):
+    """An end-state effect the paper reports: t of the linear trend over ``order``."""
+
+    metric: Literal["fe", "valence", "aa_move", "aa_look", "ja"]
+    target: str | None = None
+    t: float
+    df: int = Field(gt=0)
+    p: float = Field(ge=0, le=1)
+
+
 class ScenarioDef(_Strict):
     name: str
     description: str = ""
@@ -113,6 +123,8 @@ class ScenarioDef(_Strict):
     events: list[EventDef] = Field(default_factory=list)
     conditions: dict[str, ConditionDef] = Field(default_factory=lambda: {"default": ConditionDef()})
     targets: list[str] = Field(default_factory=list, description="entities the metrics are reported for")
+    order: list[str] | None = Field(None, description="conditions in the order of the paper's trend tests")
+    paper_effects: list[EffectDef] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _cross_check(self) -> "ScenarioDef":
@@ -147,6 +159,11 @@ class ScenarioDef(_Strict):
         for t in self.targets:
             if t not in names:
                 raise ValueError(f"targets: unknown entity {t!r}")
+        if self.order is not None and sorted(self.order) != sorted(self.conditions):
+            raise ValueError(f"order: must list every condition once ({sorted(self.conditions)})")
+        for i, eff in enumerate(self.paper_effects):
+            if eff.metric in ("aa_move", "aa_look", "ja") and eff.target not in self.targets:
+                raise ValueError(f"paper_effects[{i}].target: {eff.target!r} is not one of targets {self.targets}")
         for cname, cond in self.conditions.items():
             for aname, over in cond.agents.items():
                 if aname not in agents:
@@ -164,6 +181,10 @@ class ScenarioDef(_Strict):
                 if ev.action == "swap" and len(ev.entities) != 2:
                     raise ValueError(f"{where}[{i}]: a swap needs exactly two entities")
         return self
+
+
+def condition_order(sc: "ScenarioDef") -> list[str]:
+    return list(sc.order) if sc.order else list(sc.conditions)
 
 
 def _check_matrix(where: str, m: list[list[float]], rows: int, cols: int, lo: float, hi: float | None,

@@ -93,6 +93,76 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from .analysis import rebuild
+    from .experiment import run_experiment
+
+    try:
+        load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    start = time.perf_counter()
+    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport)
+    stats = rebuild(out)
+    _print_summary(stats)
+    print(f"# {time.perf_counter() - start:.1f} s; metrics.csv, stats.json, figures/ and report.md in {out}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .analysis import rebuild
+    from .experiment import run_experiment
+    from pcm_lib.scenario import BUILTIN
+
+    out = Path(args.out)
+    start = time.perf_counter()
+    for sit in BUILTIN:
+        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport)
+    stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
+    _print_summary(stats)
+    print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
+    return 0
+
+
+def write_combined_report(out: Path, stats: list[dict], seconds: float | None = None) -> list[dict]:
+    sections = [(out / s["situation"] / "report.md").read_text() for s in stats]
+    ok = sum(c["agree"] for s in stats for c in s["paper_comparison"])
+    total = sum(len(s["paper_comparison"]) for s in stats)
+    head = ["# Reproduction of Rudrauf et al. (2021), situations 1-4", "",
+            f"{ok} of {total} effects reported by the paper agree in sign with p < 0.001 (paper |t| > 10) "
+            "or p < 0.05 (weaker effects)." + (f" Wall time {seconds:.0f} s." if seconds else ""), ""]
+    text = "\n".join(head) + "\n" + "\n".join(
+        sec.replace("](figures/", f"]({s['situation']}/figures/") for sec, s in zip(sections, stats))
+    (out / "report.md").write_text(text)
+    (out / "stats.json").write_text(json.dumps(stats, indent=1))
+    return stats
+
+
+def _print_summary(stats: list[dict]) -> None:
+    for s in stats:
+        for c in s["paper_comparison"]:
+            name = c["metric"] + (f" {c['target']}" if c["target"] else "")
+            print(f"{s['situation']:>11} {name:<15} paper t={c['paper']['t']:+8.2f}  ours t={c['ours']['t']:+8.2f} "
+                  f"(df {c['ours']['df']}, p={c['ours']['p']:.2g})  {'agree' if c['agree'] else 'DISAGREE'}")
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .analysis import rebuild
+
+    out = Path(args.directory)
+    try:
+        stats = rebuild(out)
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if len(stats) > 1 or not (out / "metrics.csv").exists():
+        write_combined_report(out, stats)
+    _print_summary(stats)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -115,6 +185,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--user", help="Zenoh user name, for a router with authentication")
     p.add_argument("--password", help="Zenoh password")
     p.set_defaults(func=cmd_run)
+    e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
+    e.add_argument("scenario")
+    e.add_argument("--trials", type=int, default=100)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    e.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    e.add_argument("--out", required=True)
+    e.set_defaults(func=cmd_experiment)
+    r = sub.add_parser("reproduce", help="the paper's four situations, their statistics, figures and report")
+    r.add_argument("--trials", type=int, default=100)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    r.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    r.add_argument("--out", required=True)
+    r.set_defaults(func=cmd_reproduce)
+    rp = sub.add_parser("report", help="rebuild stats.json, figures and report.md from metrics.csv")
+    rp.add_argument("directory")
+    rp.set_defaults(func=cmd_report)
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap")
     q.set_defaults(func=cmd_inspect)

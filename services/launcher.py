@@ -92,7 +92,8 @@ class TickTable:
             expected = set(nxt.acted) if nxt is not None else set(self.agents)
             if not (expected <= set(have) or force):
                 return
-            row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents}}
+            row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
+                   "entities": {n: list(p) for n, p in st.poses.items()}}
             cells = [f"{t:13d}"]
             for a in self.agents:
                 d = have.get(a)
@@ -272,15 +273,20 @@ class Launcher:
         (s.out / "trajectory.json").write_text(json.dumps(table.rows))
 
 
-async def run_inproc(spec: RunSpec, quiet: bool = False) -> tuple[int, list[dict]]:
-    """The same services as tasks of this process, over an in-process bus."""
+async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True) -> tuple[int, list[dict]]:
+    """The same services as tasks of this process, over an in-process bus.
+
+    ``record=False`` (batch experiments) writes no file at all.
+    """
     setup, initial = resolve(spec)
     loop = asyncio.get_running_loop()
     hub = Hub()
-    spec.out.mkdir(parents=True, exist_ok=True)
-    mcap = McapLog(spec.out / "run.mcap")
+    mcap = None
+    if record:
+        spec.out.mkdir(parents=True, exist_ok=True)
+        mcap = McapLog(spec.out / "run.mcap")
+        hub.taps.append(mcap.write)
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet)
-    hub.taps.append(mcap.write)
     hub.taps.append(table.feed)
     buses = []
 
@@ -302,8 +308,11 @@ async def run_inproc(spec: RunSpec, quiet: bool = False) -> tuple[int, list[dict
     finally:
         for b in buses:
             b.close()
-        mcap.close()
+        if mcap is not None:
+            mcap.close()
     table.finish()
+    if not record:
+        return (0 if ticks == setup.iterations else 1), table.rows
     summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
                "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
                "ticks_completed": ticks, "iterations": setup.iterations, "completed": ticks == setup.iterations,
