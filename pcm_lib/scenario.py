@@ -269,12 +269,18 @@ def _body(e: EntityDef, cache: dict) -> Body:
     return cache[key]
 
 
-def build(sc: ScenarioDef, condition: str) -> Setup:
-    """Resolve one condition into a scene, agent specs and events."""
+def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Setup:
+    """Resolve one condition into a scene, agent specs and events.
+
+    ``overrides`` replace ModelParams fields for this run (sensitivity analyses).
+    """
     if condition not in sc.conditions:
         raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
     cond = sc.conditions[condition]
-    params = ModelParams(**{**sc.params, **cond.params})
+    try:
+        params = ModelParams(**{**sc.params, **cond.params, **(overrides or {})})
+    except ValidationError as exc:
+        raise ScenarioError(_format_error(f"{sc.name}: params", exc)) from None
     names = tuple(e.name for e in sc.entities)
     agents = [e.name for e in sc.entities if e.kind == "agent"]
     cache: dict = {}

@@ -16,7 +16,7 @@ import numpy as np
 from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
-from .node import SERVICES, RunSpec, resolve, serve
+from .node import SERVICES, RunSpec, parse_params, resolve, serve
 
 
 def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
@@ -26,7 +26,7 @@ def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
         raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{condition}-s{args.seed}-{run_id}"
     return RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
-                   args.period)
+                   args.period, parse_params(args.param))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -104,7 +104,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out)
     start = time.perf_counter()
-    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport)
+    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport, params=parse_params(args.param))
     stats = rebuild(out)
     _print_summary(stats)
     print(f"# {time.perf_counter() - start:.1f} s; metrics.csv, stats.json, figures/ and report.md in {out}")
@@ -119,7 +119,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out = Path(args.out)
     start = time.perf_counter()
     for sit in BUILTIN:
-        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport)
+        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport,
+                       params=parse_params(args.param))
     stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
     _print_summary(stats)
     print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
@@ -184,6 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-id", help="run id shared by every service of a run")
     p.add_argument("--user", help="Zenoh user name, for a router with authentication")
     p.add_argument("--password", help="Zenoh password")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.set_defaults(func=cmd_run)
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
     e.add_argument("scenario")
@@ -192,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     e.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
     e.add_argument("--out", required=True)
+    e.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     e.set_defaults(func=cmd_experiment)
     r = sub.add_parser("reproduce", help="the paper's four situations, their statistics, figures and report")
     r.add_argument("--trials", type=int, default=100)
@@ -199,6 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     r.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
     r.add_argument("--out", required=True)
+    r.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     r.set_defaults(func=cmd_reproduce)
     rp = sub.add_parser("report", help="rebuild stats.json, figures and report.md from metrics.csv")
     rp.add_argument("directory")

@@ -59,9 +59,10 @@ def metric_rows(situation: str, condition: str, trial: int, targets: list[str], 
 
 
 def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: int, transport: str,
-              targets: list[str]) -> list[list]:
-    spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"x{seed}t{trial}{condition}"[:64].replace("_", "-"),
-                   Path(tempfile.gettempdir()) / "pcm-experiment" / f"{os.getpid()}-{situation}-{condition}-{trial}")
+              targets: list[str], params: tuple = ()) -> list[list]:
+    spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"x{seed}t{trial}{condition}"[:64],
+                   Path(tempfile.gettempdir()) / "pcm-experiment" / f"{os.getpid()}-{situation}-{condition}-{trial}",
+                   params=params)
     if transport == "zenoh":
         from .launcher import Launcher
 
@@ -77,7 +78,7 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
 
 
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
-                   transport: str = "inproc", quiet: bool = False) -> Path:
+                   transport: str = "inproc", quiet: bool = False, params: tuple = ()) -> Path:
     """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path."""
     sc = load_scenario(scenario)
     targets = list(sc.targets)
@@ -99,11 +100,11 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     try:
         if jobs <= 1:
             for cond, i in tasks:
-                results[(cond, i)] = run_trial(scenario, sc.name, cond, seed, i, transport, targets)
+                results[(cond, i)] = run_trial(scenario, sc.name, cond, seed, i, transport, targets, params)
                 bar.update()
         else:
             with ProcessPoolExecutor(jobs) as pool:
-                futs = {pool.submit(run_trial, scenario, sc.name, cond, seed, i, transport, targets): (cond, i)
+                futs = {pool.submit(run_trial, scenario, sc.name, cond, seed, i, transport, targets, params): (cond, i)
                         for cond, i in tasks}
                 for fut in as_completed(futs):
                     results[futs[fut]] = fut.result()
@@ -117,6 +118,6 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     meta_path = out / "experiment.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"runs": []}
     meta["runs"].append({"scenario": scenario, "situation": sc.name, "trials": trials, "seed": seed, "jobs": jobs,
-                         "transport": transport, "wall_time_s": round(time.perf_counter() - started, 2)})
+                         "transport": transport, "params": dict(params), "wall_time_s": round(time.perf_counter() - started, 2)})
     meta_path.write_text(json.dumps(meta, indent=1))
     return path

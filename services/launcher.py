@@ -140,6 +140,8 @@ class Launcher:
                 "--seed", str(s.seed), "--run-id", s.run_id, "--out", str(s.out), "--connect", endpoint,
                 "--clock", s.clock, "--planner", s.planner, "--deadline", str(s.deadline_s),
                 "--period", str(s.period_s)]
+        for key, value in s.params:
+            argv += ["--param", f"{key}={json.dumps(value)}"]
         return argv + (["--agent", agent] if agent else [])
 
     async def _start(self, p: Proc) -> None:

@@ -39,6 +39,7 @@ class RunSpec:
     planner: str = "fast"
     deadline_s: float = 10.0
     period_s: float = 0.5
+    params: tuple[tuple[str, object], ...] = ()  # ModelParams overrides, e.g. (("turn_deg", 45),)
 
 
 def layout_rng(seed: int) -> np.random.Generator:
@@ -48,8 +49,24 @@ def layout_rng(seed: int) -> np.random.Generator:
 
 def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
     sc = load_scenario(spec.scenario)
-    setup = build(sc, spec.condition)
+    setup = build(sc, spec.condition, dict(spec.params))
     return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed))
+
+
+def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
+    """``KEY=VALUE`` pairs (VALUE read as JSON when it parses, else as a string)."""
+    import json
+
+    out = []
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--param {item!r}: expected KEY=VALUE")
+        try:
+            out.append((key, json.loads(value)))
+        except json.JSONDecodeError:
+            out.append((key, value))
+    return tuple(out)
 
 
 def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
