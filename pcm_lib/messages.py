@@ -142,6 +142,7 @@ class Diagnostics(Message):
     sigma: list[Finite]
     prefs: list[list[Finite]]
     believed: dict[str, Pose]
+    heard: dict[str, Finite] = Field(default_factory=dict, description="the others' valence this tick used")
 
 
 class Status(Message):

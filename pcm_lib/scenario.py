@@ -52,6 +52,7 @@ class EntityDef(_Strict):
 
 class AgentDef(_Strict):
     name: str
+    kind: Literal["pcm", "human"] = Field("pcm", description="'human': a person takes this agent's place")
     prefs: list[list[float]] = Field(description="p_{s,a,e}: one row per agent, one column per entity")
     ip: list[list[float]] | None = Field(None, description="I^p_{s,a,.} rows up to a factor; default: self only")
     im: list[list[float]] | None = Field(None, description="I^m_{s,a,.} rows up to a factor; default: self only")
@@ -257,6 +258,7 @@ class Setup(BaseModel):
     iterations: int
     hold_iterations: int
     targets: tuple[int, ...]
+    humans: tuple[str, ...] = ()
 
 
 def _body(e: EntityDef, cache: dict) -> Body:
@@ -286,6 +288,7 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
     cache: dict = {}
     scene = Scene(names, tuple(_body(e, cache) for e in sc.entities), len(agents), params)
     specs = []
+    humans = []
     by_name = {a.name: a for a in sc.agents}
     n_a = len(agents)
     eye = np.eye(n_a).tolist()
@@ -296,6 +299,8 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
             raise ScenarioError(_format_error(f"{sc.name}: conditions.{condition}.agents.{name}", exc)) from None
         specs.append(AgentSpec(name, np.array(a.prefs), np.array(a.ip or eye), np.array(a.im or eye),
                                a.dp, a.pred, a.scb))
+        if a.kind == "human":
+            humans.append(name)
     events = tuple(
         SceneEvent(ev.at, ev.action, tuple(names.index(x) for x in ev.entities), math.radians(ev.angle_deg),
                    ev.duration)
@@ -307,6 +312,7 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
         scenario=sc.name, condition=condition, scene=scene, specs=tuple(specs),
         kinds=tuple(e.lookalike for e in sc.entities), events=events, iterations=sc.iterations,
         hold_iterations=sc.hold_iterations, targets=tuple(names.index(t) for t in sc.targets),
+        humans=tuple(humans),
     )
 
 

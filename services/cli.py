@@ -26,7 +26,7 @@ def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
         raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{condition}-s{args.seed}-{run_id}"
     return RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
-                   args.period, parse_params(args.param))
+                   args.period, parse_params(args.param), tuple(args.human or ()), args.http_port)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -79,6 +79,44 @@ def _run_direct(setup, initial, spec: RunSpec) -> int:
     run_direct(setup, initial, spec.seed, spec.planner, on_tick=show)
     spec.out.mkdir(parents=True, exist_ok=True)
     (spec.out / "trajectory.json").write_text(json.dumps(rows))
+    return 0
+
+
+def cmd_human(args: argparse.Namespace) -> int:
+    args.service, args.transport, args.out, args.planner, args.period = "human", "zenoh", None, "fast", 0.5
+    args.param, args.human = None, [args.agent]
+    return cmd_run(args)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from .bus import ZenohBus, zenoh_config
+    from .view import ViewService, replay_setup
+
+    async def go() -> None:
+        if args.replay:
+            rec = Path(args.replay)
+            if not rec.exists():
+                raise FileNotFoundError(rec)
+            setup = resolve(_spec(args, "replay"))[0] if args.scenario else replay_setup(rec)
+            await ViewService(None, "replay", setup, rec).run(args.http_port)
+            return
+        if not args.connect:
+            raise SystemExit("error: a live view needs --connect ENDPOINT (or --replay FILE)")
+        setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
+        bus = ZenohBus(zenoh_config(connect=args.connect, user=args.user, password=args.password),
+                       asyncio.get_running_loop())
+        try:
+            await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
+        finally:
+            bus.close()
+
+    try:
+        asyncio.run(go())
+    except KeyboardInterrupt:
+        return 130
+    except FileNotFoundError as exc:
+        print(f"error: {exc}: no such recording", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -186,7 +224,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--user", help="Zenoh user name, for a router with authentication")
     p.add_argument("--password", help="Zenoh password")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+    p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
+    p.add_argument("--http-port", type=int, default=0, help="port of a human's page (loopback)")
     p.set_defaults(func=cmd_run)
+    h = sub.add_parser("human", help="take an agent's place on a running bus, from a web page")
+    h.add_argument("scenario")
+    h.add_argument("--agent", required=True)
+    h.add_argument("--connect", required=True, help="the run's Zenoh router")
+    h.add_argument("--run-id", required=True)
+    h.add_argument("--condition")
+    h.add_argument("--seed", type=int, default=0)
+    h.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    h.add_argument("--deadline", type=float, default=10.0)
+    h.add_argument("--http-port", type=int, default=0)
+    h.add_argument("--user")
+    h.add_argument("--password")
+    h.set_defaults(func=cmd_human)
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
     e.add_argument("scenario")
     e.add_argument("--trials", type=int, default=100)
@@ -207,6 +260,18 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="rebuild stats.json, figures and report.md from metrics.csv")
     rp.add_argument("directory")
     rp.set_defaults(func=cmd_report)
+    v = sub.add_parser("view", help="a spectator's page of a run, live or replayed")
+    v.add_argument("scenario", nargs="?", help="the run's scenario (for the bodies' shapes)")
+    v.add_argument("--connect", help="the run's Zenoh router")
+    v.add_argument("--run-id", help="the run to watch (default: any)")
+    v.add_argument("--replay", help="a run.mcap to play back")
+    v.add_argument("--condition")
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--http-port", type=int, default=0)
+    v.add_argument("--user")
+    v.add_argument("--password")
+    v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
+                   param=None, human=None)
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap")
     q.set_defaults(func=cmd_inspect)

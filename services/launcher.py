@@ -24,8 +24,9 @@ from pathlib import Path
 import zenoh
 
 from pcm_lib import topics
-from pcm_lib.messages import Diagnostics, MessageError, Status, WorldState
+from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
+from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
 from .node import RunSpec, resolve
@@ -44,23 +45,28 @@ def open_router(port: int) -> zenoh.Session:
     return zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
 
 
-def launched_services(agents: list[str]) -> list[tuple[str, str, str | None]]:
+def launched_services(agents: list[str], humans: tuple[str, ...] = ()) -> list[tuple[str, str, str | None]]:
     """(process name, service kind, agent id) of every process a run starts, in start order.
 
-    The world comes last: it starts the clock once the others are alive.
+    An agent played by a person is a 'human' service in its place.  The world
+    comes last: it starts the clock once the others are alive.
     """
     return ([("recorder", "recorder", None), ("perception", "perception", None)]
-            + [(f"agent:{a}", "agent", a) for a in agents] + [("world", "world", None)])
+            + [(f"{'human' if a in humans else 'agent'}:{a}", "human" if a in humans else "agent", a)
+               for a in agents] + [("world", "world", None)])
 
 
 class TickTable:
     """Prints one line per tick once its state and every acting agent's diagnostics are in."""
 
-    def __init__(self, agents: list[str], quiet: bool = False):
+    def __init__(self, agents: list[str], quiet: bool = False, humans: tuple[str, ...] = ()):
         self.agents = agents
+        self.humans = set(humans)
         self.quiet = quiet
         self.states: dict[int, WorldState] = {}
         self.diag: dict[int, dict[str, Diagnostics]] = {}
+        self.moves: dict[int, dict[str, MoveMsg]] = {}
+        self.valences: dict[int, dict[str, ValenceMsg]] = {}
         self.printed = -1
         self.rows: list[dict] = []
         if not quiet:
@@ -75,6 +81,12 @@ class TickTable:
             elif key.endswith("/diagnostics"):
                 d = Diagnostics.decode(payload)
                 self.diag.setdefault(d.tick, {})[d.agent] = d
+            elif key.endswith("/move"):
+                m = MoveMsg.decode(payload)
+                self.moves.setdefault(m.tick, {})[m.agent] = m
+            elif key.endswith("/valence"):
+                v = ValenceMsg.decode(payload)
+                self.valences.setdefault(v.tick, {})[v.agent] = v
             else:
                 return
         except MessageError:
@@ -88,9 +100,10 @@ class TickTable:
             if st is None or st.done:
                 return
             have = self.diag.get(t, {})
-            # an agent that acted at t has its diagnostics of t on the way: wait for them
+            moved = self.moves.get(t, {})
+            # an agent that acted at t has its diagnostics (a person: its move) of t on the way
             expected = set(nxt.acted) if nxt is not None else set(self.agents)
-            if not (expected <= set(have) or force):
+            if not force and not all((a in moved) if a in self.humans else (a in have) for a in expected):
                 return
             row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
                    "entities": {n: list(p) for n, p in st.poses.items()}}
@@ -98,9 +111,14 @@ class TickTable:
             for a in self.agents:
                 d = have.get(a)
                 x, y, _ = st.poses[a]
-                row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
-                cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move:>13}"] if d else [f"{'-':>13}"] * 2 + [
-                    f"{'absent':>13}"]
+                if d is None and a in moved:  # a person: no free energy, only what it expressed and did
+                    v = self.valences.get(t, {}).get(a)
+                    row[a] = {"fe": None, "valence": v.valence if v else None, "move": moved[a].move}
+                    cells += [f"{'(human)':>13}", f"{row[a]['valence'] or 0.0:13.6f}", f"{moved[a].move:>13}"]
+                else:
+                    row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
+                    cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move:>13}"] if d else [
+                        f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
                 cells += [f"{x:13.4f}", f"{y:13.4f}"]
             self.rows.append(row)
             if not self.quiet:
@@ -129,6 +147,8 @@ class Launcher:
         self.quiet = quiet
         setup, _ = resolve(spec)  # refuse a bad scenario before starting anything
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
+        self.humans = setup.humans
+        self.pages: dict[str, str] = {}
         self.iterations = setup.iterations
         self.procs: dict[str, Proc] = {}
         self.statuses: dict[str, Status] = {}
@@ -136,13 +156,18 @@ class Launcher:
 
     def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
         s = self.spec
+        extra: list[str] = []
+        if kind == "human":
+            port = s.http_port if (s.http_port and len(self.humans) == 1) else free_port()
+            self.pages[agent] = f"http://127.0.0.1:{port}/"
+            extra = ["--http-port", str(port), "--human", agent]
         argv = [sys.executable, "-m", "services.cli", "run", s.scenario, "--service", kind, "--condition", s.condition,
                 "--seed", str(s.seed), "--run-id", s.run_id, "--out", str(s.out), "--connect", endpoint,
                 "--clock", s.clock, "--planner", s.planner, "--deadline", str(s.deadline_s),
                 "--period", str(s.period_s)]
         for key, value in s.params:
             argv += ["--param", f"{key}={json.dumps(value)}"]
-        return argv + (["--agent", agent] if agent else [])
+        return argv + extra + (["--agent", agent] if agent else [])
 
     async def _start(self, p: Proc) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -160,6 +185,8 @@ class Launcher:
     async def run(self) -> int:
         s = self.spec
         s.out.mkdir(parents=True, exist_ok=True)
+        for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
+            stale.unlink()
         router = None
         endpoint = self.connect
         if endpoint is None:
@@ -169,11 +196,14 @@ class Launcher:
         loop = asyncio.get_running_loop()
         bus = ZenohBus(zenoh_config(connect=endpoint), loop)
         alive: set[str] = set()
-        table = TickTable(self.agents, self.quiet)
+        table = TickTable(self.agents, self.quiet, self.humans)
         bus.watch_alive(topics.all_alive(s.run_id),
                         lambda k, up: (alive.add if up else alive.discard)(k.rsplit("/", 1)[-1]))
         bus.subscribe(topics.world_state(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/agent/*/diagnostics", table.feed)
+        if self.humans:
+            bus.subscribe(topics.all_moves(s.run_id), table.feed)
+            bus.subscribe(topics.all_valences(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/status/*", self._on_status)
         stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -181,7 +211,7 @@ class Launcher:
         started = time.time()
         world_rc: int | None = None
         try:
-            for name, kind, agent in launched_services(self.agents):
+            for name, kind, agent in launched_services(self.agents, self.humans):
                 if kind == "world":
                     await self._wait_alive(alive, {"recorder", "perception", *self.agents}, 30.0)
                 self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
@@ -221,7 +251,7 @@ class Launcher:
                 p.exits.append(rc)
                 if p.name == "world":
                     return rc
-                if p.name.startswith("agent:") and rc != 0 and p.restarts < self.max_restarts:
+                if p.name.startswith(("agent:", "human:")) and rc != 0 and p.restarts < self.max_restarts:
                     p.restarts += 1
                     print(f"# {p.name} exited with {rc}; restarting ({p.restarts}/{self.max_restarts})",
                           file=sys.stderr, flush=True)
@@ -267,7 +297,7 @@ class Launcher:
             "processes": {n: {"pids": p.pids, "exit_codes": p.exits, "restarts": p.restarts}
                           for n, p in self.procs.items()},
             "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
-            "interrupted": self.interrupted, "messages_rejected": rejected,
+            "interrupted": self.interrupted, "messages_rejected": rejected, "human_pages": self.pages,
             "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
             "wall_time_s": round(time.time() - started, 3),
         }
@@ -275,10 +305,14 @@ class Launcher:
         (s.out / "trajectory.json").write_text(json.dumps(table.rows))
 
 
-async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True) -> tuple[int, list[dict]]:
+async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
+                     scripts: dict[str, list[tuple[str, float]]] | None = None,
+                     taps: list | None = None) -> tuple[int, list[dict]]:
     """The same services as tasks of this process, over an in-process bus.
 
-    ``record=False`` (batch experiments) writes no file at all.
+    ``record=False`` (batch experiments) writes no file at all.  ``scripts``
+    puts a scripted person (``HumanService``) in place of the named agents.
+    ``taps`` see every message published.
     """
     setup, initial = resolve(spec)
     loop = asyncio.get_running_loop()
@@ -288,8 +322,10 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True) ->
         spec.out.mkdir(parents=True, exist_ok=True)
         mcap = McapLog(spec.out / "run.mcap")
         hub.taps.append(mcap.write)
-    table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet)
+    scripts = scripts or {}
+    table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet, tuple(scripts))
     hub.taps.append(table.feed)
+    hub.taps.extend(taps or [])
     buses = []
 
     def bus() -> InProcBus:
@@ -299,7 +335,8 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True) ->
     started = time.time()
     world = WorldService(bus(), spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s)
     services = [PerceptionService(bus(), spec.run_id, setup)] + [
-        AgentService(bus(), spec.run_id, setup, a, initial, spec.seed, None, planner=spec.planner)
+        HumanService(bus(), spec.run_id, setup, a, initial, spec.clock, spec.deadline_s, script=scripts[a])
+        if a in scripts else AgentService(bus(), spec.run_id, setup, a, initial, spec.seed, None, planner=spec.planner)
         for a in setup.scene.names[: setup.scene.n_agents]
     ]
     try:

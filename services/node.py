@@ -15,15 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pcm_lib.scenario import Setup, build, draw_layout, load_scenario
+from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout, load_scenario
 
+from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Bus, ZenohBus, zenoh_config
 from .perception.service import PerceptionService
 from .recorder import RecorderService
 from .world.service import WorldService
 
-SERVICES = ("world", "perception", "agent", "recorder")
+SERVICES = ("world", "perception", "agent", "human", "recorder")
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,8 @@ class RunSpec:
     deadline_s: float = 10.0
     period_s: float = 0.5
     params: tuple[tuple[str, object], ...] = ()  # ModelParams overrides, e.g. (("turn_deg", 45),)
+    humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario's kind = "human"
+    http_port: int = 0  # a human's page (0: any free port)
 
 
 def layout_rng(seed: int) -> np.random.Generator:
@@ -50,6 +53,12 @@ def layout_rng(seed: int) -> np.random.Generator:
 def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
     sc = load_scenario(spec.scenario)
     setup = build(sc, spec.condition, dict(spec.params))
+    agents = setup.scene.names[: setup.scene.n_agents]
+    for h in spec.humans:
+        if h not in agents:
+            raise ScenarioError(f"--human {h!r}: not an agent of {sc.name} ({', '.join(agents)})")
+    if spec.humans:
+        setup = setup.model_copy(update={"humans": tuple(sorted(set(setup.humans) | set(spec.humans)))})
     return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed))
 
 
@@ -81,6 +90,10 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
         ckpt = spec.out / "checkpoints" / f"{agent}.json"
         ckpt.parent.mkdir(parents=True, exist_ok=True)
         return AgentService(bus, spec.run_id, setup, agent, initial, spec.seed, ckpt, planner=spec.planner)
+    if kind == "human":
+        if agent is None:
+            raise ValueError("--service human needs --agent ID")
+        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
         return RecorderService(bus, spec.run_id, spec.out / "run.mcap")
@@ -94,7 +107,7 @@ async def serve(kind: str, spec: RunSpec, connect: str, agent: str | None = None
     bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
     try:
         service = make_service(kind, bus, spec, agent)
-        task = asyncio.ensure_future(service.run())
+        task = asyncio.ensure_future(service.run(spec.http_port) if kind == "human" else service.run())
 
         def stop() -> None:
             if isinstance(service, RecorderService):

@@ -13,7 +13,7 @@ from pcm_lib import topics
 
 ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",
                 "declare_liveliness_subscriber", "liveliness_query"]
-INFRA_USERS = ("world", "perception", "recorder", "launcher")
+INFRA_USERS = ("world", "perception", "recorder", "launcher", "view")
 
 
 def router_acl(agents: list[str], infra_users: tuple[str, ...] = INFRA_USERS) -> dict:

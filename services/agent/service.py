@@ -53,8 +53,11 @@ class AgentService(Service):
         self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
-        if checkpoint is not None and checkpoint.exists():
-            saved = json.loads(checkpoint.read_text())
+        saved = json.loads(checkpoint.read_text()) if checkpoint is not None and checkpoint.exists() else None
+        if saved is not None and saved.get("run_id") != run_id:
+            self.log.warning("ignoring %s: a checkpoint of run %r", checkpoint, saved.get("run_id"))
+            saved = None
+        if saved is not None:
             restore_mind(self.mind, saved["mind"])
             for a, v in saved["heard"].items():
                 self.heard[a] = {int(t): float(x) for t, x in v.items()}
@@ -123,10 +126,12 @@ class AgentService(Service):
         self.publish(topics.diagnostics(self.run_id, self.name), Diagnostics.make(
             **common, fe=d.fe, plan_fe=d.plan_fe, valence=d.valence, e_pos=d.e_pos, e_neg=d.e_neg, move=d.move_name,
             mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
-            believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)}))
+            believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)},
+            heard={self.names[j]: float(v) for j, v in heard.items()}))
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
-            write_atomic(self.checkpoint, json.dumps({"mind": mind_state(self.mind), "heard": latest}))
+            write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
+                                                      "heard": latest}))
         self.decisions += 1
 
     def declare(self) -> None:
