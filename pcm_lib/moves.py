@@ -67,10 +67,12 @@ def blocked(old_xy: np.ndarray, new_xy: np.ndarray, radius: float, obstacles_xy:
     one already overlaps is allowed, so nobody is ever stuck.  ``old_xy`` and
     ``new_xy`` are (..., 2); ``obstacles_xy`` (..., K, 2) broadcast against them.
     """
-    new_d = np.linalg.norm(new_xy[..., None, :] - obstacles_xy, axis=-1)
-    old_d = np.linalg.norm(old_xy[..., None, :] - obstacles_xy, axis=-1)
-    limit = radius + obstacle_radii
-    return ((new_d < limit) & (new_d < old_d)).any(axis=-1)
+    dn = new_xy[..., None, :] - obstacles_xy
+    do = old_xy[..., None, :] - obstacles_xy
+    new_d2 = dn[..., 0] ** 2 + dn[..., 1] ** 2  # squared distances: same comparisons, no roots
+    old_d2 = do[..., 0] ** 2 + do[..., 1] ** 2
+    limit2 = (radius + obstacle_radii) ** 2
+    return ((new_d2 < limit2) & (new_d2 < old_d2)).any(axis=-1)
 
 
 def resolve_moves(poses: np.ndarray, forward_m: np.ndarray, turn_rad: np.ndarray, radius: float,
