@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct

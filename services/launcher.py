@@ -19,7 +19,7 @@ import sys
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
+
 
 import zenoh
 

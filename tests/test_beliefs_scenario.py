@@ -1,7 +1,6 @@
 """Beliefs attributed to others (the false-belief mechanism), scenarios and the in-process run."""
 
 import math
-import textwrap
 import tomllib
 
 import numpy as np

@@ -7,7 +7,6 @@ import math
 import shutil
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -71,6 +70,18 @@ def wait_js(page, expr, timeout=30000):
         raise AssertionError(f"{expr} never held; page state {page.evaluate('window.pcmHuman && window.pcmHuman.state')}")
 
 
+def open_page(page, url, timeout=30.0):
+    """Go to a service's page, waiting for its server to come up."""
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            page.goto(url)
+            return
+        except Exception:
+            assert time.monotonic() < end, f"{url} never answered"
+            time.sleep(0.2)
+
+
 def browser():
     from playwright.sync_api import sync_playwright
 
@@ -88,14 +99,7 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
     try:
         pw, b = browser()
         page = b.new_page(viewport={"width": 1200, "height": 640})
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                page.goto(f"http://127.0.0.1:{http}/")
-                break
-            except Exception:
-                assert time.monotonic() < deadline
-                time.sleep(0.2)
+        open_page(page, f"http://127.0.0.1:{http}/")
         # the first 3 iterations hold the agents; then the person is asked
         try:
             page.wait_for_function("window.pcmHuman.state && window.pcmHuman.state.awaiting", timeout=30000)
@@ -162,14 +166,7 @@ def test_live_view_draws_every_body_at_its_true_position_and_replays(tmp_path):
     try:
         pw, b = browser()
         page = b.new_page(viewport={"width": 1280, "height": 700})
-        end = time.monotonic() + 30
-        while True:
-            try:
-                page.goto(f"http://127.0.0.1:{http}/")
-                break
-            except Exception:
-                assert time.monotonic() < end
-                time.sleep(0.2)
+        open_page(page, f"http://127.0.0.1:{http}/")
         run = start_run(tmp_path, endpoint, "view1", "--clock", "realtime", "--period", "0.1")
         page.wait_for_function("window.pcmView.frames >= 20", timeout=60000)
         tick = page.evaluate("window.pcmView.tick")
@@ -181,14 +178,7 @@ def test_live_view_draws_every_body_at_its_true_position_and_replays(tmp_path):
         replay = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay",
                                    str(tmp_path / "run" / "run.mcap"), "--http-port", str(http2)], cwd=ROOT,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        end = time.monotonic() + 30
-        while True:
-            try:
-                page.goto(f"http://127.0.0.1:{http2}/")
-                break
-            except Exception:
-                assert time.monotonic() < end
-                time.sleep(0.2)
+        open_page(page, f"http://127.0.0.1:{http2}/")
         page.wait_for_function("window.pcmView.frames === 70", timeout=30000)
         page.evaluate("""() => { const s = document.getElementById('slider'); s.value = 10;
                                  s.dispatchEvent(new Event('input')); }""")

@@ -19,29 +19,22 @@ import time
 
 import numpy as np
 
-from pcm_lib import topics
 from pcm_lib.beliefs import Beliefs, Sighting
 from pcm_lib.geometry import body_vertices_world, projective_chart, world_to_local
-from pcm_lib.messages import MoveMsg, Observation, ValenceMsg
+from pcm_lib.messages import Observation
 from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 
-from ..base import Service
 from ..bus import Bus
 from ..web import WebFront
+from .port import AgentPort
 
 
-class HumanService(Service):
+class HumanService(AgentPort):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, agent: str, initial: np.ndarray,
                  clock: str = "lockstep", deadline_s: float = 10.0, script: list[tuple[str, float]] | None = None):
-        super().__init__(bus, run_id, agent)
+        super().__init__(bus, run_id, setup, agent)
         sc = setup.scene
-        self.setup = setup
-        self.index = sc.names.index(agent)
-        if self.index >= sc.n_agents:
-            raise ValueError(f"{agent!r} is not an agent of {setup.scenario}")
-        self.names = list(sc.names)
-        self.others = [a for a in self.names[: sc.n_agents] if a != agent]
         self.moves = MoveSet.from_params(sc.params)
         self.beliefs = Beliefs.initial(self.index, sc.n_agents, setup.kinds, initial)
         self.clock, self.deadline_s = clock, deadline_s
@@ -54,38 +47,14 @@ class HumanService(Service):
         self.deadline_at = 0.0
         self.acted_tick = -1
         self.last_view: list[dict] = []
-        self.queue: asyncio.Queue[Observation] = asyncio.Queue()
         self.web = WebFront("human.html", self.command, self.snapshot)
         self.done = asyncio.Event()
 
-    # --- bus ------------------------------------------------------------------------
-    def declare(self) -> None:
-        for key in topics.agent_subscriptions(self.run_id, self.name):
-            if key.endswith("/observation"):
-                self.on(key, Observation, self._on_observation)
-            else:
-                self.on(key, ValenceMsg, self._on_valence)
-        self.announce()
-
-    def _on_observation(self, key: str, msg: Observation) -> None:
-        if msg.agent != self.name or msg.sender != "perception":
-            self.reject(Observation.SCHEMA, f"observation for {msg.agent!r} from {msg.sender!r}")
-            return
-        self.queue.put_nowait(msg)
-
-    def _on_valence(self, key: str, msg: ValenceMsg) -> None:
-        who = topics.agent_of(key)
-        if who == self.name:
-            return
-        if msg.agent != who or msg.sender != who or who not in self.heard:
-            self.reject(ValenceMsg.SCHEMA, f"valence on {key} claims {msg.agent!r}")
-            return
-        self.heard[who] = msg.valence
+    def hear(self, agent: str, tick: int, valence: float) -> None:
+        self.heard[agent] = valence
 
     def publish_action(self, tick: int, move: str, valence: float) -> None:
-        common = {"run_id": self.run_id, "tick": tick, "sender": self.name, "agent": self.name}
-        self.publish(topics.valence(self.run_id, self.name), ValenceMsg.make(**common, valence=valence))
-        self.publish(topics.move(self.run_id, self.name), MoveMsg.make(**common, move=move))
+        super().publish_action(tick, move, valence)
         self.acted_tick = tick
 
     # --- the person -----------------------------------------------------------------
@@ -147,9 +116,7 @@ class HumanService(Service):
                 if obs.done:
                     break
                 self.tick = obs.tick
-                sights = [Sighting(np.array(s.pose, dtype=float),
-                                   None if s.entity is None else self.names.index(s.entity), s.kind, s.track)
-                          for s in obs.sightings]
+                sights = self.sightings_of(obs)
                 self.beliefs.update(np.array(obs.own_pose, dtype=float), sights, obs.tick, self.setup.scene.params)
                 self.last_view = self.field_view(np.array(obs.own_pose, dtype=float), sights)
                 if self.script is not None:  # one entry per tick, as an agent decides every tick

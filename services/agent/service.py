@@ -17,14 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.beliefs import Sighting
-from pcm_lib.messages import Diagnostics, MoveMsg, Observation, ValenceMsg
+from pcm_lib.messages import Diagnostics, Observation
 from pcm_lib.mind import Mind, mind_state, restore_mind
 from pcm_lib.scenario import Setup
 from pcm_lib.simulation import agent_seeds
 
-from ..base import Service
 from ..bus import Bus
+from .port import AgentPort
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -36,17 +35,11 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-class AgentService(Service):
+class AgentService(AgentPort):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, agent: str, initial: np.ndarray, seed: int,
                  checkpoint: Path | None = None, valence_timeout_s: float = 5.0, planner: str = "fast"):
-        super().__init__(bus, run_id, agent)
+        super().__init__(bus, run_id, setup, agent)
         sc = setup.scene
-        self.setup = setup
-        self.index = sc.names.index(agent)
-        if self.index >= sc.n_agents:
-            raise ValueError(f"{agent!r} is not an agent of {setup.scenario}")
-        self.names = list(sc.names)
-        self.others = [a for a in self.names[: sc.n_agents] if a != agent]
         seeds = agent_seeds(seed, sc.n_agents)
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
@@ -64,31 +57,11 @@ class AgentService(Service):
             self.resumed = True
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
         self.first_tick: int | None = None  # valences published before we listened cannot be awaited
-        self.queue: asyncio.Queue[Observation] = asyncio.Queue()
         self._valence_arrived = asyncio.Event()
         self.decisions = 0
 
-    def _on_observation(self, key: str, msg: Observation) -> None:
-        if msg.agent != self.name or msg.sender != "perception":
-            self.reject(Observation.SCHEMA, f"observation for {msg.agent!r} from {msg.sender!r} on {key}")
-            return
-        if any(s.entity is not None and s.entity not in self.names for s in msg.sightings):
-            self.reject(Observation.SCHEMA, "sighting of an unknown entity")
-            return
-        if any(s.entity is None and (s.kind is None or s.track is None) for s in msg.sightings):
-            self.reject(Observation.SCHEMA, "anonymous sighting without kind and track")
-            return
-        self.log.debug("observation of tick %d", msg.tick)
-        self.queue.put_nowait(msg)
-
-    def _on_valence(self, key: str, msg: ValenceMsg) -> None:
-        who = topics.agent_of(key)
-        if who == self.name:
-            return
-        if msg.agent != who or msg.sender != who or who not in self.heard:
-            self.reject(ValenceMsg.SCHEMA, f"valence on {key} claims {msg.agent!r} / sender {msg.sender!r}")
-            return
-        self.heard[who][msg.tick] = msg.valence
+    def hear(self, agent: str, tick: int, valence: float) -> None:
+        self.heard[agent][tick] = valence
         self._valence_arrived.set()
 
     def _heard_at(self, agent: str, tick: int) -> float:
@@ -115,13 +88,11 @@ class AgentService(Service):
 
     def act(self, obs: Observation) -> None:
         t = obs.tick
-        sights = [Sighting(np.array(s.pose, dtype=float), None if s.entity is None else self.names.index(s.entity),
-                           s.kind, s.track) for s in obs.sightings]
+        sights = self.sightings_of(obs)
         heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
         d = self.mind.step(t, np.array(obs.own_pose, dtype=float), sights, heard, hold=obs.hold)
+        self.publish_action(t, d.move_name, d.valence)
         common = {"run_id": self.run_id, "tick": t, "sender": self.name, "agent": self.name}
-        self.publish(topics.valence(self.run_id, self.name), ValenceMsg.make(**common, valence=d.valence))
-        self.publish(topics.move(self.run_id, self.name), MoveMsg.make(**common, move=d.move_name))
         own = self.mind.beliefs.own.poses
         self.publish(topics.diagnostics(self.run_id, self.name), Diagnostics.make(
             **common, fe=d.fe, plan_fe=d.plan_fe, valence=d.valence, e_pos=d.e_pos, e_neg=d.e_neg, move=d.move_name,
@@ -133,16 +104,6 @@ class AgentService(Service):
             write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
                                                       "heard": latest}))
         self.decisions += 1
-
-    def declare(self) -> None:
-        """Subscribe to exactly ``topics.agent_subscriptions``, then announce liveliness."""
-        for key in topics.agent_subscriptions(self.run_id, self.name):
-            if key.endswith("/observation"):
-                self.on(key, Observation, self._on_observation)
-            else:
-                self.on(key, ValenceMsg, self._on_valence)
-        self.announce()
-        self.log.info("listening on %s", topics.agent_subscriptions(self.run_id, self.name))
 
     async def run(self) -> None:
         self.declare()

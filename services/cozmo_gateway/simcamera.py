@@ -1,0 +1,188 @@
+"""Cozmo's camera, modelled: the geometry the localiser inverts, and a renderer to test it.
+
+The same ``CameraModel`` is used to render frames and to localise from them, so the
+tests exercise detection, pose solving and the robot/camera mounting end to end; what
+they cannot check is whether the nominal numbers match a given physical robot.
+
+Conventions.  World: metres, Z up; robot pose (x, y, theta), forward (cos theta, sin theta).
+Camera: OpenCV's (x right, y down, z forward); a pose is (R, t) with X_cam = R X_world + t.
+The camera sits ``height_m`` above the floor and ``forward_m`` ahead of the robot's centre
+(the head pivot), optionally ``lens_offset_m`` further along its optical axis, and is
+pitched up by the head angle (positive = looking up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from .markers import MarkerMap, marker_image
+
+HEAD_MIN_RAD = math.radians(-25.0)
+HEAD_MAX_RAD = math.radians(44.5)
+
+
+class Pose2D(NamedTuple):
+    x: float
+    y: float
+    theta: float
+
+
+def _fx_nominal() -> float:
+    return 160.0 / math.tan(math.radians(29.0))
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Intrinsics and head mounting of one Cozmo camera (nominal values by default)."""
+
+    width: int = 320
+    height: int = 240
+    fx: float = field(default_factory=_fx_nominal)
+    fy: float = field(default_factory=_fx_nominal)
+    cx: float = 160.0
+    cy: float = 120.0
+    height_m: float = 0.045
+    forward_m: float = 0.02
+    lens_offset_m: float = 0.0
+    dist: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist_coeffs(self) -> np.ndarray:
+        return np.asarray(self.dist, dtype=float)
+
+    def camera_pose(self, robot_pose, head_angle: float) -> tuple[np.ndarray, np.ndarray]:
+        """World -> camera (R, t) for a robot on the floor at ``robot_pose`` with its head at ``head_angle``."""
+        x, y, theta = (float(v) for v in robot_pose)
+        c, s = math.cos(theta), math.sin(theta)
+        ch, sh = math.cos(head_angle), math.sin(head_angle)
+        fwd = np.array([c, s, 0.0])
+        z_c = np.array([ch * c, ch * s, sh])  # optical axis, pitched up by the head angle
+        x_c = np.array([s, -c, 0.0])  # right
+        y_c = np.cross(z_c, x_c)  # down (for a level head)
+        R = np.stack([x_c, y_c, z_c])
+        centre = np.array([x, y, self.height_m]) + self.forward_m * fwd + self.lens_offset_m * z_c
+        return R, -R @ centre
+
+    def robot_pose_from_camera(self, R: np.ndarray, t: np.ndarray, head_angle: float) -> Pose2D:
+        """Invert the mounting: heading from the optical axis, position from the camera centre.
+
+        Uses only the horizontal components, so a camera pose that is slightly off the
+        floor-plane constraint (a free 6-DOF solve) still maps to the nearest robot pose.
+        """
+        R = np.asarray(R, dtype=float)
+        centre = -R.T @ np.asarray(t, dtype=float).reshape(3)
+        axis = R[2]
+        theta = math.atan2(axis[1], axis[0])
+        reach = self.forward_m + self.lens_offset_m * math.cos(head_angle)
+        return Pose2D(centre[0] - reach * math.cos(theta), centre[1] - reach * math.sin(theta), theta)
+
+    def project(self, points_world: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) pixel coordinates and (N,) depths of world points (pinhole, no distortion)."""
+        pc = np.asarray(points_world, dtype=float) @ R.T + t
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.stack([self.fx * pc[:, 0] / z + self.cx, self.fy * pc[:, 1] / z + self.cy], axis=1)
+        return uv, z
+
+
+class SimCamera:
+    """Renders what the camera of a robot would see of a marker map.
+
+    Drawn at ``supersample`` times the resolution and area-averaged down, so marker edges
+    are anti-aliased like a real lens would blur them (hard pixel-snapped edges would make
+    sub-pixel corner refinement look worse, or better, than on real frames).
+    """
+
+    def __init__(self, model: CameraModel | None = None, supersample: int = 4, quiet_zone: float = 0.25,
+                 texture_module_px: int = 40):
+        self.model = model or CameraModel()
+        self.supersample = int(supersample)
+        self.quiet_zone = float(quiet_zone)  # white margin, as a fraction of the marker side
+        self.texture_module_px = int(texture_module_px)
+        self._textures: dict[tuple[str, int], np.ndarray] = {}
+
+    def camera_pose(self, robot_pose, head_angle: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.camera_pose(robot_pose, head_angle)
+
+    def _texture(self, marker_map: MarkerMap, marker_id: int) -> np.ndarray:
+        key = (marker_map.dictionary_name, marker_id)
+        if key not in self._textures:
+            modules = marker_map.dictionary.markerSize + 2
+            side_px = modules * self.texture_module_px
+            quiet = int(round(self.quiet_zone * side_px))
+            self._textures[key] = marker_image(marker_map.dictionary, marker_id, side_px, quiet)
+        return self._textures[key]
+
+    def render(self, marker_map: MarkerMap, robot_pose, head_angle: float, rng: np.random.Generator,
+               jpeg_quality: int | None = 50, blur: bool | float = True, noise_sigma: float = 2.0) -> np.ndarray:
+        """uint8 (height, width) greyscale frame of ``marker_map`` from ``robot_pose``.
+
+        ``blur``: True for the default lens blur (sigma 0.7 px), a float for another sigma,
+        False for none.  ``jpeg_quality``: None to skip the JPEG round trip (Cozmo streams JPEG).
+        """
+        m = self.model
+        s = self.supersample
+        R, t = m.camera_pose(robot_pose, head_angle)
+        centre = -R.T @ t
+        W, H = m.width * s, m.height * s
+        canvas = self._background(head_angle, rng)
+        canvas = cv2.resize(canvas, (W, H), interpolation=cv2.INTER_LINEAR)
+
+        drawn = []
+        for mk in marker_map:
+            margin = self.quiet_zone * mk.side_m
+            corners = mk.corners_world(margin)
+            if float(np.dot(mk.normal, centre - mk.centre)) <= 0.0:
+                continue  # seen from behind
+            uv, z = m.project(corners, R, t)
+            if np.any(z < 0.02):
+                continue  # behind (or in) the camera: a homography would fold it
+            if uv[:, 0].max() < 0 or uv[:, 0].min() > m.width or uv[:, 1].max() < 0 or uv[:, 1].min() > m.height:
+                continue
+            drawn.append((float(np.linalg.norm(mk.centre - centre)), mk.marker_id, uv))
+        for _, mid, uv in sorted(drawn, reverse=True):  # far first: near markers occlude
+            tex = self._texture(marker_map, mid)
+            n = tex.shape[0]
+            src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]], np.float32)
+            dst = (uv * s + (s - 1) / 2.0).astype(np.float32)  # low-res pixel centre -> high-res coordinates
+            Hm = cv2.getPerspectiveTransform(src, dst)
+            cv2.warpPerspective(tex, Hm, (W, H), dst=canvas, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+
+        img = cv2.resize(canvas, (m.width, m.height), interpolation=cv2.INTER_AREA).astype(np.float32)
+        sigma = 0.7 if blur is True else float(blur or 0.0)
+        if sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), sigma)
+        if noise_sigma > 0:
+            img = img + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
+        img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        if jpeg_quality is not None:
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+            assert ok
+            img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+        return img
+
+    def _background(self, head_angle: float, rng: np.random.Generator) -> np.ndarray:
+        """Floor below the horizon, a darker wall above, with soft low-frequency shading."""
+        m = self.model
+        horizon = m.cy + m.fy * math.tan(head_angle)  # image row of horizontal rays
+        rows = np.arange(m.height, dtype=np.float32)[:, None]
+        base = np.where(rows > horizon, 120.0, 95.0) * np.ones((1, m.width), np.float32)
+        shade = cv2.resize(rng.normal(0.0, 8.0, (4, 5)).astype(np.float32), (m.width, m.height),
+                           interpolation=cv2.INTER_CUBIC)
+        return np.clip(base + shade, 0, 255).astype(np.uint8)
+
+
+def render(marker_map: MarkerMap, robot_pose, head_angle: float, rng: np.random.Generator,
+           jpeg_quality: int | None = 50, blur: bool | float = True, noise_sigma: float = 2.0,
+           camera: CameraModel | None = None) -> np.ndarray:
+    """One frame from a default (or given) camera; see ``SimCamera.render``."""
+    return SimCamera(camera).render(marker_map, robot_pose, head_angle, rng, jpeg_quality, blur, noise_sigma)
