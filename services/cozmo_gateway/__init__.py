@@ -1,1 +1,1 @@
-"""The cozmo_gateway service: not built yet (see docs/architecture.md); the pure rules it will wrap live in pcm_lib."""
+"""The Cozmo gateway (issue 6, in progress): ArUco localisation in a common frame (markers, simcamera, localisation); the pycozmo driver, fake robot and mixed runs are not built yet."""

@@ -154,8 +154,16 @@ class SimCamera:
             n = tex.shape[0]
             src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]], np.float32)
             dst = (uv * s + (s - 1) / 2.0).astype(np.float32)  # low-res pixel centre -> high-res coordinates
-            Hm = cv2.getPerspectiveTransform(src, dst)
-            cv2.warpPerspective(tex, Hm, (W, H), dst=canvas, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+            x0, y0 = (max(0, int(math.floor(v)) - 1) for v in dst.min(axis=0))
+            x1, y1 = min(W, int(math.ceil(dst[:, 0].max())) + 2), min(H, int(math.ceil(dst[:, 1].max())) + 2)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+            Hm = shift @ cv2.getPerspectiveTransform(src, dst)
+            roi = canvas[y0:y1, x0:x1].copy()  # warp only the marker's bounding box
+            cv2.warpPerspective(tex, Hm, (x1 - x0, y1 - y0), dst=roi, flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_TRANSPARENT)
+            canvas[y0:y1, x0:x1] = roi
 
         img = cv2.resize(canvas, (m.width, m.height), interpolation=cv2.INTER_AREA).astype(np.float32)
         sigma = 0.7 if blur is True else float(blur or 0.0)
