@@ -77,16 +77,15 @@ class TickTable:
         try:
             if key.endswith("/world/state"):
                 st = WorldState.decode(payload)
-                self.states[st.tick] = st
-            elif key.endswith("/diagnostics"):
-                d = Diagnostics.decode(payload)
-                self.diag.setdefault(d.tick, {})[d.agent] = d
-            elif key.endswith("/move"):
-                m = MoveMsg.decode(payload)
-                self.moves.setdefault(m.tick, {})[m.agent] = m
-            elif key.endswith("/valence"):
-                v = ValenceMsg.decode(payload)
-                self.valences.setdefault(v.tick, {})[v.agent] = v
+                if st.sender == "world":  # nobody else speaks for the world
+                    self.states[st.tick] = st
+            elif key.endswith(("/diagnostics", "/move", "/valence")):
+                kind = {"diagnostics": Diagnostics, "move": MoveMsg, "valence": ValenceMsg}[key.rsplit("/", 1)[1]]
+                m = kind.decode(payload)
+                if not (m.agent == m.sender == topics.agent_of(key)):
+                    return  # an impostor
+                store = {Diagnostics: self.diag, MoveMsg: self.moves, ValenceMsg: self.valences}[kind]
+                store.setdefault(m.tick, {})[m.agent] = m
             else:
                 return
         except MessageError:

@@ -37,6 +37,8 @@ class Timeline:
         try:
             if key.endswith("/world/state"):
                 st = WorldState.decode(payload)
+                if st.sender != "world":
+                    return False
                 self.run_id = self.run_id or st.run_id
                 if st.done:
                     self.done = True
@@ -44,9 +46,13 @@ class Timeline:
                     self._tick(st.tick)["poses"] = {n: list(p) for n, p in st.poses.items()}
             elif key.endswith("/valence"):
                 v = ValenceMsg.decode(payload)
+                if not v.agent == v.sender == topics.agent_of(key):
+                    return False
                 self._tick(v.tick)["valence"][v.agent] = v.valence
             elif key.endswith("/diagnostics"):
                 d = Diagnostics.decode(payload)
+                if not d.agent == d.sender == topics.agent_of(key):
+                    return False
                 row = self._tick(d.tick)
                 row["fe"][d.agent] = d.fe
                 row["move"][d.agent] = d.move

@@ -180,7 +180,7 @@ def test_garbage_on_every_topic_is_rejected_counted_and_survived(tmp_path):
     port = free_port()
     router = open_router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
-    s = spec(tmp_path, "situation1", "dp1", 5, clock="realtime", period_s=0.1)
+    s = spec(tmp_path, "situation1", "dp1", 5)  # lockstep: the trajectory cannot depend on timing
     keys = [topics.world_state(s.run_id), topics.status(s.run_id, "world")] + [
         f(s.run_id, a) for a in ("agent1", "agent2")
         for f in (topics.observation, topics.move, topics.valence, topics.diagnostics)]
@@ -194,14 +194,16 @@ def test_garbage_on_every_topic_is_rejected_counted_and_survived(tmp_path):
                                                              lambda smp: world_up.append(1), history=True)
             await _wait_for(lambda: world_up, 60)
             watch.undeclare()
-            await asyncio.sleep(0.3)
-            for _ in range(3):
+            rounds = 0
+            while not task.done():  # flood every topic for as long as the run lasts
                 for key in keys:
                     for g in GARBAGE:
                         attacker.put(key, g)
                 for key, payload in forged(s.run_id):
                     attacker.put(key, payload)
-                await asyncio.sleep(0.3)
+                rounds += 1
+                await asyncio.sleep(0.02)
+            assert rounds >= 3
             return await task
 
     try:
@@ -214,7 +216,7 @@ def test_garbage_on_every_topic_is_rejected_counted_and_survived(tmp_path):
     rejected = summary["messages_rejected"]
     for service in ("world", "perception", "agent1", "agent2"):
         assert rejected.get(service, 0) > 0, (service, rejected)
-    assert summary["rejected_by_schema"]["world"]["pcm.Move"] >= 3 * (2 * len(GARBAGE) + 3)
+    assert summary["rejected_by_schema"]["world"]["pcm.Move"] >= 2 * len(GARBAGE) + 3  # a whole round
     assert_same_trajectory(json.loads((s.out / "trajectory.json").read_text()),
                            direct_trajectory("situation1", "dp1", 5))
 

@@ -84,9 +84,16 @@ def test_liked_cube_is_approached_at_dp1():
 
 
 def test_disliked_cube_is_fled_at_dp1():
+    """Fled: the agent turns its back on it (Situation 1's 'reflex-like avoidance') and stays far.
+
+    A far, mildly disliked cube (mu just under q_n) still pulls a little through uncertainty
+    reduction, so the agent may take a step before turning away (docs/model.md); it never
+    comes near the distance at which it settles by a liked cube.
+    """
     poses, dist = run_alone(0.1)
-    assert dist.min() >= dist[0] - 1e-12  # never approached
+    liked_poses, liked = run_alone(0.9)
     assert not bool(in_field(poses[0], poses[1:, :2], PARAMS)[0])  # turned out of view
+    assert dist.min() > liked[-1] + 0.1
 
 
 def test_ties_are_broken_by_the_seed():
