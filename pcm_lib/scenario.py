@@ -125,6 +125,7 @@ class ScenarioDef(_Strict):
     conditions: dict[str, ConditionDef] = Field(default_factory=lambda: {"default": ConditionDef()})
     targets: list[str] = Field(default_factory=list, description="entities the metrics are reported for")
     order: list[str] | None = Field(None, description="conditions in the order of the paper's trend tests")
+    paths: list[str] | None = Field(None, description="the two conditions whose paths the paper shows (panel b)")
     paper_effects: list[EffectDef] = Field(default_factory=list)
 
     @model_validator(mode="after")
@@ -160,6 +161,8 @@ class ScenarioDef(_Strict):
         for t in self.targets:
             if t not in names:
                 raise ValueError(f"targets: unknown entity {t!r}")
+        if self.paths is not None and (len(self.paths) != 2 or not set(self.paths) <= set(self.conditions)):
+            raise ValueError(f"paths: two of the conditions {sorted(self.conditions)}")
         if self.order is not None and sorted(self.order) != sorted(self.conditions):
             raise ValueError(f"order: must list every condition once ({sorted(self.conditions)})")
         for i, eff in enumerate(self.paper_effects):

@@ -85,7 +85,7 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
     stats["paper_comparison"] = compared
     out.mkdir(parents=True, exist_ok=True)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
-    figures(sit_data, situation, order, targets, out / "figures")
+    figures(sit_data, situation, order, targets, out / "figures", sc.paths)
     (out / "report.md").write_text(report_section(stats, sc.description))
     return stats
 
@@ -117,7 +117,8 @@ def _representative(conds: dict, cond: str, col: str) -> int:
     return min(ends, key=lambda t: (abs(ends[t] - med), t))
 
 
-def figures(sit_data: dict, situation: str, order: list[str], targets: list[str], out: Path) -> None:
+def figures(sit_data: dict, situation: str, order: list[str], targets: list[str], out: Path,
+            paths: list[str] | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -154,8 +155,8 @@ def figures(sit_data: dict, situation: str, order: list[str], targets: list[str]
         fig.savefig(out / f"{situation}_timecourses.{ext}", dpi=150)
     plt.close(fig)
 
-    # panel b: paths of both agents in the two contrasting conditions (first and last)
-    contrast = [order[0], order[-1]]
+    # panel b: paths of both agents in the two contrasting conditions the paper shows
+    contrast = [c for c in (paths or [order[0], order[-1]]) if c in conds]
     fig, axes = plt.subplots(1, 2, figsize=(12, 6), constrained_layout=True, sharex=True, sharey=True)
     col = f"aa_move_{target}" if target else "fe"
     trial = _representative(conds, contrast[-1], col)
@@ -177,8 +178,8 @@ def figures(sit_data: dict, situation: str, order: list[str], targets: list[str]
             for k, i in enumerate(phases):
                 ax.scatter(cx[i], cy[i], marker="s", s=90, color=colour, alpha=1.0 if k == len(phases) - 1 else 0.35,
                            edgecolor="k", zorder=5)
-                ax.annotate(f"{tgt}" + (f" (from it. {int(tr['iteration'][i])})" if len(phases) > 1 else ""),
-                            (cx[i], cy[i]), textcoords="offset points", xytext=(6, -12), fontsize=8)
+                ax.annotate(f"{tgt}" + (f" from it. {int(tr['iteration'][i])}" if k else ""),
+                            (cx[i], cy[i]), textcoords="offset points", xytext=(8, 6 - 12 * k), fontsize=8)
         ax.set_title(f"{c} (trial {trial})")
         ax.set_aspect("equal")
         ax.grid(alpha=0.25)
