@@ -15,6 +15,7 @@ import zenoh
 
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, WorldState
+from pcm_lib.params import ModelParams
 from services.bus import zenoh_config
 from services.launcher import free_port, open_router
 
@@ -118,9 +119,10 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
         page.keyboard.press("ArrowUp")
         watch.wait(lambda: t0 + 2 in watch.states)
         p0, p1, p2 = (watch.states[t].poses["agent1"] for t in (t0, t0 + 1, t0 + 2))
-        assert p1[2] - p0[2] == pytest.approx(math.radians(30)) and p1[:2] == pytest.approx(p0[:2])
+        params = ModelParams()
+        assert p1[2] - p0[2] == pytest.approx(math.radians(params.turn_deg)) and p1[:2] == pytest.approx(p0[:2])
         step = math.hypot(p2[0] - p1[0], p2[1] - p1[1])
-        assert step == pytest.approx(0.06, abs=1e-9)
+        assert step == pytest.approx(params.step_m, abs=1e-9)
         assert math.atan2(p2[1] - p1[1], p2[0] - p1[0]) == pytest.approx(p1[2])
         # the valence set on the page is what the other agent hears at the next tick
         watch.wait(lambda: ("agent2", t0 + 2) in watch.diag)
