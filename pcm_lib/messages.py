@@ -9,7 +9,6 @@ count and log rejections and go on.  The key expressions live in ``topics``.
 from __future__ import annotations
 
 import json
-import math
 from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -157,9 +156,3 @@ class Status(Message):
 
 ALL_MESSAGES: tuple[type[Message], ...] = (WorldState, Observation, MoveMsg, ValenceMsg, Diagnostics, Status)
 
-
-def finite_pose(p) -> tuple[float, float, float]:
-    out = tuple(float(x) for x in p)
-    if len(out) != 3 or not all(math.isfinite(x) for x in out):
-        raise MessageError(f"bad pose {p!r}")
-    return out

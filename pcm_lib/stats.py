@@ -10,7 +10,7 @@ from scipy's ordinary least squares (``scipy.stats.linregress``).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats as sps
@@ -34,9 +34,6 @@ class Trend:
     slope: float
     end_means: dict[str, float]
     n: dict[str, int]
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def linear_trend(end_states: dict[str, np.ndarray], order: list[str]) -> Trend:

@@ -85,10 +85,6 @@ def agent_subscriptions(run: str, agent: str) -> list[str]:
     return [observation(run, agent), all_valences(run)]
 
 
-def agent_publications(run: str, agent: str) -> list[str]:
-    return [move(run, agent), valence(run, agent), diagnostics(run, agent), status(run, agent)]
-
-
 def agent_of(key: str) -> str | None:
     """The agent id in an ``.../agent/<id>/...`` key, else None."""
     parts = key.split("/")

@@ -201,6 +201,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experiment_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trials", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    p.add_argument("--out", required=True)
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -241,20 +250,10 @@ def build_parser() -> argparse.ArgumentParser:
     h.set_defaults(func=cmd_human)
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
     e.add_argument("scenario")
-    e.add_argument("--trials", type=int, default=100)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    e.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
-    e.add_argument("--out", required=True)
-    e.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+    _experiment_args(e)
     e.set_defaults(func=cmd_experiment)
     r = sub.add_parser("reproduce", help="the paper's four situations, their statistics, figures and report")
-    r.add_argument("--trials", type=int, default=100)
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    r.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
-    r.add_argument("--out", required=True)
-    r.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+    _experiment_args(r)
     r.set_defaults(func=cmd_reproduce)
     rp = sub.add_parser("report", help="rebuild stats.json, figures and report.md from metrics.csv")
     rp.add_argument("directory")
