@@ -1,0 +1,85 @@
+"""The robot's pose in the common frame: marker fixes, odometry in between.
+
+A fix from the markers anchors the odometry frame in the world (the rigid
+transform that maps the odometry pose at that instant onto the fix).  Between
+fixes the published pose is the odometry carried through that anchor; its
+uncertainty starts at the fix's and grows with the distance and the turning
+done by dead reckoning.  When the odometry origin is reset (start, robot
+lifted) the anchor is dropped until the next fix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .localisation import Fix
+from .simcamera import Pose2D
+
+
+def compose(a: Pose2D, b: Pose2D) -> Pose2D:
+    """a o b: the pose b expressed in frame a."""
+    c, s = math.cos(a.theta), math.sin(a.theta)
+    return Pose2D(a.x + c * b.x - s * b.y, a.y + s * b.x + c * b.y, a.theta + b.theta)
+
+
+def inverse(a: Pose2D) -> Pose2D:
+    c, s = math.cos(a.theta), math.sin(a.theta)
+    return Pose2D(-(c * a.x + s * a.y), s * a.x - c * a.y, -a.theta)
+
+
+@dataclass(frozen=True)
+class FusedPose:
+    pose: Pose2D
+    source: str  # 'markers' | 'odometry' | 'none'
+    position_sigma_m: float
+    heading_sigma_rad: float
+
+
+class PoseFusion:
+    """Keeps world <- odometry; ``drift_per_m`` and ``drift_per_rad`` grow the uncertainty."""
+
+    def __init__(self, drift_per_m: float = 0.05, drift_per_rad: float = 0.05, min_quality: str = "fair"):
+        self.anchor: Pose2D | None = None  # world pose of the odometry origin
+        self.base_sigma = (float("inf"), float("inf"))
+        self.drift_per_m, self.drift_per_rad = drift_per_m, drift_per_rad
+        self.accept = {"good"} | ({"fair"} if min_quality in ("fair", "weak") else set()) | (
+            {"weak"} if min_quality == "weak" else set())
+        self._since: Pose2D | None = None
+        self._travel = (0.0, 0.0)
+
+    def reset_odometry(self) -> None:
+        self.anchor = None
+
+    def fix(self, fix: Fix, odometry: Pose2D) -> bool:
+        """Re-anchor on a trusted fix taken at this odometry pose.
+
+        A weak fix is ignored, and so is one less certain, in both position and
+        heading, than the dead-reckoned estimate it would replace.
+        """
+        if fix.quality not in self.accept:
+            return False
+        if self.anchor is not None:
+            now = self.update(odometry)
+            if fix.position_sigma_m > now.position_sigma_m and fix.heading_sigma_rad > now.heading_sigma_rad:
+                return False
+        self.anchor = compose(fix.pose, inverse(odometry))
+        self.base_sigma = (fix.position_sigma_m, fix.heading_sigma_rad)
+        self._since, self._travel = odometry, (0.0, 0.0)
+        return True
+
+    def update(self, odometry: Pose2D) -> FusedPose:
+        if self.anchor is None:
+            return FusedPose(odometry, "none", float("inf"), float("inf"))
+        if self._since is not None:
+            d = math.hypot(odometry.x - self._since.x, odometry.y - self._since.y)
+            self._travel = (self._travel[0] + d, self._travel[1] + abs(odometry.theta - self._since.theta))
+            self._since = odometry
+        pose = compose(self.anchor, odometry)
+        dist, turn = self._travel
+        source = "markers" if dist == 0.0 and turn == 0.0 else "odometry"
+        return FusedPose(pose, source, self.base_sigma[0] + self.drift_per_m * dist + 0.02 * turn * dist,
+                         self.base_sigma[1] + self.drift_per_rad * turn + 0.05 * dist)
+
+    # the sigma added per metre and per radian of dead reckoning are deliberately generous: the
+    # slip of Cozmo's treads is of a few percent (the simulated robot's default is 2 %)
