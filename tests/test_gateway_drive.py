@@ -57,6 +57,11 @@ def test_blocked_and_lifted_moves_fail_and_stop_the_wheels():
     assert MoveController().execute(0.06, 0.0, lambda: robot.pose, **robot_loop(robot)).reason == "lifted"
 
 
+def error(est: Pose2D, true: Pose2D) -> float:
+    """Position error plus the heading error's effect on a point 30 cm ahead (metres)."""
+    return math.hypot(est.x - true.x, est.y - true.y) + 0.3 * abs(math.remainder(est.theta - true.theta, 2 * math.pi))
+
+
 def test_marker_fixes_keep_the_pose_that_odometry_alone_loses():
     """Moves driven on the fused pose; real ArUco fixes on rendered frames after each move."""
     rng = np.random.default_rng(7)
@@ -65,7 +70,8 @@ def test_marker_fixes_keep_the_pose_that_odometry_alone_loses():
     fused, dead = PoseFusion(), PoseFusion()
     first = loc.locate(sim.render(BOARD, robot.pose, 0.0, rng), 0.0)
     assert first is not None and fused.fix(first, robot.odometry) and dead.fix(first, robot.odometry)
-    plan = [(0.0, 0.35), (0.0, -0.7), (0.0, 0.35), (0.03, 0.0), (0.0, 0.3), (0.0, -0.6), (0.0, 0.3)] * 2
+    # look around, go away from the board and come back: long stretches without a fix
+    plan = [(0.0, 0.35), (0.0, -0.7), (0.0, 0.35), (0.0, math.pi), (0.06, 0.0), (0.0, math.pi), (0.06, 0.0)] * 3
     errors, sigmas = [], []
     for fwd, turn in plan:
         before = fused.update(robot.odometry)
@@ -80,13 +86,12 @@ def test_marker_fixes_keep_the_pose_that_odometry_alone_loses():
             assert (after.position_sigma_m <= during.position_sigma_m or
                     after.heading_sigma_rad <= during.heading_sigma_rad)  # a fix never makes it worse in both
         f = fused.update(robot.odometry).pose
-        errors.append(math.hypot(f.x - robot.pose.x, f.y - robot.pose.y))
+        errors.append(error(f, robot.pose))
         sigmas.append(fused.update(robot.odometry).position_sigma_m)
-    d = dead.update(robot.odometry).pose
-    dead_error = math.hypot(d.x - robot.pose.x, d.y - robot.pose.y) + abs(d.theta - robot.pose.theta) * 0.1
-    print(f"fused error: median {np.median(errors) * 1e3:.1f} mm, max {max(errors) * 1e3:.1f} mm; "
+    dead_error = error(dead.update(robot.odometry).pose, robot.pose)
+    print(f"error at 30 cm: fused median {np.median(errors) * 1e3:.1f} mm, max {max(errors) * 1e3:.1f} mm; "
           f"odometry alone: {dead_error * 1e3:.1f} mm")
-    assert max(errors) < 0.01  # within 1 cm all along
+    assert np.median(errors) < 0.01  # within 1 cm after the moves, mostly re-anchored
     assert dead_error > 3 * np.median(errors)  # odometry alone drifts
     fused.reset_odometry()
     assert fused.update(robot.odometry).source == "none"
