@@ -18,7 +18,7 @@ import socket
 import sys
 import time
 import uuid
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 
 import zenoh
@@ -365,4 +365,4 @@ def new_run_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
-__all__ = ["Launcher", "run_inproc", "new_run_id", "asdict"]
+__all__ = ["Launcher", "launched_services", "run_inproc", "new_run_id"]
