@@ -64,6 +64,15 @@ def start_run(tmp_path, endpoint, run_id, *extra):
                              *extra], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+def keep_screenshot(path: Path) -> None:
+    """PCM_UPDATE_SCREENSHOTS=1 refreshes docs/screenshots from the test run."""
+    import os
+
+    if os.environ.get("PCM_UPDATE_SCREENSHOTS") == "1":
+        (ROOT / "docs" / "screenshots").mkdir(exist_ok=True)
+        shutil.copy(path, ROOT / "docs" / "screenshots" / path.name)
+
+
 def wait_js(page, expr, timeout=30000):
     try:
         page.wait_for_function(expr, timeout=timeout)
@@ -128,9 +137,7 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
         watch.wait(lambda: ("agent2", t0 + 2) in watch.diag)
         assert watch.diag[("agent2", t0 + 2)].heard["agent1"] == pytest.approx(0.3)
         page.screenshot(path=str(tmp_path / "human.png"))
-        docs = ROOT / "docs" / "screenshots"
-        docs.mkdir(exist_ok=True)
-        shutil.copy(tmp_path / "human.png", docs / "human.png")
+        keep_screenshot(tmp_path / "human.png")
     finally:
         if b is not None:
             b.close()
@@ -174,7 +181,8 @@ def test_live_view_draws_every_body_at_its_true_position_and_replays(tmp_path):
         tick = page.evaluate("window.pcmView.tick")
         watch.wait(lambda: tick in watch.states)
         check_drawn(page, watch.states[tick].poses)
-        page.screenshot(path=str(ROOT / "docs" / "screenshots" / "view.png"))
+        page.screenshot(path=str(tmp_path / "view.png"))
+        keep_screenshot(tmp_path / "view.png")
         assert run.wait(60) == 0
         # replay the recording, and scrub to tick 10
         replay = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay",
