@@ -119,6 +119,28 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_markers(args: argparse.Namespace) -> int:
+    """Printable PNGs of every marker of a map, at a given resolution, with their white margin."""
+    import cv2
+
+    from .cozmo_gateway.markers import MarkerMap, MarkerMapError, marker_image
+
+    try:
+        marker_map = MarkerMap.from_toml(args.map)
+    except (MarkerMapError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for m in marker_map:
+        side_px = int(round(m.side_m / 0.0254 * args.dpi))
+        img = marker_image(marker_map.dictionary, m.marker_id, side_px, quiet_zone_px=max(1, side_px // 4))
+        path = out / f"marker_{m.marker_id:03d}.png"
+        cv2.imwrite(str(path), img)
+        print(f"{path}: print at {args.dpi} dpi, black square {m.side_m * 1000:.1f} mm")
+    return 0
+
+
 def cmd_inspect(args: argparse.Namespace) -> int:
     from .inspect import inspect_table
 
@@ -270,6 +292,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--password")
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
                    param=None, human=None)
+    mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")
+    mk.add_argument("map", help="a marker map TOML (see services/cozmo_gateway/marker_map.example.toml)")
+    mk.add_argument("--out", required=True)
+    mk.add_argument("--dpi", type=int, default=300)
+    mk.set_defaults(func=cmd_markers)
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap")
     q.set_defaults(func=cmd_inspect)

@@ -44,3 +44,22 @@ def test_direct_run_prints_every_iteration(tmp_path):
 def test_inspect_of_a_missing_recording(tmp_path):
     r = pcm("inspect", str(tmp_path / "none.mcap"))
     assert r.returncode == 2 and "no such file" in r.stderr
+
+
+def test_printable_markers_are_detected_with_their_ids(tmp_path):
+    import cv2
+
+    r = pcm("markers", "services/cozmo_gateway/marker_map.example.toml", "--out", str(tmp_path), "--dpi", "150")
+    assert r.returncode == 0, r.stderr
+    files = sorted(tmp_path.glob("marker_*.png"))
+    assert files
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
+    for f in files:
+        img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        img = cv2.copyMakeBorder(img, 20, 20, 20, 20, cv2.BORDER_CONSTANT, value=255)
+        _, ids, _ = detector.detectMarkers(img)
+        assert ids is not None and [int(i) for i in list(ids.ravel())] == [int(f.stem.split("_")[1])]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('dictionary = "DICT_4X4_50"\n[[markers]]\nid = 0\nx = 0\ny = 0\nz = 0.06\nyaw_deg = 0\n')
+    r = pcm("markers", str(bad), "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "side_m" in r.stderr
