@@ -85,8 +85,7 @@ class World:
             self.poses[agent], self.moves.forward_m[move : move + 1], self.moves.turn_rad[move : move + 1],
             sc.radii[agent], self.poses[others, :2], sc.radii[others],
         )[0]
-        free = self.poses[agent, :2] + self.moves.forward_m[move] * np.array([np.cos(cand[2]), np.sin(cand[2])])
-        was_blocked = bool(self.moves.forward_m[move] != 0 and np.allclose(cand[:2], self.poses[agent, :2])
-                           and not np.allclose(free, self.poses[agent, :2]))
+        # resolve_moves keeps the exact old position of a blocked translation
+        was_blocked = bool(self.moves.forward_m[move] != 0 and np.array_equal(cand[:2], self.poses[agent, :2]))
         self.poses[agent] = cand
         return MoveOutcome(move, cand.copy(), was_blocked)
