@@ -154,5 +154,63 @@ class Status(Message):
     detail: str = ""
 
 
-ALL_MESSAGES: tuple[type[Message], ...] = (WorldState, Observation, MoveMsg, ValenceMsg, Diagnostics, Status)
+class RobotCommand(Message):
+    """One discrete move for a physical body (world or replay -> that body's gateway).
+
+    ``move_id`` is unique per body within a run; the gateway answers each with a
+    ``RobotOutcome`` of the same id.  ``target`` is where the model puts the
+    body if nothing is in the way: the gateway drives there on the measured pose.
+    """
+
+    SCHEMA: ClassVar[str] = "pcm.RobotCommand"
+    body: str
+    move_id: int = Field(ge=0)
+    forward_m: Finite = Field(ge=-0.5, le=0.5)
+    turn_rad: Finite = Field(ge=-3.1416, le=3.1416)
+    target: Pose | None = None
+
+
+class RobotOutcome(Message):
+    """How a commanded move ended (gateway -> world)."""
+
+    SCHEMA: ClassVar[str] = "pcm.RobotOutcome"
+    body: str
+    move_id: int = Field(ge=0)
+    status: Literal["done", "failed"]
+    reason: str = Field("", max_length=64, description="blocked | timeout | lifted | stopped | estop | no-pose")
+    pose: Pose
+    seconds: Finite = Field(ge=0.0)
+
+
+class RobotPose(Message):
+    """A physical body's measured pose in the world frame (gateway -> world, recorders)."""
+
+    SCHEMA: ClassVar[str] = "pcm.RobotPose"
+    body: str
+    pose: Pose
+    source: Literal["markers", "odometry", "none"]
+    position_sigma_m: float = Field(ge=0.0, description="inf while the robot has not been localised")
+    heading_sigma_rad: float = Field(ge=0.0)
+    moving: bool = False
+    picked_up: bool = False
+    markers: list[int] = Field(default_factory=list, description="marker ids in the last frame's fix")
+
+
+class Heartbeat(Message):
+    """'Keep going' from whoever commands the robots; silence for ``stop_after_s`` stops them."""
+
+    SCHEMA: ClassVar[str] = "pcm.Heartbeat"
+    stop_after_s: Finite = Field(0.12, gt=0.0, le=5.0)
+
+
+class Stop(Message):
+    """Stop the robots now (run's own stop, or ``pcm estop`` for every run); latched by the gateway."""
+
+    SCHEMA: ClassVar[str] = "pcm.Stop"
+    reason: str = Field("", max_length=200)
+    release: bool = Field(False, description="lift an earlier emergency stop")
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (WorldState, Observation, MoveMsg, ValenceMsg, Diagnostics, Status,
+                                           RobotCommand, RobotOutcome, RobotPose, Heartbeat, Stop)
 

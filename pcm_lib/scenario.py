@@ -42,11 +42,14 @@ class EntityDef(_Strict):
     body: Literal["cozmo", "cube"] | None = None
     mesh: str | None = Field(None, description="path to a closed mesh file, instead of a built-in body")
     lookalike: str | None = Field(None, description="entities of one look-alike class can be confused")
+    robot: str | None = Field(None, description="physical: embodied by this robot of the run's robots file")
 
     @model_validator(mode="after")
     def _one_body(self) -> "EntityDef":
         if (self.body is None) == (self.mesh is None):
             raise ValueError("give exactly one of 'body' or 'mesh'")
+        if self.robot is not None and self.kind != "agent":
+            raise ValueError("robot: only agents can be physical robots")
         return self
 
 
@@ -262,6 +265,7 @@ class Setup(BaseModel):
     hold_iterations: int
     targets: tuple[int, ...]
     humans: tuple[str, ...] = ()
+    robots: tuple[tuple[str, str], ...] = ()  # (entity, robot name): the physical bodies the scenario names
 
 
 def _body(e: EntityDef, cache: dict) -> Body:
@@ -315,7 +319,7 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
         scenario=sc.name, condition=condition, scene=scene, specs=tuple(specs),
         kinds=tuple(e.lookalike for e in sc.entities), events=events, iterations=sc.iterations,
         hold_iterations=sc.hold_iterations, targets=tuple(names.index(t) for t in sc.targets),
-        humans=tuple(humans),
+        humans=tuple(humans), robots=tuple((e.name, e.robot) for e in sc.entities if e.robot),
     )
 
 

@@ -7,6 +7,12 @@
     pcm/<run>/agent/<id>/diagnostics    Diagnostics    agent <id> -> recorders only
     pcm/<run>/status/<service>          Status         any service -> launcher, recorders
     pcm/<run>/alive/<service>           liveliness token of each live service
+    pcm/<run>/robot/<body>/command      RobotCommand   world or replay -> the body's gateway
+    pcm/<run>/robot/<body>/outcome      RobotOutcome   gateway -> world or replay
+    pcm/<run>/robot/<body>/pose         RobotPose      gateway -> world, recorders
+    pcm/<run>/robot/heartbeat           Heartbeat      world or replay -> gateways (silence stops them)
+    pcm/<run>/robot/stop                Stop           world or replay -> gateways
+    pcm/estop                           Stop           `pcm estop` -> every gateway of every run
 
 An agent publishes only under ``pcm/<run>/agent/<id>/`` and subscribes only to
 its own observation and to every agent's valence: ``agent_subscriptions`` is
@@ -62,6 +68,36 @@ def status(run: str, service: str) -> str:
 
 def alive(run: str, service: str) -> str:
     return f"{root(run)}/alive/{check_id(service)}"
+
+
+def robot_command(run: str, body: str) -> str:
+    return f"{root(run)}/robot/{check_id(body)}/command"
+
+
+def robot_outcome(run: str, body: str) -> str:
+    return f"{root(run)}/robot/{check_id(body)}/outcome"
+
+
+def robot_pose(run: str, body: str) -> str:
+    return f"{root(run)}/robot/{check_id(body)}/pose"
+
+
+def robot_heartbeat(run: str) -> str:
+    return f"{root(run)}/robot/heartbeat"
+
+
+def robot_stop(run: str) -> str:
+    return f"{root(run)}/robot/stop"
+
+
+#: run-independent: an emergency stop reaches every gateway whatever run it serves
+ESTOP = "pcm/estop"
+
+
+def gateway_subscriptions(run: str, bodies: list[str]) -> list[str]:
+    """What a gateway listens to: its bodies' commands and valences, the heartbeat, the stops."""
+    return ([robot_command(run, b) for b in bodies] + [valence(run, b) for b in bodies]
+            + [robot_heartbeat(run), robot_stop(run), ESTOP])
 
 
 def all_moves(run: str) -> str:

@@ -25,7 +25,8 @@ def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
         raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{condition}-s{args.seed}-{run_id}"
     return RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
-                   args.period, parse_params(args.param), tuple(args.human or ()), args.http_port)
+                   args.period, parse_params(args.param), tuple(args.human or ()), args.http_port,
+                   getattr(args, "robots", None))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -42,6 +43,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.connect:
             print("error: --service needs --connect ENDPOINT (the router to join)", file=sys.stderr)
             return 2
+        if args.service == "gateway":
+            return _serve_gateway(args, spec, setup)
         return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
     print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
           f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
@@ -55,6 +58,29 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
           f"recording and summary in {spec.out}", flush=True)
     return rc
+
+
+def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup) -> int:
+    from .cozmo_gateway.main import serve_gateway
+    from .cozmo_gateway.robot import parse_address
+    from .node import physical_robots
+
+    robots = physical_robots(spec, setup)
+    if args.agent not in robots:
+        print(f"error: --service gateway needs --agent BODY, one of the robots' bodies: {', '.join(robots) or 'none'}",
+              file=sys.stderr)
+        return 2
+    robot = robots[args.agent]
+    address = parse_address(args.robot_address or robot.address)
+    return asyncio.run(serve_gateway(robot, spec.run_id, args.connect, address, args.user, args.password))
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    from .cozmo_gateway.main import estop
+
+    estop(args.connect, args.reason, args.release, args.user, args.password)
+    print(f"# {'released the emergency stop' if args.release else 'emergency stop sent'} on {args.connect}")
+    return 0
 
 
 def _run_direct(setup, initial, spec: RunSpec) -> int:
@@ -256,7 +282,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
     p.add_argument("--http-port", type=int, default=0, help="port of a human's page (loopback)")
+    p.add_argument("--robots", help="robots.toml: bodies played by (physical or simulated) Cozmo robots")
+    p.add_argument("--robot-address", help="with --service gateway: the robot's HOST:PORT instead of the file's")
     p.set_defaults(func=cmd_run)
+    es = sub.add_parser("estop", help="stop every robot on a router now (latched until --release)")
+    es.add_argument("--connect", required=True, help="the Zenoh router the gateways are on")
+    es.add_argument("--reason", default="pcm estop")
+    es.add_argument("--release", action="store_true", help="lift the emergency stop")
+    es.add_argument("--user")
+    es.add_argument("--password")
+    es.set_defaults(func=cmd_estop)
     h = sub.add_parser("human", help="take an agent's place on a running bus, from a web page")
     h.add_argument("scenario")
     h.add_argument("--agent", required=True)

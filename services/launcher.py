@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import signal
 import socket
@@ -29,7 +30,7 @@ from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, Valence
 from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
-from .node import RunSpec, resolve
+from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
 from .recorder import McapLog
 from .world.service import WorldService
@@ -45,15 +46,24 @@ def open_router(port: int) -> zenoh.Session:
     return zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
 
 
-def launched_services(agents: list[str], humans: tuple[str, ...] = ()) -> list[tuple[str, str, str | None]]:
+def launched_services(agents: list[str], humans: tuple[str, ...] = (),
+                      physical: tuple[str, ...] = ()) -> list[tuple[str, str, str | None]]:
     """(process name, service kind, agent id) of every process a run starts, in start order.
 
-    An agent played by a person is a 'human' service in its place.  The world
-    comes last: it starts the clock once the others are alive.
+    An agent played by a person is a 'human' service in its place; a physical
+    body has a gateway besides its agent.  The world comes last: it starts the
+    clock once the others are alive.
     """
     return ([("recorder", "recorder", None), ("perception", "perception", None)]
+            + [(f"gateway:{b}", "gateway", b) for b in agents if b in physical]
             + [(f"{'human' if a in humans else 'agent'}:{a}", "human" if a in humans else "agent", a)
                for a in agents] + [("world", "world", None)])
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 class TickTable:
@@ -144,7 +154,9 @@ class Launcher:
         self.connect = connect
         self.max_restarts = max_restarts
         self.quiet = quiet
-        setup, _ = resolve(spec)  # refuse a bad scenario before starting anything
+        setup, self.initial = resolve(spec)  # refuse a bad scenario before starting anything
+        self.robots = physical_robots(spec, setup)
+        self.robot_addresses: dict[str, str] = {}
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
         self.humans = setup.humans
         self.pages: dict[str, str] = {}
@@ -166,7 +178,22 @@ class Launcher:
                 "--period", str(s.period_s)]
         for key, value in s.params:
             argv += ["--param", f"{key}={json.dumps(value)}"]
+        if s.robots:
+            argv += ["--robots", str(s.robots)]
+        if kind == "gateway":
+            extra = ["--robot-address", self.robot_addresses[agent]]
         return argv + extra + (["--agent", agent] if agent else [])
+
+    def _fake_robot_argv(self, body: str) -> list[str]:
+        """A simulated Cozmo on loopback, put where the scenario starts its body."""
+        r = self.robots[body]
+        host, _, port = r.address.rpartition(":")
+        port = int(port) or free_udp_port()
+        self.robot_addresses[body] = f"{host}:{port}"
+        x, y, th = self.initial[self.agents.index(body)]
+        return [sys.executable, "-m", "services.cozmo_gateway.fake_robot", "--map", str(r.marker_map),
+                f"--pose={float(x)!r},{float(y)!r},{math.degrees(float(th))!r}", "--host", host, "--port", str(port),
+                "--seed", str(r.seed), "--truth-log", str(self.spec.out / f"truth-{body}.jsonl")]
 
     async def _start(self, p: Proc) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -210,9 +237,16 @@ class Launcher:
         started = time.time()
         world_rc: int | None = None
         try:
-            for name, kind, agent in launched_services(self.agents, self.humans):
+            for body, r in self.robots.items():
+                if r.fake:
+                    self.procs[f"robot:{body}"] = Proc(f"robot:{body}", self._fake_robot_argv(body))
+                    await self._start(self.procs[f"robot:{body}"])
+                else:
+                    self.robot_addresses[body] = r.address
+            for name, kind, agent in launched_services(self.agents, self.humans, tuple(self.robots)):
                 if kind == "world":
-                    await self._wait_alive(alive, {"recorder", "perception", *self.agents}, 30.0)
+                    await self._wait_alive(alive, {"recorder", "perception", *self.agents,
+                                                   *(f"gateway-{b}" for b in self.robots)}, 30.0)
                 self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
                 await self._start(self.procs[name])
             world_rc = await self._supervise(stop)
@@ -250,7 +284,7 @@ class Launcher:
                 p.exits.append(rc)
                 if p.name == "world":
                     return rc
-                if p.name.startswith(("agent:", "human:")) and rc != 0 and p.restarts < self.max_restarts:
+                if p.name.startswith(("agent:", "human:", "gateway:")) and rc != 0 and p.restarts < self.max_restarts:
                     p.restarts += 1
                     print(f"# {p.name} exited with {rc}; restarting ({p.restarts}/{self.max_restarts})",
                           file=sys.stderr, flush=True)
@@ -263,8 +297,10 @@ class Launcher:
 
     async def _shutdown(self) -> None:
         """Let services finish (they see the world's 'done'), then stop the rest; the recorder last."""
-        others = [p for n, p in self.procs.items() if n != "recorder"]
+        others = [p for n, p in self.procs.items() if n != "recorder" and not n.startswith("robot:")]
         await self._reap(others, grace=5.0 if not self.interrupted else 0.0)
+        # simulated robots last: their gateways have stopped them and let go
+        await self._reap([p for n, p in self.procs.items() if n.startswith("robot:")], grace=0.0)
         rec = self.procs.get("recorder")
         if rec is not None:
             await asyncio.sleep(0.2 if not self.interrupted else 0.0)  # the last messages reach it
@@ -314,6 +350,8 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     ``taps`` see every message published.
     """
     setup, initial = resolve(spec)
+    if physical_robots(spec, setup):
+        raise ValueError("robots need their gateway processes: run physical bodies with the zenoh transport")
     loop = asyncio.get_running_loop()
     hub = Hub()
     mcap = None

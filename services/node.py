@@ -24,7 +24,7 @@ from .perception.service import PerceptionService
 from .recorder import RecorderService
 from .world.service import WorldService
 
-SERVICES = ("world", "perception", "agent", "human", "recorder")
+SERVICES = ("world", "perception", "agent", "human", "recorder", "gateway")
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,7 @@ class RunSpec:
     params: tuple[tuple[str, object], ...] = ()  # ModelParams overrides, e.g. (("turn_deg", 45),)
     humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario's kind = "human"
     http_port: int = 0  # a human's page (0: any free port)
+    robots: str | None = None  # robots.toml: the physical bodies and how to reach them
 
 
 def layout_rng(seed: int) -> np.random.Generator:
@@ -60,6 +61,32 @@ def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
     if spec.humans:
         setup = setup.model_copy(update={"humans": tuple(sorted(set(setup.humans) | set(spec.humans)))})
     return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed))
+
+
+def physical_robots(spec: RunSpec, setup: Setup) -> dict[str, "RobotDef"]:
+    """The run's robots by the body they embody: the robots file's, and those the scenario names."""
+    from .cozmo_gateway.robots_file import RobotsFileError, load_robots
+
+    named = dict(setup.robots)
+    if spec.robots is None:
+        if named:
+            raise ScenarioError(f"{setup.scenario}: {', '.join(named)} are physical (robot = ...): give --robots FILE")
+        return {}
+    try:
+        robots = load_robots(spec.robots)
+    except RobotsFileError as exc:
+        raise ScenarioError(str(exc)) from None
+    by_body = {r.body: r for r in robots.values()}
+    agents = setup.scene.names[: setup.scene.n_agents]
+    for body in by_body:
+        if body not in agents:
+            raise ScenarioError(f"{spec.robots}: body {body!r} is not an agent of {setup.scenario} ({', '.join(agents)})")
+    for entity, robot in named.items():
+        if robot not in robots:
+            raise ScenarioError(f"{setup.scenario}: {entity}.robot {robot!r} is not in {spec.robots}")
+        if robots[robot].body != entity:
+            raise ScenarioError(f"{spec.robots}: robots.{robot}.body is {robots[robot].body!r}, the scenario says {entity!r}")
+    return by_body
 
 
 def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
@@ -81,7 +108,8 @@ def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
 def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
     setup, initial = resolve(spec)
     if kind == "world":
-        return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s)
+        return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s,
+                            physical=tuple(b for b in setup.scene.names if b in physical_robots(spec, setup)))
     if kind == "perception":
         return PerceptionService(bus, spec.run_id, setup)
     if kind == "agent":

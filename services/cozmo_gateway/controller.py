@@ -36,14 +36,21 @@ class MoveController:
     stall_s: float = 0.6  # no progress this long: blocked
 
     def execute(self, forward_m: float, turn_rad: float, read_pose, drive, step, dt: float = 0.02,
-                lifted=lambda: False) -> Outcome:
-        """Run one move: ``read_pose()`` -> Pose2D, ``drive(l, r)`` in m/s, ``step(dt)`` lets time pass."""
+                lifted=lambda: False, abort=lambda: "") -> Outcome:
+        """Run one move: ``read_pose()`` -> Pose2D, ``drive(l, r)`` in m/s, ``step(dt)`` lets time pass.
+
+        ``abort()`` returns a reason ('estop', 'stopped', ...) to end the move at once, or ''.
+        """
         start = read_pose()
         target_th = start.theta + turn_rad
         goal = (start.x + forward_m * math.cos(target_th), start.y + forward_m * math.sin(target_th))
         t, best, stalled = 0.0, float("inf"), 0.0
         phase = "turn" if abs(turn_rad) > 0 else "drive"
         while True:
+            why = abort()
+            if why:
+                drive(0.0, 0.0)
+                return Outcome("failed", why, read_pose(), t)
             if lifted():
                 drive(0.0, 0.0)
                 return Outcome("failed", "lifted", read_pose(), t)

@@ -45,6 +45,11 @@ class SimulatedCozmo:
     blocked: bool = False  # something in front: the wheels turn, the body does not advance
     lifted: bool = False
     odometry: Pose2D = field(default=Pose2D(0.0, 0.0, 0.0))  # in the odometry origin
+    # Cozmo's own pose angle comes from its gyro, not from the treads: with a gyro the odometry
+    # heading follows the true turning (scale error and drift below) while the position slips
+    gyro: bool = False
+    gyro_scale: float = 0.003
+    gyro_drift_rad_s: float = math.radians(0.05)
     _wheels: tuple[float, float] = (0.0, 0.0)
 
     def drive_wheels(self, left_mps: float, right_mps: float) -> None:
@@ -71,4 +76,9 @@ class SimulatedCozmo:
         nl = left * (1.0 + self.slip_bias[0] + self.slip_noise * self.rng.standard_normal())
         nr = right * (1.0 + self.slip_bias[1] + self.slip_noise * self.rng.standard_normal())
         if not self.lifted:
+            before = self.odometry.theta
             self.odometry = integrate(self.odometry, nl, nr)
+            if self.gyro:
+                turned = (right - left) / TRACK_M
+                self.odometry = self.odometry._replace(
+                    theta=before + turned * (1.0 + self.gyro_scale) + self.gyro_drift_rad_s * dt)

@@ -39,7 +39,10 @@ class FusedPose:
 class PoseFusion:
     """Keeps world <- odometry; ``drift_per_m`` and ``drift_per_rad`` grow the uncertainty."""
 
-    def __init__(self, drift_per_m: float = 0.05, drift_per_rad: float = 0.05, min_quality: str = "fair"):
+    def __init__(self, drift_per_m: float = 0.05, drift_per_rad: float = 0.05, min_quality: str = "fair",
+                 floor_m: float = 0.004, floor_rad: float = math.radians(0.3)):
+        self.floor_m, self.floor_rad = floor_m, floor_rad
+        self.same_view_m, self.same_view_rad = 0.01, math.radians(5.0)
         self.anchor: Pose2D | None = None  # world pose of the odometry origin
         self.base_sigma = (float("inf"), float("inf"))
         self.drift_per_m, self.drift_per_rad = drift_per_m, drift_per_rad
@@ -52,19 +55,34 @@ class PoseFusion:
         self.anchor = None
 
     def fix(self, fix: Fix, odometry: Pose2D) -> bool:
-        """Re-anchor on a trusted fix taken at this odometry pose.
+        """Fold a fix taken at this odometry pose into the estimate; False if it is not trusted.
 
-        A weak fix is ignored, and so is one less certain, in both position and
-        heading, than the dead-reckoned estimate it would replace.
+        Position and heading are each the inverse-variance blend of the
+        dead-reckoned estimate and the fix (a Kalman update with a diagonal
+        covariance): a far, uncertain fix barely moves a fresh estimate, a good
+        one after a long drive takes over.  Successive fixes from one viewpoint
+        share most of their error (the same markers at the same angles): from
+        where the last fix was taken the pose is still blended, but the sigma
+        only falls to the better of the two, and never below the floor.
         """
         if fix.quality not in self.accept:
             return False
+        pose, sp, sh = fix.pose, fix.position_sigma_m, fix.heading_sigma_rad
         if self.anchor is not None:
             now = self.update(odometry)
-            if fix.position_sigma_m > now.position_sigma_m and fix.heading_sigma_rad > now.heading_sigma_rad:
-                return False
-        self.anchor = compose(fix.pose, inverse(odometry))
-        self.base_sigma = (fix.position_sigma_m, fix.heading_sigma_rad)
+            ep, eh = now.position_sigma_m, now.heading_sigma_rad
+            wp, wh = ep**2 / (ep**2 + sp**2), eh**2 / (eh**2 + sh**2)  # the fix's weights
+            d_th = math.remainder(fix.pose.theta - now.pose.theta, 2 * math.pi)
+            pose = Pose2D(now.pose.x + wp * (fix.pose.x - now.pose.x), now.pose.y + wp * (fix.pose.y - now.pose.y),
+                          now.pose.theta + wh * d_th)
+            same_view = self._travel[0] < self.same_view_m and self._travel[1] < self.same_view_rad
+            if same_view:
+                sp, sh = min(ep, sp), min(eh, sh)
+            else:
+                sp, sh = math.sqrt(1.0 / (1.0 / ep**2 + 1.0 / sp**2)), math.sqrt(1.0 / (1.0 / eh**2 + 1.0 / sh**2))
+            sp, sh = max(self.floor_m, sp), max(self.floor_rad, sh)
+        self.anchor = compose(pose, inverse(odometry))
+        self.base_sigma = (sp, sh)
         self._since, self._travel = odometry, (0.0, 0.0)
         return True
 

@@ -5,6 +5,14 @@ the agents' moves and applies them (a blocked move leaves the mover in place,
 and the next state says so).  Lockstep: a tick ends when every live agent has
 moved or the deadline passes.  Real time: a tick lasts a fixed period.  A
 missing or late agent stays where it is.
+
+Physical bodies (robots behind a gateway): their pose is the gateway's
+measured one, taken at the start and before every tick; their move is sent to
+the gateway as a closed-loop motion and the tick ends when it is done or has
+failed.  The model's own collision check comes first: a move the model blocks
+(say, into a simulated cube) is sent without its translation.  Simulated
+moves are applied first, then the robots move together.  While the run lasts
+the world sends a heartbeat; silence stops the robots.
 """
 
 from __future__ import annotations
@@ -15,8 +23,8 @@ import time
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.messages import MoveMsg, WorldState
-from pcm_lib.moves import MoveSet
+from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Stop, WorldState
+from pcm_lib.moves import MoveSet, resolve_moves
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
 
@@ -26,7 +34,9 @@ from ..bus import Bus
 
 class WorldService(Service):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, initial: np.ndarray, clock: str = "lockstep",
-                 deadline_s: float = 10.0, period_s: float = 0.5, start_timeout_s: float = 20.0):
+                 deadline_s: float = 10.0, period_s: float = 0.5, start_timeout_s: float = 20.0,
+                 physical: tuple[str, ...] = (), move_timeout_s: float = 15.0, heartbeat_s: float = 0.04,
+                 stop_after_s: float = 0.12, start_sigma_m: float = 0.02):
         super().__init__(bus, run_id, "world")
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"unknown clock {clock!r}")
@@ -43,6 +53,89 @@ class WorldService(Service):
         self.late = 0
         self._arrived = asyncio.Event()
         self.history: list[dict] = []
+        for b in physical:
+            if b not in self.agents:
+                raise ValueError(f"physical body {b!r} is not an agent of the scene ({', '.join(self.agents)})")
+        self.physical = tuple(physical)
+        self.move_timeout_s, self.heartbeat_s, self.stop_after_s = move_timeout_s, heartbeat_s, stop_after_s
+        self.start_sigma_m = start_sigma_m  # a robot's pose must be this certain before the run starts
+        self.robot_poses: dict[str, RobotPose] = {}
+        self.outcomes: dict[str, RobotOutcome] = {}
+        self._sent: dict[str, int] = {}
+        self._move_ids = 0
+        self.robot_log: list[dict] = []
+
+    # -- physical bodies ----------------------------------------------------------------------
+    def _on_robot_pose(self, key: str, msg: RobotPose) -> None:
+        if msg.body in self.physical and msg.sender == f"gateway-{msg.body}":
+            self.robot_poses[msg.body] = msg
+            self._arrived.set()
+        else:
+            self.reject(RobotPose.SCHEMA, f"pose of {msg.body!r} from {msg.sender!r}")
+
+    def _on_robot_outcome(self, key: str, msg: RobotOutcome) -> None:
+        if msg.body not in self.physical or msg.sender != f"gateway-{msg.body}":
+            self.reject(RobotOutcome.SCHEMA, f"outcome of {msg.body!r} from {msg.sender!r}")
+            return
+        if self._sent.get(msg.body) == msg.move_id:
+            self.outcomes[msg.body] = msg
+            self._arrived.set()
+
+    def _localised(self, body: str) -> bool:
+        p = self.robot_poses.get(body)
+        return p is not None and p.source != "none" and p.position_sigma_m <= self.start_sigma_m
+
+    def _take_robot_poses(self) -> None:
+        for b in self.physical:
+            if b in self.robot_poses and self.robot_poses[b].source != "none":
+                self.world.poses[self.agents.index(b)] = self.robot_poses[b].pose
+
+    async def _heartbeats(self) -> None:
+        while True:
+            self.publish(topics.robot_heartbeat(self.run_id), Heartbeat.make(
+                run_id=self.run_id, tick=self.tick, sender=self.name, stop_after_s=self.stop_after_s))
+            await asyncio.sleep(self.heartbeat_s)
+
+    async def _move_robots(self, moves: dict[str, str]) -> tuple[list[str], list[str]]:
+        """Send the physical agents' moves, wait for their outcomes: (acted, blocked)."""
+        acted, blocked, waiting = [], [], []
+        sc = self.setup.scene
+        for b in self.physical:
+            if b not in moves:
+                continue
+            acted.append(b)
+            i, m = self.agents.index(b), self.moves.index(moves[b])
+            fwd, turn = float(self.moves.forward_m[m]), float(self.moves.turn_rad[m])
+            others = [k for k in range(sc.n_entities) if k != i]
+            cand = resolve_moves(self.world.poses[i], self.moves.forward_m[m: m + 1], self.moves.turn_rad[m: m + 1],
+                                 sc.radii[i], self.world.poses[others, :2], sc.radii[others])[0]
+            if fwd != 0 and np.array_equal(cand[:2], self.world.poses[i, :2]):
+                blocked.append(b)  # the model stops it: turn only
+                fwd = 0.0
+            if fwd == 0.0 and turn == 0.0:
+                continue
+            self._move_ids += 1
+            self._sent[b] = self._move_ids
+            self.outcomes.pop(b, None)
+            self.publish(topics.robot_command(self.run_id, b), RobotCommand.make(
+                run_id=self.run_id, tick=self.tick - 1, sender=self.name, body=b, move_id=self._move_ids,
+                forward_m=fwd, turn_rad=turn, target=tuple(map(float, cand))))
+            waiting.append(b)
+        if waiting and not await self._wait_for(lambda: all(b in self.outcomes for b in waiting), self.move_timeout_s):
+            self.log.warning("no outcome from %s", sorted(b for b in waiting if b not in self.outcomes))
+        for b in waiting:
+            out = self.outcomes.get(b)
+            self.robot_log.append({"tick": self.tick - 1, "body": b, "move": moves[b],
+                                   "status": out.status if out else "lost", "reason": out.reason if out else "",
+                                   "seconds": out.seconds if out else None})
+            if out is not None:
+                self.world.poses[self.agents.index(b)] = out.pose
+                if out.status == "failed" and b not in blocked:
+                    blocked.append(b)
+            else:
+                blocked.append(b)
+        self._take_robot_poses()
+        return acted, blocked
 
     def _on_alive(self, key: str, alive: bool) -> None:
         # count tokens: a restarted process may announce before its dead predecessor's token is gone
@@ -82,13 +175,32 @@ class WorldService(Service):
     async def run(self) -> int:
         """Play every iteration; returns the number of ticks completed."""
         self.watch()
-        needed = set(self.agents) | {"perception"}
+        needed = set(self.agents) | {"perception"} | {f"gateway-{b}" for b in self.physical}
         if not await self._wait_for(lambda: needed <= self.live, self.start_timeout_s):
             self.log.warning("starting without %s", sorted(needed - self.live))
+        if self.physical:
+            beat = asyncio.ensure_future(self._heartbeats())
+            if not await self._wait_for(lambda: all(self._localised(b) for b in self.physical), self.start_timeout_s):
+                beat.cancel()
+                lost = [b for b in self.physical if not self._localised(b)]
+                self.status("failed", -1, f"robots not localised: {lost}")
+                raise RuntimeError(f"no localised pose from the robot of {', '.join(lost)}: "
+                                   "is its gateway up, and does its camera see the markers?")
+            self._take_robot_poses()
+        try:
+            return await self._play()
+        finally:
+            if self.physical:
+                beat.cancel()
+                self.publish(topics.robot_stop(self.run_id), Stop.make(
+                    run_id=self.run_id, tick=self.tick, sender=self.name, reason="run finished"))
+
+    async def _play(self) -> int:
         acted: list[str] = []
         blocked: list[str] = []
         for t in range(self.setup.iterations):
             self.tick = t
+            self._take_robot_poses()
             fired = self.world.apply_events(t)
             held = sorted(self.setup.scene.names[i] for i in self.world.held(t))
             state = WorldState.make(
@@ -108,10 +220,14 @@ class WorldService(Service):
             self.tick = t + 1  # anything arriving now is late
             acted, blocked = [], []
             for i, name in enumerate(self.agents):
-                if name in moves:
+                if name in moves and name not in self.physical:
                     acted.append(name)
                     if self.world.apply_move(i, self.moves.index(moves[name])).blocked:
                         blocked.append(name)
+            if self.physical:
+                r_acted, r_blocked = await self._move_robots(moves)
+                acted = [a for a in self.agents if a in acted or a in r_acted]
+                blocked = [a for a in self.agents if a in blocked or a in r_blocked]
             self.history.append({"tick": t, "moves": moves, "live": sorted(self.live),
                                  "wait_s": time.monotonic() - start})
             self.ticks_done = t + 1
@@ -126,5 +242,8 @@ class WorldService(Service):
 
     def watch(self) -> None:
         self.on(topics.all_moves(self.run_id), MoveMsg, self._on_move)
+        for b in self.physical:
+            self.on(topics.robot_pose(self.run_id, b), RobotPose, self._on_robot_pose)
+            self.on(topics.robot_outcome(self.run_id, b), RobotOutcome, self._on_robot_outcome)
         self.bus.watch_alive(topics.all_alive(self.run_id), self._on_alive)
         self.announce()

@@ -1,0 +1,330 @@
+"""A Cozmo on loopback: the robot's side of pycozmo's UDP protocol over a simulated body.
+
+So the real ``pycozmo.Client`` and the gateway's adapter run end to end without
+a robot.  The body is ``drive.SimulatedCozmo`` (slipping odometry, a head); the
+camera is ``simcamera.SimCamera`` over a marker map, streamed as image chunks in
+the robot's own encoding (``minigray``).
+
+What the robot does, as pycozmo's client expects it:
+- a RESET frame from the engine -> ``Connect``, then ``HardwareInfo`` and
+  ``FirmwareSignature``, in sequence; ``Enable`` -> ``BodyInfo``; ``SyncTime``
+  starts ``RobotState`` at 30 Hz; ``EnableCamera`` starts the image stream;
+- commands (``DriveWheels``, ``StopAllMotors``, ``SetHeadAngle``, ``SetOrigin``,
+  backpack lights) arrive in sequence and are acknowledged in every frame sent;
+- events (robot state, image chunks) and ping replies go OUT OF BAND: a frame
+  whose packets take no sequence number.  pycozmo's own ``Connection(server=True)``
+  puts them in its reliable window instead, and its client then rejects them.
+
+Sequence numbers follow ``pycozmo.frame``: a frame's ``seq`` is the last
+in-sequence packet it carries (for an out-of-band frame: the last one sent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import minigray
+from .drive import SimulatedCozmo
+from .markers import MarkerMap
+from .simcamera import Pose2D, SimCamera
+
+try:
+    from pycozmo import protocol_encoder as pe
+    from pycozmo.frame import Frame
+    from pycozmo.protocol_declaration import FrameType, MAX_SEQ, OOB_SEQ
+    from pycozmo.robot import RobotStatusFlag
+except ImportError as exc:  # pragma: no cover - the 'cozmo' extra
+    raise ImportError("the fake Cozmo speaks pycozmo's protocol: pip install 'pcm[cozmo]'") from exc
+
+CHUNK_BYTES = 1000  # image data per ImageChunk: a frame stays under the robot's 1037-byte payload
+FIRMWARE = {"version": 2381, "git-rev": "fake", "date": "fake", "time": "fake", "build": "DEVELOPMENT"}
+
+
+@dataclass
+class Recorded:
+    """What the fake robot was told, with its own clock (``time.monotonic``), for tests."""
+
+    wheels: list[tuple[float, float, float]] = field(default_factory=list)  # (t, left m/s, right m/s)
+    lights: list[tuple[float, tuple[int, ...]]] = field(default_factory=list)  # (t, centre light colours)
+    connects: int = 0
+    frames_sent: int = 0
+    state_sent: int = 0
+    images_sent: int = 0
+
+    def stopped_since(self) -> float | None:
+        """When the wheels were last set to zero and stayed there; None while they turn."""
+        if not self.wheels or self.wheels[-1][1:] != (0.0, 0.0):
+            return None
+        t = self.wheels[-1][0]
+        for w in reversed(self.wheels):
+            if w[1:] != (0.0, 0.0):
+                break
+            t = w[0]
+        return t
+
+
+class FakeCozmo:
+    """The robot: ``start()`` binds a loopback UDP port and runs the protocol and physics in a thread."""
+
+    def __init__(self, marker_map: MarkerMap, pose: Pose2D, seed: int = 0, host: str = "127.0.0.1",
+                 port: int = 0, state_hz: float = 30.0, camera_fps: float = 15.0, physics_hz: float = 200.0,
+                 truth_log: Path | None = None, slip_bias: tuple[float, float] = (0.02, -0.015)):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0xC0]))
+        self.body = SimulatedCozmo(pose=Pose2D(*pose), rng=rng, slip_bias=slip_bias, gyro=True)
+        self.map = marker_map
+        self.camera = SimCamera()
+        self._cam_rng = np.random.default_rng(np.random.SeedSequence([seed, 0xCA]))
+        self.addr = (host, port)
+        self.state_dt, self.image_dt, self.physics_dt = 1.0 / state_hz, 1.0 / camera_fps, 1.0 / physics_hz
+        self.truth_log = truth_log
+        self.record = Recorded()
+        self.lock = threading.Lock()  # body state, shared with a test
+        self._sock: socket.socket | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._reset_link()
+
+    # -- link state -------------------------------------------------------------------------
+    def _reset_link(self) -> None:
+        self.engine = None  # the engine's address, once it has sent RESET
+        self.next_seq = 0  # our next in-sequence packet
+        self.unacked: dict[int, object] = {}  # seq -> packet, resent until the engine acks it
+        self.last_resend = 0.0
+        self.expected = 0  # the engine's next in-sequence packet
+        self.ack = OOB_SEQ  # last in-sequence packet of the engine we received
+        self.streaming_state = False
+        self.streaming_camera = False
+        self.body_info_sent = False
+        self.origin = (0, 1)  # pose_frame_id, pose_origin_id
+        self.image_id = 0
+        self.t0 = time.monotonic()
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> tuple[str, int]:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(self.addr)
+        self._sock.setblocking(False)
+        self.addr = self._sock.getsockname()
+        self._thread = threading.Thread(target=self._run, name="fake-cozmo", daemon=True)
+        self._thread.start()
+        return self.addr
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        if self._sock is not None:
+            self._sock.close()
+
+    def true_pose(self) -> Pose2D:
+        with self.lock:
+            return self.body.pose
+
+    def set(self, **state) -> None:
+        """Change the body from a test: ``lifted=True``, ``blocked=True``, ``pose=Pose2D(...)``."""
+        with self.lock:
+            for k, v in state.items():
+                setattr(self.body, k, v)
+
+    # -- the loop --------------------------------------------------------------------------
+    def _run(self) -> None:
+        last = time.monotonic()
+        next_state = next_image = last
+        log = self.truth_log.open("a", buffering=1) if self.truth_log else None
+        try:
+            while not self._stop.is_set():
+                ready, _, _ = select.select([self._sock], [], [], self.physics_dt)
+                if ready:
+                    self._drain()
+                now = time.monotonic()
+                with self.lock:
+                    while now - last >= self.physics_dt:
+                        self.body.step(self.physics_dt)
+                        last += self.physics_dt
+                if self.engine is None:
+                    continue
+                if self.unacked and now - self.last_resend > 0.1:
+                    self._send_reliable([], resend=True)
+                if self.streaming_state and now >= next_state:
+                    next_state = max(next_state + self.state_dt, now - self.state_dt)
+                    self._send_oob([self._robot_state(now)])
+                    self.record.state_sent += 1
+                    if log is not None:
+                        p = self.true_pose()
+                        log.write(json.dumps({"t": now, "x": p.x, "y": p.y, "theta": p.theta}) + "\n")
+                if self.streaming_camera and now >= next_image:
+                    next_image = max(next_image + self.image_dt, now - self.image_dt)
+                    self._send_image(now)
+        finally:
+            if log is not None:
+                log.close()
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                raw, addr = self._sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            try:
+                frame = Frame.from_bytes(raw)
+            except Exception:  # noqa: BLE001 - a robot ignores what it cannot parse
+                continue
+            if frame.type == FrameType.RESET:
+                self._reset_link()
+                self.engine = addr
+                self.record.connects += 1
+                self._send_reliable([pe.Connect(), pe.HardwareInfo(serial_number_head=0xFA4E0001),
+                                     pe.FirmwareSignature(signature=json.dumps(FIRMWARE))])
+                continue
+            if addr != self.engine:
+                continue
+            if frame.type == FrameType.PING:
+                self._send_raw(Frame(FrameType.PING, OOB_SEQ, OOB_SEQ, self.ack, frame.pkts).to_bytes())
+                continue
+            if frame.type not in (FrameType.ENGINE, FrameType.ENGINE_ACT):
+                continue
+            self._acknowledged(frame.ack)
+            for pkt in frame.pkts:
+                if not pkt.is_oob():
+                    if pkt.seq != self.expected:
+                        continue  # a resend we already have, or a gap the engine will fill
+                    self.expected = (self.expected + 1) % MAX_SEQ
+                    self.ack = pkt.seq
+                self._handle(pkt)
+            self._send_oob([])  # carry the ack at once
+
+    def _acknowledged(self, ack: int) -> None:
+        if ack == OOB_SEQ:
+            return
+        for seq in list(self.unacked):
+            if (ack - seq) % MAX_SEQ < MAX_SEQ // 2:
+                del self.unacked[seq]
+
+    # -- commands --------------------------------------------------------------------------
+    def _handle(self, pkt) -> None:
+        now = time.monotonic()
+        if isinstance(pkt, pe.Disconnect):
+            self._set_wheels(now, 0.0, 0.0)
+            self._reset_link()
+        elif isinstance(pkt, pe.Enable):
+            if not self.body_info_sent:
+                self.body_info_sent = True
+                self._send_reliable([pe.BodyInfo(serial_number=0x0FA4E001, body_hw_version=5, body_color=1)])
+        elif isinstance(pkt, pe.SyncTime):
+            self.streaming_state = True
+        elif isinstance(pkt, pe.SetOrigin):
+            self.origin = (pkt.pose_frame_id, pkt.pose_origin_id)
+            with self.lock:
+                self.body.reset_odometry()
+        elif isinstance(pkt, pe.DriveWheels):
+            self._set_wheels(now, pkt.lwheel_speed_mmps / 1000.0, pkt.rwheel_speed_mmps / 1000.0)
+        elif isinstance(pkt, pe.StopAllMotors):
+            self._set_wheels(now, 0.0, 0.0)
+        elif isinstance(pkt, pe.SetHeadAngle):
+            with self.lock:
+                self.body.set_head_angle(pkt.angle_rad)
+        elif isinstance(pkt, pe.EnableCamera):
+            self.streaming_camera = pkt.image_send_mode != pe.ImageSendMode.Off
+        elif isinstance(pkt, pe.LightStateCenter):
+            self.record.lights.append((now, tuple(int(s.on_color) for s in pkt.states)))
+
+    def _set_wheels(self, now: float, left: float, right: float) -> None:
+        with self.lock:
+            self.body.drive_wheels(left, right)
+        self.record.wheels.append((now, left, right))
+
+    # -- events ----------------------------------------------------------------------------
+    def _robot_state(self, now: float):
+        with self.lock:
+            b = self.body
+            odo, head, lifted = b.odometry, b.head_angle, b.lifted
+            wl, wr = b._wheels
+        status = (RobotStatusFlag.IS_MOVING if (wl or wr) else 0) | (RobotStatusFlag.IS_PICKED_UP if lifted else 0)
+        return pe.RobotState(
+            timestamp=int((now - self.t0) * 1000) % 2**32, pose_frame_id=self.origin[0],
+            pose_origin_id=self.origin[1], pose_x=odo.x * 1000.0, pose_y=odo.y * 1000.0, pose_z=0.0,
+            pose_angle_rad=math.atan2(math.sin(odo.theta), math.cos(odo.theta)), pose_pitch_rad=0.0,
+            lwheel_speed_mmps=wl * 1000.0, rwheel_speed_mmps=wr * 1000.0, head_angle_rad=head,
+            lift_height_mm=32.0, accel_z=9810.0, battery_voltage=4.0, status=status, cliff_data_raw=(200,) * 4)
+
+    def _send_image(self, now: float) -> None:
+        with self.lock:
+            pose, head = self.body.pose, self.body.head_angle
+        frame = self.camera.render(self.map, pose, head, self._cam_rng, jpeg_quality=None)
+        data = minigray.encode(frame)
+        chunks = [data[i: i + CHUNK_BYTES] for i in range(0, len(data), CHUNK_BYTES)]
+        self.image_id = (self.image_id + 1) % 2**32
+        stamp = int((now - self.t0) * 1000) % 2**32
+        for k, chunk in enumerate(chunks):
+            self._send_oob([pe.ImageChunk(
+                frame_timestamp=stamp, image_id=self.image_id, image_encoding=pe.ImageEncoding.JPEGMinimizedGray,
+                image_resolution=pe.ImageResolution.QVGA, image_chunk_count=len(chunks), chunk_id=k, data=chunk)])
+        self.record.images_sent += 1
+
+    # -- frames ----------------------------------------------------------------------------
+    def _send_reliable(self, pkts: list, resend: bool = False) -> None:
+        if resend:
+            seqs = sorted(self.unacked, key=lambda s: (s - self.next_seq) % MAX_SEQ)
+            first, items = (seqs[0] if seqs else self.next_seq), [self.unacked[s] for s in seqs]
+        else:
+            first, items = self.next_seq, pkts
+            for p in pkts:
+                self.unacked[self.next_seq] = p
+                self.next_seq = (self.next_seq + 1) % MAX_SEQ
+        if not items:
+            return
+        last = (first + len(items) - 1) % MAX_SEQ
+        self.last_resend = time.monotonic()
+        self._send_raw(Frame(FrameType.ROBOT, first, last, self.ack, items).to_bytes())
+
+    def _send_oob(self, pkts: list) -> None:
+        last_sent = (self.next_seq - 1) % MAX_SEQ if self.next_seq else OOB_SEQ
+        self._send_raw(Frame(FrameType.ROBOT, self.next_seq, last_sent, self.ack, pkts).to_bytes())
+
+    def _send_raw(self, raw: bytes) -> None:
+        if self.engine is None:
+            return
+        try:
+            self._sock.sendto(raw, self.engine)
+            self.record.frames_sent += 1
+        except OSError:
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m services.cozmo_gateway.fake_robot --map MAP --pose X,Y,THETA_DEG --port P``."""
+    ap = argparse.ArgumentParser(prog="fake-cozmo", description=__doc__.splitlines()[0])
+    ap.add_argument("--map", required=True, help="marker map TOML the camera sees")
+    ap.add_argument("--pose", default="0,0,0", help="true start pose x_m,y_m,heading_deg")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=5551)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--truth-log", type=Path, help="append the true pose (JSON lines, 30 Hz) to this file")
+    args = ap.parse_args(argv)
+    x, y, h = (float(v) for v in args.pose.split(","))
+    robot = FakeCozmo(MarkerMap.from_toml(args.map), Pose2D(x, y, math.radians(h)), seed=args.seed,
+                      host=args.host, port=args.port, truth_log=args.truth_log)
+    host, port = robot.start()
+    print(f"fake cozmo on udp/{host}:{port}", flush=True)
+    import signal
+
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    done.wait()
+    robot.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

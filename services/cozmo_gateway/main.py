@@ -1,0 +1,75 @@
+"""The gateway process (``pcm gateway``) and the emergency stop (``pcm estop``)."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import signal
+
+from pcm_lib import topics
+from pcm_lib.messages import Stop
+
+from ..bus import ZenohBus, zenoh_config
+from .gateway import Gateway
+from .localisation import Localiser
+from .markers import MarkerMap
+from .robots_file import RobotDef
+from .service import GatewayService
+from .simcamera import CameraModel
+
+log = logging.getLogger("pcm.gateway")
+
+
+def camera_model(robot: RobotDef) -> CameraModel:
+    """The robot's calibrated intrinsics, or Cozmo's nominal ones."""
+    if robot.camera is None:
+        return CameraModel()
+    from .calibration import load_camera
+
+    return load_camera(robot.camera)
+
+
+def open_gateway(robot: RobotDef, address: tuple[str, int]) -> Gateway:
+    from .robot import PycozmoRobot  # pycozmo: the 'cozmo' extra
+
+    link = PycozmoRobot(address, head_angle_rad=math.radians(robot.head_deg))
+    return Gateway(link, Localiser(camera_model(robot), MarkerMap.from_toml(robot.marker_map)))
+
+
+async def serve_gateway(robot: RobotDef, run_id: str, connect: str, address: tuple[str, int],
+                        user: str | None = None, password: str | None = None, until_world_done: bool = True) -> int:
+    loop = asyncio.get_running_loop()
+    gateway = await asyncio.to_thread(open_gateway, robot, address)
+    bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
+    service = GatewayService(bus, run_id, robot.body, gateway, robot.pose_hz, until_world_done)
+    task = asyncio.ensure_future(service.run())
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, task.cancel)
+    try:
+        await task
+        return 0
+    except asyncio.CancelledError:
+        return 143
+    finally:
+        gateway.close()
+        await asyncio.to_thread(gateway.robot.close)
+        bus.close()
+
+
+def estop(connect: str, reason: str = "pcm estop", release: bool = False,
+          user: str | None = None, password: str | None = None) -> None:
+    """Publish an emergency stop (or its release) that every gateway on this router obeys."""
+    import time
+
+    import zenoh
+
+    session = zenoh.open(zenoh_config(connect=connect, user=user, password=password))
+    try:
+        msg = Stop.make(run_id="estop", tick=-1, sender="estop", reason=reason, release=release)
+        # a few copies over 100 ms: a subscriber that was just joining still gets one
+        for _ in range(3):
+            session.put(topics.ESTOP, msg.encode())
+            time.sleep(0.05)
+    finally:
+        session.close()
