@@ -505,7 +505,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     d = DEFAULT_BOARD
     p = subparsers.add_parser(
         "calibrate", help="camera intrinsics from frames of a printed ChArUco board (and the board to print)",
-        description="Print the board with --board-out, take 15-25 frames of it with the robot's camera, "
+        description="Print the board with --board-out, take 20-25 frames of it with the robot's camera, "
                     "then estimate the intrinsics with --images.")
     p.add_argument("--images", metavar="DIR", help="a folder of PNG/JPEG frames of the board, from the robot's camera")
     p.add_argument("--out", default="camera.toml", help="calibration file to write (default: %(default)s)")
@@ -513,9 +513,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--dpi", type=int, default=300, help="resolution of --board-out (default: %(default)s)")
     p.add_argument("--squares-x", type=int, default=d.squares_x, help="board squares across (default: %(default)s)")
     p.add_argument("--squares-y", type=int, default=d.squares_y, help="board squares down (default: %(default)s)")
-    p.add_argument("--square-mm", type=float, default=d.square_m * 1000, help="square side (default: %(default)s)")
+    p.add_argument("--square-mm", type=float, default=d.square_m * 1000, help="square side, mm (default: %(default)s)")
     p.add_argument("--marker-mm", type=float, default=d.marker_m * 1000,
-                   help="marker side, black square (default: %(default)s)")
+                   help="marker side (its black square), mm (default: %(default)s)")
     p.add_argument("--dictionary", default=d.dictionary, help="ArUco dictionary (default: %(default)s)")
     p.add_argument("--min-views", type=int, default=MIN_VIEWS,
                    help="fewest usable frames accepted (default: %(default)s)")
