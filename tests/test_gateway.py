@@ -320,3 +320,69 @@ def test_situation1_with_the_subject_on_a_simulated_cozmo_behind_the_gateway(tmp
     assert abs(math.degrees(math.remainder(truth[-1]["theta"] - th, 2 * math.pi))) < 2.0 * turns + 2.0
     # the simulated other agent is untouched by its partner being a robot
     assert states[-1]["poses"]["agent2"] == pytest.approx(direct[-1]["poses"]["agent2"], abs=1e-9)
+
+
+def test_pcm_calibrate_takes_its_frames_from_the_robots_camera(tmp_path):
+    """`pcm calibrate --robot`: a board waved in front of the (fake) robot's camera of known intrinsics."""
+    from services.cozmo_gateway import calibration as C
+
+    true = CameraModel(fx=CameraModel().fx * 1.04, fy=CameraModel().fx * 1.04, cx=166.0, cy=116.0)
+    sim = SimCamera(true)
+    tex = C.board_image(C.DEFAULT_BOARD, dpi=254, margin_m=0.01)
+    size = (tex.shape[1] / 254 * 0.0254, tex.shape[0] / 254 * 0.0254)
+    rng_views = np.random.default_rng(11)
+
+    def board_scene(pose, head, rng):  # a person moving the board: a new pose every frame
+        tilt, axis = math.radians(rng_views.uniform(10, 40)), rng_views.uniform(0, 2 * math.pi)
+        R = cv2.Rodrigues(tilt * np.array([math.cos(axis), math.sin(axis), 0.0]))[0]
+        z = rng_views.uniform(0.18, 0.35)
+        u, v = rng_views.uniform(0.3, 0.7) * 320, rng_views.uniform(0.3, 0.7) * 240
+        anchor = np.array([size[0] / 2, size[1] / 2, 0.0])
+        seen = np.array([(u - true.cx) / true.fx * z, (v - true.cy) / true.fy * z, z])
+        return sim.render_sheet(tex, size, R, seen - R @ anchor, rng, jpeg_quality=None)
+
+    fake = FakeCozmo(ARENA, Pose2D(0.0, 0.0, 0.0), scene=board_scene)
+    host, port = fake.start()
+    try:
+        out = tmp_path / "camera.toml"
+        r = subprocess.run([sys.executable, "-m", "services.cli", "calibrate", "--robot", f"{host}:{port}",
+                            "--frames", "20", "--interval", "0.05", "--out", str(out),
+                            "--save-frames", str(tmp_path / "frames")],
+                           capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert "frame 20/20" in r.stdout and len(list((tmp_path / "frames").glob("*.png"))) == 20
+        cam = C.load_camera(out)
+        assert cam.fx == pytest.approx(true.fx, rel=0.015) and cam.fy == pytest.approx(true.fy, rel=0.015)
+        assert abs(cam.cx - true.cx) < 3.0 and abs(cam.cy - true.cy) < 3.0
+    finally:
+        fake.stop()
+
+
+def test_pcm_replay_drives_a_robot_through_a_recorded_run_at_the_asked_pace(tmp_path):
+    scen = short_scenario(tmp_path, "situation1", 14)
+    rec = tmp_path / "rec"
+    r = subprocess.run([sys.executable, "-m", "services.cli", "run", scen, "--condition", "dp3", "--transport",
+                        "inproc", "--clock", "realtime", "--period", "0.2", "--out", str(rec)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[robots.cozmo1]\nbody = "agent1"\nfake = true\n')
+    out = tmp_path / "replay"
+    r = subprocess.run([sys.executable, "-m", "services.cli", "replay", str(rec / "run.mcap"), "--robots", str(robots),
+                        "--speed", "0.5", "--pause", "0.1", "--out", str(out)], capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    report = json.loads((out / "replay.json").read_text())
+    recorded = [json.loads(d) for _, sch, _, d in read_messages(rec / "run.mcap") if sch == "pcm.WorldState"]
+    assert len(report["ticks"]) == len(recorded) - 1
+    # pace: the recording's 0.2 s ticks at half speed, plus the pause, at the least
+    assert all(t["seconds"] >= 0.2 / 0.5 + 0.1 - 0.02 for t in report["ticks"])
+    moved = [t for t in report["ticks"] if t["agent1"]["status"] == "done"]
+    assert len(moved) >= 3 and all(t["agent1"]["error_m"] < 0.03 for t in report["ticks"])
+    # where the robot truly ends is where the recorded run ended
+    truth = [json.loads(line) for line in (out / "truth-agent1.jsonl").read_text().splitlines()]
+    end = recorded[-1]["poses"]["agent1"]
+    start = recorded[0]["poses"]["agent1"]
+    assert math.hypot(end[0] - start[0], end[1] - start[1]) > 0.1  # the recorded subject did travel
+    assert math.hypot(truth[-1]["x"] - end[0], truth[-1]["y"] - end[1]) < 0.025
+    assert abs(math.degrees(math.remainder(truth[-1]["theta"] - end[2], 2 * math.pi))) < 4.0

@@ -500,6 +500,51 @@ def summary(result: CalibrationResult, names: Sequence[str]) -> list[str]:
     return lines
 
 
+def capture_frames(address: str, board: CalibrationBoard, n: int, interval_s: float,
+                   timeout_s: float | None = None, echo=print) -> list[np.ndarray]:
+    """``n`` frames from a robot's camera in which the board is seen, at least ``interval_s`` apart.
+
+    A frame is kept only if the board's corners are found in it (at least
+    ``MIN_CORNERS``), so a person moving the board sees each capture counted.
+    """
+    import threading
+    import time
+
+    from .robot import PycozmoRobot, parse_address
+
+    robot = PycozmoRobot(parse_address(address))
+    latest: list[np.ndarray] = []
+    got = threading.Event()
+
+    def on_frame(frame, *_):
+        latest[:] = [frame]
+        got.set()
+
+    robot.on_frame(on_frame)
+    kept: list[np.ndarray] = []
+    end = time.monotonic() + (timeout_s if timeout_s is not None else max(60.0, 10 * n * interval_s))
+    last = -math.inf
+    try:
+        while len(kept) < n:
+            if time.monotonic() > end:
+                raise TimeoutError(f"only {len(kept)} of {n} frames showed the board")
+            if not got.wait(1.0):
+                continue
+            got.clear()
+            if time.monotonic() - last < interval_s:
+                continue
+            frame = latest[0]
+            corners, _ = detect_board(frame, board)
+            if corners is None or len(corners) < MIN_CORNERS:
+                continue
+            kept.append(frame)
+            last = time.monotonic()
+            echo(f"frame {len(kept)}/{n}: {len(corners)} corners")
+    finally:
+        robot.close()
+    return kept
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``pcm calibrate`` on the CLI's subparsers (sets ``func=run``)."""
     d = DEFAULT_BOARD
@@ -508,6 +553,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description="Print the board with --board-out, take 20-25 frames of it with the robot's camera, "
                     "then estimate the intrinsics with --images.")
     p.add_argument("--images", metavar="DIR", help="a folder of PNG/JPEG frames of the board, from the robot's camera")
+    p.add_argument("--robot", metavar="HOST:PORT",
+                   help="take the frames from this Cozmo's camera (pycozmo), one every --interval seconds")
+    p.add_argument("--frames", type=int, default=25, help="with --robot: frames to keep (default: %(default)s)")
+    p.add_argument("--interval", type=float, default=1.0,
+                   help="with --robot: seconds between kept frames, to move the board (default: %(default)s)")
+    p.add_argument("--save-frames", metavar="DIR", help="with --robot: also write the kept frames here")
     p.add_argument("--out", default="camera.toml", help="calibration file to write (default: %(default)s)")
     p.add_argument("--board-out", metavar="PNG", help="write the board as a printable PNG")
     p.add_argument("--dpi", type=int, default=300, help="resolution of --board-out (default: %(default)s)")
@@ -535,8 +586,12 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: board: {exc}", file=sys.stderr)
         return 2
-    if not args.board_out and not args.images:
-        print("error: nothing to do: give --board-out PNG to print the board, --images DIR to calibrate", file=sys.stderr)
+    if not args.board_out and not args.images and not getattr(args, "robot", None):
+        print("error: nothing to do: give --board-out PNG to print the board, --images DIR or --robot HOST:PORT "
+              "to calibrate", file=sys.stderr)
+        return 2
+    if getattr(args, "robot", None) and args.images:
+        print("error: give --images or --robot, not both", file=sys.stderr)
         return 2
     if args.board_out:
         try:
@@ -548,6 +603,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"{path}: {board.describe()}; print at 100 % ({args.dpi} dpi), glue it flat")
         if w + 0.02 > A4_M[0] or h + 0.02 > A4_M[1]:
             print(f"warning: {w * 1000:.0f} x {h * 1000:.0f} mm plus margins does not fit on an A4 page")
+    if getattr(args, "robot", None):
+        try:
+            frames = capture_frames(args.robot, board, args.frames, args.interval)
+        except (ValueError, OSError, TimeoutError) as exc:
+            print(f"error: --robot {args.robot}: {exc}", file=sys.stderr)
+            return 2
+        names = [f"robot-{i:02d}" for i in range(len(frames))]
+        if args.save_frames:
+            Path(args.save_frames).mkdir(parents=True, exist_ok=True)
+            for name, f in zip(names, frames):
+                cv2.imwrite(str(Path(args.save_frames) / f"{name}.png"), f)
+        try:
+            calibrate_from_frames(frames, board, args.out, names=names, min_views=args.min_views)
+        except CalibrationError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        return 0
     if args.images:
         try:
             frames, names = load_frames(args.images)

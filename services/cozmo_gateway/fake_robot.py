@@ -78,11 +78,15 @@ class FakeCozmo:
 
     def __init__(self, marker_map: MarkerMap, pose: Pose2D, seed: int = 0, host: str = "127.0.0.1",
                  port: int = 0, state_hz: float = 30.0, camera_fps: float = 15.0, physics_hz: float = 200.0,
-                 truth_log: Path | None = None, slip_bias: tuple[float, float] = (0.02, -0.015)):
+                 truth_log: Path | None = None, slip_bias: tuple[float, float] = (0.02, -0.015),
+                 scene=None):
+        """``scene(pose, head_angle, rng) -> uint8 frame`` replaces the marker map's rendering
+        (say, a calibration board held in front of the camera)."""
         rng = np.random.default_rng(np.random.SeedSequence([seed, 0xC0]))
         self.body = SimulatedCozmo(pose=Pose2D(*pose), rng=rng, slip_bias=slip_bias, gyro=True)
         self.map = marker_map
         self.camera = SimCamera()
+        self.scene = scene
         self._cam_rng = np.random.default_rng(np.random.SeedSequence([seed, 0xCA]))
         self.addr = (host, port)
         self.state_dt, self.image_dt, self.physics_dt = 1.0 / state_hz, 1.0 / camera_fps, 1.0 / physics_hz
@@ -260,7 +264,10 @@ class FakeCozmo:
     def _send_image(self, now: float) -> None:
         with self.lock:
             pose, head = self.body.pose, self.body.head_angle
-        frame = self.camera.render(self.map, pose, head, self._cam_rng, jpeg_quality=None)
+        if self.scene is not None:
+            frame = self.scene(pose, head, self._cam_rng)
+        else:
+            frame = self.camera.render(self.map, pose, head, self._cam_rng, jpeg_quality=None)
         data = minigray.encode(frame)
         chunks = [data[i: i + CHUNK_BYTES] for i in range(0, len(data), CHUNK_BYTES)]
         self.image_id = (self.image_id + 1) % 2**32

@@ -73,3 +73,35 @@ def estop(connect: str, reason: str = "pcm estop", release: bool = False,
             time.sleep(0.05)
     finally:
         session.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m services.cozmo_gateway``: one robot's gateway, outside a launched run (replay)."""
+    import argparse
+
+    from .robot import parse_address
+    from .robots_file import RobotsFileError, load_robots
+
+    ap = argparse.ArgumentParser(prog="pcm-gateway", description="one robot's gateway on a Zenoh router")
+    ap.add_argument("--robots", required=True)
+    ap.add_argument("--robot", required=True, help="robot name in the robots file")
+    ap.add_argument("--run-id", required=True)
+    ap.add_argument("--connect", required=True)
+    ap.add_argument("--robot-address", help="HOST:PORT instead of the file's")
+    ap.add_argument("--until-world-done", action="store_true", help="end with the world's final state")
+    ap.add_argument("--user")
+    ap.add_argument("--password")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        robots = load_robots(args.robots)
+    except RobotsFileError as exc:
+        print(f"error: {exc}")
+        return 2
+    if args.robot not in robots:
+        print(f"error: no robot {args.robot!r} in {args.robots} ({', '.join(robots)})")
+        return 2
+    robot = robots[args.robot]
+    address = parse_address(args.robot_address or robot.address)
+    return asyncio.run(serve_gateway(robot, args.run_id, args.connect, address, args.user, args.password,
+                                     until_world_done=args.until_world_done))

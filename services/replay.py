@@ -1,0 +1,240 @@
+"""``pcm replay DIR/run.mcap --robots robots.toml``: drive robots through a recorded run.
+
+The paper's offline mode: the run is decided already (by simulated or
+physical bodies); the robots of the robots file re-enact their bodies'
+recorded trajectories.  Each tick, every robot gets the move that takes it
+from where it is *measured* to be to the pose recorded for the next tick
+(turn to the recorded heading, then drive along it), so drift does not
+accumulate.  Ticks follow the recording's own timing divided by ``speed``
+(a robot slower than that makes the tick longer), plus ``pause`` seconds
+after each; ``step`` waits for Enter instead.  The gateways are started here
+(and a simulated Cozmo for a robot with ``fake = true``), on an embedded
+router unless ``--connect`` is given.  ``replay.json`` in ``--out`` holds,
+per tick and robot, the recorded and the measured pose.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import sys
+import time
+import uuid
+from pathlib import Path
+
+from pcm_lib import topics
+from pcm_lib.messages import Heartbeat, MessageError, RobotCommand, RobotOutcome, RobotPose, Stop
+
+from .bus import ZenohBus, zenoh_config
+from .cozmo_gateway.robots_file import RobotDef, load_robots
+from .recorder import read_messages
+
+
+class ReplayError(ValueError):
+    pass
+
+
+def recorded_states(path: Path) -> list[tuple[int, float, dict[str, tuple[float, float, float]]]]:
+    """(tick, log time s, poses) of each recorded world state, in tick order."""
+    states = {}
+    for _, schema, log_ns, payload in read_messages(path):
+        if schema != "pcm.WorldState":
+            continue
+        msg = json.loads(payload)
+        states.setdefault(msg["tick"], (msg["tick"], log_ns / 1e9, {k: tuple(v) for k, v in msg["poses"].items()}))
+    if not states:
+        raise ReplayError(f"{path}: no world states recorded")
+    return [states[t] for t in sorted(states)]
+
+
+def move_between(measured: tuple[float, float, float], target: tuple[float, float, float]) -> tuple[float, float]:
+    """(forward, turn) of the model's kind of move (turn, then straight) from ``measured`` to ``target``."""
+    turn = math.remainder(target[2] - measured[2], 2 * math.pi)
+    forward = (target[0] - measured[0]) * math.cos(target[2]) + (target[1] - measured[1]) * math.sin(target[2])
+    return forward, turn
+
+
+class Replay:
+    def __init__(self, recording: Path, robots: dict[str, RobotDef], out: Path, connect: str | None = None,
+                 speed: float = 1.0, pause_s: float = 0.0, step: bool = False, first: int = 0,
+                 last: int | None = None, min_forward_m: float = 0.01, min_turn_rad: float = math.radians(3.0)):
+        if speed <= 0:
+            raise ReplayError("--speed must be positive")
+        self.states = [s for s in recorded_states(recording) if s[0] >= first and (last is None or s[0] <= last)]
+        if len(self.states) < 2:
+            raise ReplayError(f"{recording}: fewer than two ticks in the range asked")
+        bodies = set(self.states[0][2])
+        self.robots = {r.body: r for r in robots.values()}
+        for b in self.robots:
+            if b not in bodies:
+                raise ReplayError(f"robots file: body {b!r} is not in the recording ({', '.join(sorted(bodies))})")
+        self.out, self.connect = out, connect
+        self.speed, self.pause_s, self.step = speed, pause_s, step
+        self.min_forward_m, self.min_turn_rad = min_forward_m, min_turn_rad
+        self.run_id = "replay-" + uuid.uuid4().hex[:8]
+        self.poses: dict[str, RobotPose] = {}
+        self.outcomes: dict[tuple[str, int], RobotOutcome] = {}
+        self.procs: list[asyncio.subprocess.Process] = []
+        self.rows: list[dict] = []
+        self._changed = asyncio.Event()
+
+    # -- bus ------------------------------------------------------------------------------------
+    def _on_pose(self, key: str, payload: bytes) -> None:
+        try:
+            msg = RobotPose.decode(payload)
+        except MessageError:
+            return
+        if msg.run_id == self.run_id and msg.sender == f"gateway-{msg.body}":
+            self.poses[msg.body] = msg
+            self._changed.set()
+
+    def _on_outcome(self, key: str, payload: bytes) -> None:
+        try:
+            msg = RobotOutcome.decode(payload)
+        except MessageError:
+            return
+        if msg.run_id == self.run_id and msg.sender == f"gateway-{msg.body}":
+            self.outcomes[(msg.body, msg.move_id)] = msg
+            self._changed.set()
+
+    async def _until(self, predicate, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while not predicate():
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            self._changed.clear()
+            try:
+                await asyncio.wait_for(self._changed.wait(), min(left, 0.1))
+            except asyncio.TimeoutError:
+                pass
+        return True
+
+    async def _beat(self, bus) -> None:
+        while True:
+            bus.publish(topics.robot_heartbeat(self.run_id), Heartbeat.make(
+                run_id=self.run_id, tick=-1, sender="replay").encode())
+            await asyncio.sleep(0.04)
+
+    # -- processes ------------------------------------------------------------------------------
+    async def _spawn(self, argv: list[str]) -> None:
+        self.procs.append(await asyncio.create_subprocess_exec(*argv, env=dict(os.environ, PYTHONUNBUFFERED="1")))
+
+    async def _start_robots(self, endpoint: str, robots_file: Path) -> None:
+        from .launcher import free_udp_port
+
+        start = self.states[0][2]
+        for body, r in self.robots.items():
+            address = r.address
+            if r.fake:
+                host, _, port = r.address.rpartition(":")
+                address = f"{host}:{int(port) or free_udp_port()}"
+                x, y, th = start[body]
+                await self._spawn([sys.executable, "-m", "services.cozmo_gateway.fake_robot", "--map",
+                                   str(r.marker_map), f"--pose={x!r},{y!r},{math.degrees(th)!r}", "--host", host,
+                                   "--port", address.rpartition(":")[2], "--seed", str(r.seed),
+                                   "--truth-log", str(self.out / f"truth-{body}.jsonl")])
+            await self._spawn([sys.executable, "-m", "services.cozmo_gateway", "--robots", str(robots_file),
+                               "--robot", r.name, "--run-id", self.run_id, "--connect", endpoint,
+                               "--robot-address", address])
+
+    async def _stop_processes(self) -> None:
+        for p in reversed(self.procs):  # gateways first (they stop their robot), then the fake robots
+            if p.returncode is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    await asyncio.wait_for(p.wait(), 10.0)
+                except asyncio.TimeoutError:
+                    p.kill()
+                    await p.wait()
+
+    # -- the replay -----------------------------------------------------------------------------
+    async def run(self, robots_file: Path, echo=print) -> int:
+        from .launcher import free_port, open_router
+
+        self.out.mkdir(parents=True, exist_ok=True)
+        router, endpoint = None, self.connect
+        if endpoint is None:
+            port = free_port()
+            router, endpoint = open_router(port), f"tcp/127.0.0.1:{port}"
+        bus = ZenohBus(zenoh_config(connect=endpoint), asyncio.get_running_loop())
+        for body in self.robots:
+            bus.subscribe(topics.robot_pose(self.run_id, body), self._on_pose)
+            bus.subscribe(topics.robot_outcome(self.run_id, body), self._on_outcome)
+        beat = asyncio.ensure_future(self._beat(bus))
+        try:
+            await self._start_robots(endpoint, robots_file)
+            if not await self._until(lambda: all(b in self.poses and self.poses[b].position_sigma_m < 0.05
+                                                 for b in self.robots), 60.0):
+                missing = [b for b in self.robots if b not in self.poses]
+                raise ReplayError(f"no localised pose from the robot(s) of {', '.join(missing) or 'every body'}")
+            echo(f"# replaying {len(self.states) - 1} ticks on {', '.join(self.robots)} (speed x{self.speed:g})")
+            move_id = 0
+            for (t0, at0, _), (t1, at1, poses1) in zip(self.states, self.states[1:]):
+                if self.step:
+                    await asyncio.to_thread(input, f"tick {t0}: Enter to play it ")
+                started = time.monotonic()
+                sent = {}
+                for body in self.robots:
+                    fwd, turn = move_between(self.poses[body].pose, poses1[body])
+                    if abs(fwd) < self.min_forward_m and abs(turn) < self.min_turn_rad:
+                        continue
+                    move_id += 1
+                    sent[body] = move_id
+                    bus.publish(topics.robot_command(self.run_id, body), RobotCommand.make(
+                        run_id=self.run_id, tick=t0, sender="replay", body=body, move_id=move_id,
+                        forward_m=max(-0.5, min(0.5, fwd)), turn_rad=turn, target=poses1[body]).encode())
+                if not await self._until(lambda: all((b, i) in self.outcomes for b, i in sent.items()), 20.0):
+                    echo(f"# tick {t0}: no outcome from {[b for b, i in sent.items() if (b, i) not in self.outcomes]}")
+                await asyncio.sleep(0.15)  # a fresh pose after the move
+                row = {"tick": t1, "seconds": None}
+                for body in self.robots:
+                    meas = self.poses[body].pose
+                    out = self.outcomes.get((body, sent.get(body, -1)))
+                    err = math.hypot(meas[0] - poses1[body][0], meas[1] - poses1[body][1])
+                    row[body] = {"recorded": poses1[body], "measured": meas, "error_m": err,
+                                 "status": out.status if out else ("stay" if body not in sent else "lost"),
+                                 "reason": out.reason if out else ""}
+                wait = (at1 - at0) / self.speed - (time.monotonic() - started)
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                if self.pause_s:
+                    await asyncio.sleep(self.pause_s)
+                row["seconds"] = time.monotonic() - started
+                self.rows.append(row)
+                echo(f"{t1:>6} " + "  ".join(f"{b}: {row[b]['status']:<6} error {1000 * row[b]['error_m']:6.1f} mm"
+                                             for b in self.robots) + f"  ({row['seconds']:.2f} s)")
+            (self.out / "replay.json").write_text(json.dumps(
+                {"run_id": self.run_id, "speed": self.speed, "pause_s": self.pause_s, "ticks": self.rows}, indent=1))
+            return 0
+        finally:
+            beat.cancel()
+            bus.publish(topics.robot_stop(self.run_id), Stop.make(run_id=self.run_id, tick=-1, sender="replay",
+                                                                  reason="replay finished").encode())
+            await asyncio.sleep(0.1)
+            await self._stop_processes()
+            bus.close()
+            if router is not None:
+                router.close()
+
+
+def main(args) -> int:
+    recording = Path(args.recording)
+    try:
+        robots = load_robots(args.robots)
+        out = Path(args.out) if args.out else recording.parent / "replay"
+        replay = Replay(recording, robots, out, args.connect, args.speed, args.pause, args.step, args.from_tick,
+                        args.to_tick)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return asyncio.run(replay.run(Path(args.robots)))
+    except ReplayError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
