@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 import os
 import signal
 import socket
@@ -186,14 +185,11 @@ class Launcher:
 
     def _fake_robot_argv(self, body: str) -> list[str]:
         """A simulated Cozmo on loopback, put where the scenario starts its body."""
-        r = self.robots[body]
-        host, _, port = r.address.rpartition(":")
-        port = int(port) or free_udp_port()
-        self.robot_addresses[body] = f"{host}:{port}"
-        x, y, th = self.initial[self.agents.index(body)]
-        return [sys.executable, "-m", "services.cozmo_gateway.fake_robot", "--map", str(r.marker_map),
-                f"--pose={float(x)!r},{float(y)!r},{math.degrees(float(th))!r}", "--host", host, "--port", str(port),
-                "--seed", str(r.seed), "--truth-log", str(self.spec.out / f"truth-{body}.jsonl")]
+        from .cozmo_gateway.fake_robot import launch_argv
+
+        argv, self.robot_addresses[body] = launch_argv(self.robots[body], self.initial[self.agents.index(body)],
+                                                       self.spec.out / f"truth-{body}.jsonl", free_udp_port)
+        return argv
 
     async def _start(self, p: Proc) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")

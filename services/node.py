@@ -12,6 +12,7 @@ import logging
 import signal
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from .bus import Bus, ZenohBus, zenoh_config
 from .perception.service import PerceptionService
 from .recorder import RecorderService
 from .world.service import WorldService
+
+if TYPE_CHECKING:
+    from .cozmo_gateway.robots_file import RobotDef
 
 SERVICES = ("world", "perception", "agent", "human", "recorder", "gateway")
 

@@ -124,19 +124,15 @@ class Replay:
         self.procs.append(await asyncio.create_subprocess_exec(*argv, env=dict(os.environ, PYTHONUNBUFFERED="1")))
 
     async def _start_robots(self, endpoint: str, robots_file: Path) -> None:
+        from .cozmo_gateway.fake_robot import launch_argv
         from .launcher import free_udp_port
 
         start = self.states[0][2]
         for body, r in self.robots.items():
             address = r.address
             if r.fake:
-                host, _, port = r.address.rpartition(":")
-                address = f"{host}:{int(port) or free_udp_port()}"
-                x, y, th = start[body]
-                await self._spawn([sys.executable, "-m", "services.cozmo_gateway.fake_robot", "--map",
-                                   str(r.marker_map), f"--pose={x!r},{y!r},{math.degrees(th)!r}", "--host", host,
-                                   "--port", address.rpartition(":")[2], "--seed", str(r.seed),
-                                   "--truth-log", str(self.out / f"truth-{body}.jsonl")])
+                argv, address = launch_argv(r, start[body], self.out / f"truth-{body}.jsonl", free_udp_port)
+                await self._spawn(argv)
             await self._spawn([sys.executable, "-m", "services.cozmo_gateway", "--robots", str(robots_file),
                                "--robot", r.name, "--run-id", self.run_id, "--connect", endpoint,
                                "--robot-address", address])

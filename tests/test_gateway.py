@@ -16,7 +16,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -24,10 +23,11 @@ import pytest
 import zenoh
 
 from pycozmo import camera as pycozmo_camera  # noqa: E402
+from pycozmo import lights as pycozmo_lights  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from pcm_lib import topics  # noqa: E402
-from pcm_lib.messages import Heartbeat, RobotCommand, RobotOutcome, RobotPose, WorldState  # noqa: E402
+from pcm_lib.messages import Heartbeat, RobotCommand, RobotOutcome, RobotPose, ValenceMsg, WorldState  # noqa: E402
 from services.bus import zenoh_config  # noqa: E402
 from services.cozmo_gateway import minigray  # noqa: E402
 from services.cozmo_gateway.fake_robot import FakeCozmo  # noqa: E402
@@ -182,6 +182,26 @@ def test_silence_stops_the_robot_within_300_ms_and_a_latched_stop_refuses_moves(
         gw.close()
 
 
+def test_a_blocked_robot_and_a_lifted_one_fail_their_move_and_say_why(robot):
+    fake, link = robot
+    gw = Gateway(link, Localiser(CameraModel(), ARENA))
+    try:
+        assert wait_until(lambda: gw.fixes >= 1, 5.0)
+        beat = Beating(gw)
+        fake.set(blocked=True)
+        before = fake.true_pose()
+        out = gw.execute(0.06, 0.0)
+        assert (out.status, out.reason) == ("failed", "blocked")
+        assert math.hypot(fake.true_pose().x - before.x, fake.true_pose().y - before.y) < 0.002
+        fake.set(blocked=False, lifted=True)
+        assert wait_until(link.picked_up, 1.0)
+        out = gw.execute(0.0, math.radians(40))
+        assert (out.status, out.reason) == ("failed", "lifted")
+        beat.stop()
+    finally:
+        gw.close()
+
+
 def test_robots_file_errors_name_the_robot_and_field(tmp_path):
     p = tmp_path / "robots.toml"
     p.write_text('[robots.c1]\nbody = "agent1"\nhead_deg = 80\n')
@@ -239,6 +259,12 @@ def test_gateway_service_over_zenoh_moves_reports_and_obeys_pcm_estop(tmp_path):
         t = fake.true_pose()
         p = [q for q in poses if q.position_sigma_m < 0.015][-1]
         assert math.hypot(p.pose[0] - t.x, p.pose[1] - t.y) < 0.02 and p.sender == "gateway-agent1"
+        # the body's expressed valence shows on its backpack lights: red for negative
+        session.put(topics.valence(run_id, "agent1"), ValenceMsg.make(
+            run_id=run_id, tick=0, sender="agent1", agent="agent1", valence=-0.08).encode())
+        assert wait_until(lambda: fake.record.lights, 3.0)
+        red = pycozmo_lights.Color(rgb=valence_colour(-0.08)).to_int16()
+        assert fake.record.lights[-1][1] == (red,) * 3 and valence_colour(-0.08)[0] > 150
         command(1, 0.06, 0.0)
         assert wait_until(lambda: len(outcomes) == 1, 10.0)
         assert outcomes[0].status == "done" and outcomes[0].move_id == 1
@@ -249,6 +275,7 @@ def test_gateway_service_over_zenoh_moves_reports_and_obeys_pcm_estop(tmp_path):
         estop(endpoint, reason="test")
         assert wait_until(lambda: fake.record.stopped_since() is not None, 1.0)
         assert fake.record.stopped_since() - sent < 0.3
+        print(f"wheels stopped {1000 * (fake.record.stopped_since() - sent):.0f} ms after estop()")
         assert wait_until(lambda: len(outcomes) == 2, 5.0)
         assert (outcomes[1].status, outcomes[1].reason) == ("failed", "estop")
         command(3, 0.0, 0.7)  # latched: refused while the heartbeat goes on
@@ -386,3 +413,43 @@ def test_pcm_replay_drives_a_robot_through_a_recorded_run_at_the_asked_pace(tmp_
     assert math.hypot(end[0] - start[0], end[1] - start[1]) > 0.1  # the recorded subject did travel
     assert math.hypot(truth[-1]["x"] - end[0], truth[-1]["y"] - end[1]) < 0.025
     assert abs(math.degrees(math.remainder(truth[-1]["theta"] - end[2], 2 * math.pi))) < 4.0
+
+
+def test_router_access_control_confines_a_gateway_to_its_body_and_estop_to_the_stop(tmp_path):
+    from services.security import credentials_text, router_acl
+
+    port = free_port()
+    creds = tmp_path / "credentials.txt"
+    creds.write_text(credentials_text({"gateway-agent1": "g1", "estop": "e", "world": "w"}))
+    cfg = zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router")
+    cfg.insert_json5("transport/auth/usrpwd", json.dumps({"user": "router", "password": "r",
+                                                         "dictionary_file": str(creds)}))
+    cfg.insert_json5("access_control", json.dumps(router_acl(["agent1", "agent2"], robots=["agent1"])))
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with zenoh.open(cfg):
+        world = zenoh.open(zenoh_config(connect=endpoint, user="world", password="w"))
+        gw = zenoh.open(zenoh_config(connect=endpoint, user="gateway-agent1", password="g1"))
+        stopper = zenoh.open(zenoh_config(connect=endpoint, user="estop", password="e"))
+        got, gw_heard = [], []
+        subs = [world.declare_subscriber("pcm/**", lambda smp: got.append(str(smp.key_expr))),
+                gw.declare_subscriber(topics.robot_command("r", "agent1"), lambda smp: gw_heard.append(1)),
+                gw.declare_subscriber(topics.observation("r", "agent1"), lambda smp: gw_heard.append("snoop"))]
+        time.sleep(0.5)
+        gw.put(topics.robot_pose("r", "agent1"), b"own")
+        gw.put(topics.robot_pose("r", "agent2"), b"forged")
+        gw.put(topics.world_state("r"), b"forged")
+        gw.put(topics.move("r", "agent1"), b"forged")
+        stopper.put(topics.ESTOP, b"stop")
+        stopper.put(topics.robot_command("r", "agent1"), b"forged")
+        world.put(topics.robot_command("r", "agent1"), b"cmd")
+        world.put(topics.observation("r", "agent1"), b"private")
+        time.sleep(0.5)
+        assert topics.robot_pose("r", "agent1") in got and topics.ESTOP in got
+        assert topics.robot_pose("r", "agent2") not in got and topics.world_state("r") not in got
+        assert topics.move("r", "agent1") not in got
+        assert got.count(topics.robot_command("r", "agent1")) == 1  # the world's, not the forged one
+        assert gw_heard == [1]
+        for s in subs:
+            s.undeclare()
+        for s in (world, gw, stopper):
+            s.close()

@@ -335,3 +335,16 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def launch_argv(robot, pose, truth_log: Path, free_port) -> tuple[list[str], str]:
+    """(argv, HOST:PORT) to run a fake robot for a robots-file entry at ``pose`` (x, y, theta rad)."""
+    import sys
+
+    host, _, port = robot.address.rpartition(":")
+    port = int(port) or free_port()
+    x, y, th = (float(v) for v in pose)
+    argv = [sys.executable, "-m", "services.cozmo_gateway.fake_robot", "--map", str(robot.marker_map),
+            f"--pose={x!r},{y!r},{math.degrees(th)!r}", "--host", host, "--port", str(port),
+            "--seed", str(robot.seed), "--truth-log", str(truth_log)]
+    return argv, f"{host}:{port}"

@@ -202,6 +202,10 @@ class WorldService(Service):
             self.tick = t
             self._take_robot_poses()
             fired = self.world.apply_events(t)
+            for ev in fired:
+                moved = [self.setup.scene.names[i] for i in ev.entities if self.setup.scene.names[i] in self.physical]
+                if moved and ev.action in ("swap", "reset", "turn"):
+                    self.log.warning("scripted %s of %s at tick %d: a robot does not perform it", ev.action, moved, t)
             held = sorted(self.setup.scene.names[i] for i in self.world.held(t))
             state = WorldState.make(
                 run_id=self.run_id, tick=t, sender=self.name,
