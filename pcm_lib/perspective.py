@@ -16,7 +16,7 @@ from .appraisal import attention, perceived_value, uncertainty, view_kl
 from .bodies import Body
 from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local
 from .params import ModelParams
-from .volume import classify_placements, field_volume, inside_mesh_volumes, triangle_cone_volumes
+from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, sphere_outside, triangle_cone_volumes
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,6 +31,11 @@ class Scene:
     radii: np.ndarray = field(init=False)
     centroids: np.ndarray = field(init=False)  # (E, 3) body-frame centroids
     groups: tuple[tuple[Body, np.ndarray], ...] = field(init=False)
+    # every entity's mesh padded to one size (repeated vertex 0, degenerate faces of zero
+    # volume), so that placements of different bodies go through one clipping pass
+    mesh_vertices: np.ndarray = field(init=False)  # (V, E, 3), vertex-major
+    mesh_faces: np.ndarray = field(init=False)  # (F, 3) shared by all bodies, or (E, F, 3)
+    bounding_radii: np.ndarray = field(init=False)  # (E,) metres, about the centroid
 
     def __post_init__(self) -> None:
         if len(self.names) != len(self.bodies):
@@ -50,6 +55,18 @@ class Scene:
         object.__setattr__(
             self, "groups", tuple((self.bodies[ix[0]], np.array(ix)) for ix in groups.values())
         )
+        nv = max(len(b.vertices) for b in self.bodies)
+        nf = max(len(b.faces) for b in self.bodies)
+        verts = np.stack([np.concatenate([b.vertices, np.repeat(b.vertices[:1], nv - len(b.vertices), axis=0)])
+                          for b in self.bodies])
+        faces = np.stack([np.concatenate([b.faces, np.zeros((nf - len(b.faces), 3), dtype=b.faces.dtype)])
+                          for b in self.bodies])
+        if (faces == faces[0]).all():
+            faces = faces[0]
+        object.__setattr__(self, "mesh_vertices", np.ascontiguousarray(verts.transpose(1, 0, 2)))
+        object.__setattr__(self, "mesh_faces", faces)
+        object.__setattr__(self, "bounding_radii", np.array(
+            [np.linalg.norm(b.vertices - b.centroid, axis=1).max() for b in self.bodies]))
 
     @property
     def n_entities(self) -> int:
@@ -120,17 +137,47 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
     for pair, vol, back in scatter:
         v_p[pair] = vol[back]
     v_p = v_p.reshape(n, e)
-    centres = place(scene.centroids, entity_poses)  # (N, E, 3)
-    vp_b = viewer_poses[:, None, :]
-    local = world_to_local(centres, vp_b, p)
+    gamma, sigma = _gamma_sigma(p, viewer_poses[:, None, :], place(scene.centroids, entity_poses))
+    return FieldView(viewers, v_p, gamma, sigma)
+
+
+def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
+                 local: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """gamma and sigma of entity centres (world, metres; ``local``: in the viewers' frames) at the viewer poses."""
+    if local is None:
+        local = world_to_local(centres, viewer_poses, p)
     w = p.c * local[..., 2] + 1.0
     in_chart = w > 0.0
     chart = projective_chart(np.where(in_chart[..., None], local, 0.0), p.c)
     gamma = np.where(in_chart, attention(chart[..., 0], chart[..., 1], p.attention_width_units), 0.0)
-    dist = floor_distance(vp_b, centres) / p.unit_m
-    ecc = np.abs(bearing(vp_b, centres)) * p.eccentricity_scale
-    sigma = uncertainty(dist, ecc, p.kappa)
-    return FieldView(viewers, v_p, gamma, sigma)
+    dist = floor_distance(viewer_poses, centres) / p.unit_m
+    ecc = np.abs(bearing(viewer_poses, centres)) * p.eccentricity_scale
+    return gamma, uncertainty(dist, ecc, p.kappa)
+
+
+def entity_kl(scene: Scene, viewer_poses: np.ndarray, entities: np.ndarray, entity_poses: np.ndarray,
+              prefs: np.ndarray) -> np.ndarray:
+    """D_KL(Q(.|mu_e, sigma_e) || P) of one entity per row, (Q,): a field's summands one by one.
+
+    For batches that repeat summands (a planning tree revisits the same viewer and
+    entity poses): the caller computes each distinct one once.  Rows: the viewer's
+    pose (Q, 3), the entity (Q,) at its pose (Q, 3), the viewer's preference for it (Q,).
+    Same quantities as ``view_fields`` and ``field_free_energy``, every body in one pass.
+    """
+    p = scene.params
+    centres = place(scene.centroids[entities], entity_poses)
+    local = world_to_local(centres, viewer_poses, p)
+    gamma, sigma = _gamma_sigma(p, viewer_poses, centres, local)
+    v_p = np.zeros(len(entities))
+    # a body whose bounding sphere is beyond a side plane has v_p = 0: its vertices are not needed
+    seen = np.flatnonzero(~sphere_outside(local, scene.bounding_radii[entities] / p.unit_m, p))
+    if seen.size:
+        ent = entities[seen]
+        verts = world_to_local(place(scene.mesh_vertices[:, ent], entity_poses[seen]), viewer_poses[seen], p)
+        faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[ent]
+        v_p[seen] = placement_volumes(verts, faces, p)  # (V, Q, 3) vertex-major
+    mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
+    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor)
 
 
 def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:

@@ -169,28 +169,140 @@ def classify_placements(verts: np.ndarray, params: ModelParams) -> tuple[np.ndar
     return inside, outside
 
 
+def _triangles(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(P, F, 3, 3) triangles of placements (P, V, 3); ``faces`` (F, 3), or (P, F, 3) per placement."""
+    if faces.ndim == 2:
+        return verts[:, faces]
+    return verts[np.arange(len(verts))[:, None, None], faces]
+
+
 def inside_mesh_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """Chart volume of placements wholly inside the field: a sum of mapped tetrahedra."""
-    t = projective_chart(verts, params.c)[:, faces]  # (P, F, 3, 3)
+    t = _triangles(projective_chart(verts, params.c), faces)  # (P, F, 3, 3)
     return _det3(t[..., 0, :], t[..., 1, :], t[..., 2, :]).sum(axis=1) / 6.0
 
 
 def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of placements (P, V, 3) of one closed mesh, each in its viewer's frame (units)."""
-    inside, outside = classify_placements(verts, params)
-    vol = np.zeros(verts.shape[0])
-    if inside.any():
-        vol[inside] = inside_mesh_volumes(verts[inside], faces, params)
-    rest = np.flatnonzero(~(inside | outside))
-    if rest.size:
-        vol[rest] = mesh_cone_volumes(verts[rest], faces, params)
+    return placement_volumes(np.swapaxes(verts, 0, 1), faces, params)
+
+
+def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
+    """v_p of mesh placements given vertex-major, (V, P, 3) in viewer frames (units), (P,).
+
+    ``faces`` (F, 3), or (P, F, 3) per placement.  Placements wholly beyond a side
+    plane are 0; the triangles of the others go through ``cut_cone_volumes``.
+
+    Layout is what makes this fast: numpy loops over the innermost axis, so the
+    long axis (placements, triangles) is kept innermost and coordinates, corners
+    and planes outermost (structure of arrays).  The AoS functions (``projective_chart``,
+    ``_det3``) are handed ``moveaxis`` views of that memory.
+    """
+    d = _plane_distances(verts, params)  # (V, P, 4)
+    top = d.max(axis=0)  # (P, 4) each plane's largest vertex distance
+    seen = np.flatnonzero(np.minimum(np.minimum(top[:, 0], top[:, 1]), np.minimum(top[:, 2], top[:, 3])) >= 0.0)
+    vol = np.zeros(verts.shape[1])
+    if seen.size == 0:
+        return vol
+    # np.take, not fancy indexing: indexing behind a slice takes a slow path
+    pts = np.take(verts, seen, axis=1).transpose(2, 0, 1)  # (3, V, S)
+    dist = np.take(d, seen, axis=1).transpose(2, 0, 1)  # (4, V, S)
+    if faces.ndim == 2:
+        tris, tri_d = np.take(pts, faces.T, axis=1), np.take(dist, faces.T, axis=1)  # (3, 3, F, S), (4, 3, F, S)
+    else:
+        flat = faces[seen].transpose(2, 1, 0) * seen.size + np.arange(seen.size)  # (corner, F, S) into (V, S)
+        tris = np.take(pts.reshape(3, -1), flat, axis=1)
+        tri_d = np.take(dist.reshape(4, -1), flat, axis=1)
+    n_faces = tris.shape[2]
+    cones = _cut_cone_volumes(tris.reshape(3, 3, -1), tri_d.reshape(4, 3, -1), params)
+    vol[seen] = cones.reshape(n_faces, seen.size).sum(axis=0)
     return vol
+
+
+def sphere_outside(centres: np.ndarray, radii: np.ndarray, params: ModelParams) -> np.ndarray:
+    """Whether each ball (centres (Q, 3) in viewer frames, radii (Q,), units) is wholly beyond a side plane.
+
+    Conservative by a relative 1e-9: a body inside such a ball has every vertex
+    beyond that plane, so its v_p is 0 (``classify_placements``'s 'outside').
+    """
+    normals = field_side_normals(params)
+    reach = radii * (1.0 + 1e-9) + 1e-12
+    d = centres @ normals.T + reach[:, None] * np.linalg.norm(normals, axis=1)  # (Q, 4)
+    return np.minimum(np.minimum(d[:, 0], d[:, 1]), np.minimum(d[:, 2], d[:, 3])) < 0.0
+
+
+def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
+    """Signed distances (..., 4) of points (..., 3) to the field's side planes, as one 2-D product."""
+    return (points.reshape(-1, 3) @ field_side_normals(params).T).reshape(*points.shape[:-1], 4)
+
+
+def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
+    """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
+    soa = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
+    return _cut_cone_volumes(soa, (field_side_normals(params) @ soa.reshape(3, -1)).reshape(4, 3, -1), params)
+
+
+_PLANE_BITS = np.array([1.0, 2.0, 4.0, 8.0])
+_SINGLE_PLANE = np.full(16, -1)  # the plane of a one-bit code, -1 otherwise
+_SINGLE_PLANE[[1, 2, 4, 8]] = [0, 1, 2, 3]
+
+
+def _cut_cone_volumes(t: np.ndarray, d: np.ndarray, params: ModelParams) -> np.ndarray:
+    """Cone volumes of triangles t (xyz, corner, M) with side-plane distances d (plane, corner, M).
+
+    Wholly inside: one determinant; beyond a side plane: 0.  Cut by one side
+    plane only, before the far plane: ``_one_cut_cone_volumes``.  Only the rest
+    are clipped polygon by polygon (``_clipped_cone_volume``).
+    """
+    neg = d < 0.0
+    cut = _PLANE_BITS @ (neg[:, 0] | neg[:, 1] | neg[:, 2])  # which planes have a vertex beyond them
+    outside = _PLANE_BITS @ (neg[:, 0] & neg[:, 1] & neg[:, 2]) > 0.0  # some plane has all three
+    z = t[2]
+    near = np.maximum(np.maximum(z[0], z[1]), z[2]) <= params.far_units
+    mapped = projective_chart(t.transpose(1, 2, 0), params.c)  # (corner, M, xyz) view
+    whole = _det3(mapped[0], mapped[1], mapped[2]) / 6.0
+    vol = np.where(near & (cut == 0.0), whole, 0.0)
+    plane = _SINGLE_PLANE[cut.astype(np.int64)]
+    one = np.flatnonzero(near & (plane >= 0) & ~outside)
+    if one.size:
+        m = t.shape[2]
+        d_one = np.take(d, (plane[one] * 3 * m + one) + m * np.arange(3)[:, None])  # (corner, K): its plane's
+        vol[one] = _one_cut_cone_volumes(np.take(t, one, axis=2), d_one, whole[one], params.c)
+    rest = np.flatnonzero(~outside & (~near | (plane < 0) & (cut > 0.0)))
+    if rest.size:
+        vol[rest] = _clipped_cone_volume(np.ascontiguousarray(np.transpose(t[:, :, rest], (2, 1, 0))), params)
+    return vol
+
+
+_KEPT_BITS = np.array([1.0, 2.0, 4.0])
+_LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
+
+
+def _one_cut_cone_volumes(t: np.ndarray, d: np.ndarray, whole: np.ndarray, c: float) -> np.ndarray:
+    """Chart volume of eye-cones over triangles t (xyz, corner, K) cut by one plane; d (corner, K).
+
+    Rolled so that the corner alone on its side comes first, (a, b, c) keeps
+    the tip (a, p, q) if a is kept, else the rest (p, b, c, q), whose cone is
+    the ``whole`` triangle's minus the tip's (phi keeps planes, so the split of
+    the triangle is a split of its chart image).  p on a->b and q on c->a are
+    placed as in ``_clip_polygons``.
+    """
+    k = t.shape[2]
+    order = (_LONE[(_KEPT_BITS @ (d >= 0.0)).astype(np.int64)] + np.arange(3)[:, None]) % 3
+    at = order * k + np.arange(k)  # (corner, K) into (corner, K) flattened
+    v, (da, db, dc) = np.take(t.reshape(3, -1), at, axis=1), np.take(d, at)
+    a, b, cc = v[:, 0], v[:, 1], v[:, 2]
+    p = a + (da / (da - db)) * (b - a)
+    q = cc + (dc / (dc - da)) * (a - cc)
+    ma, mp, mq = projective_chart(np.stack([a, p, q], axis=1).transpose(1, 2, 0), c)  # (K, xyz) views
+    tip = _det3(ma, mp, mq) / 6.0
+    return np.where(da >= 0.0, tip, whole - tip)
 
 
 def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of placements (P, V, 3) by clipping every triangle: exact in every case."""
-    tris = verts[:, faces].reshape(-1, 3, 3)
-    return triangle_cone_volumes(tris, params).reshape(verts.shape[0], len(faces)).sum(axis=1)
+    tris = _triangles(verts, faces)
+    return triangle_cone_volumes(tris.reshape(-1, 3, 3), params).reshape(tris.shape[:2]).sum(axis=1)
 
 
 def apparent_volume(body: Body, body_poses: np.ndarray, viewer_poses: np.ndarray, params: ModelParams) -> np.ndarray:

@@ -1,68 +1,285 @@
-"""The fast planner: every node of a tree level evaluated in one batch.
+"""The fast planner: whole tree levels evaluated in a few batches.
 
 Same semantics as ``reference.plan_reference`` (Algorithm 6 with Algorithm 5's
-prediction at every imagined step).  A level of N nodes becomes one batch of
-fields: the costs of its N * M children and the candidate moves of every other
-agent from each child (the prediction the next level needs) go through a
-single clipping pass, so depth dp costs dp + 1 batched evaluations instead of
-M^dp Python-level node visits.
+prediction at every imagined step), organised for numpy:
+
+* Poses by id.  Every pose an agent can reach within dp imagined moves is
+  computed once (``_Poses``), with the two possible results of each move from
+  it (free or blocked); a tree state is then a row of integer ids and a move is
+  a lookup plus the collision test against the other agents.
+* Summands by key.  A cost is a weighted sum over perspectives b and entities
+  e != b of D_KL terms, and each term depends only on b's pose (aimed at the
+  subject under Scb), e's pose or world, and p_{s,b,e}: a few integer ids.  A
+  batch evaluates each distinct term once.
+* Few batches.  The only sequential dependency is the prediction: level k + 1
+  exists once the others' argmin at level k is known.  A batch also carries
+  level k + 1 for every joint outcome of that argmin (K = M^(A-1) per node) and
+  keeps the actual one afterwards, so one batch settles two levels.  Subject
+  costs never feed back into the tree: they ride along in the next batch.
+  With Pred off the whole tree is one batch.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .problem import (
-    Plan, PlanningProblem, candidate_poses, evaluate, first_min, make_plan, other_request, subject_request, world_of,
-)
+from ..moves import apply_moves, blocked
+from ..perspective import entity_kl
+from .problem import Plan, PlanningProblem, aim_at, first_min, make_plan
+
+#: Most imagined states a batch takes on speculatively (beyond this, evaluating
+#: every outcome costs more than the batch it saves).
+SPECULATION_LIMIT = 1500
 
 
-def _expand(agents: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
-    """States (N, A, 3) x mover's candidates (N, M, 3) -> children (N * M, A, 3)."""
-    n, m = cand.shape[:2]
-    children = np.repeat(agents[:, None], m, axis=1)
+class _Poses:
+    """The poses agents reach in imagination (ids), and each move's free and blocked result.
+
+    ``child[i, m]``: move m from pose i, unobstructed; ``held[i, m]``: the same
+    move blocked (position kept, turn done; ``moves.resolve_moves``); ``static[i, m]``:
+    m is blocked by an object of the mover's world (agents are tested per state).
+    A move that leaves a pose unchanged maps to the same id: its subtree is shared.
+    """
+
+    def __init__(self, prob: PlanningProblem, depths: list[int]):
+        sc, moves = prob.scene, prob.moves
+        a, m = sc.n_agents, len(moves)
+        fwd, turn = prob.forward_m, moves.turn_rad
+        self.prob = prob
+        self.collide = sc.params.imagined_collisions
+        # each move's free and blocked result as a column of [parent, the parent's new poses]
+        moved = (fwd != 0.0) | (turn != 0.0)
+        free_col = np.where(moved, np.cumsum(moved), 0)
+        held_col, extra = [], []
+        for j in range(m):
+            twin = [i for i in range(m) if fwd[i] == 0.0 and turn[i] == turn[j]]
+            if fwd[j] == 0.0 or twin:  # never blocked, or blocked = its pure turn
+                held_col.append(free_col[twin[0]] if twin else free_col[j])
+            else:
+                extra.append(j)
+                held_col.append(int(moved.sum()) + len(extra))
+        n_new = int(moved.sum()) + len(extra)
+        depth = np.asarray(depths)
+        ids, here, who = np.arange(a), prob.poses[:a], np.arange(a)
+        xyt, owner, tables, count = [here], [who], [], a
+        for level in range(int(depth.max())):
+            keep = depth[who] > level
+            ids, here, who = ids[keep], here[keep], who[keep]
+            if ids.size == 0:
+                break
+            free = apply_moves(here, fwd, turn)  # (F, M, 3)
+            new = free[:, moved]
+            if extra:
+                stay = free[:, extra]
+                stay[..., :2] = here[:, None, :2]
+                new = np.concatenate([new, stay], axis=1)
+            new_ids = count + np.arange(ids.size * n_new).reshape(ids.size, n_new)
+            cols = np.concatenate([ids[:, None], new_ids], axis=1)
+            tables.append((ids, cols[:, free_col], cols[:, held_col]))
+            ids, here, who = new_ids.ravel(), new.reshape(-1, 3), np.repeat(who, n_new)
+            xyt.append(here)
+            owner.append(who)
+            count += ids.size
+        self.xyt = np.concatenate(xyt)
+        self.child = np.zeros((count, m), dtype=np.int64)
+        self.held = np.zeros((count, m), dtype=np.int64)
+        self.static = np.zeros((count, m), dtype=bool)
+        for ids, c, h in tables:
+            self.child[ids], self.held[ids] = c, h
+        if self.collide and prob.objects.shape[1] and tables:
+            ids = np.concatenate([t[0] for t in tables])
+            who = np.concatenate(owner)[ids]
+            xy = self.xyt[:, :2]
+            self.static[ids] = blocked(xy[ids][:, None], xy[self.child[ids]], sc.radii[who][:, None, None],
+                                       prob.objects[who][:, None, :, :2], sc.radii[a:])
+
+    def __len__(self) -> int:
+        return len(self.xyt)
+
+    def moves(self, mover: int, states: np.ndarray) -> np.ndarray:
+        """Pose id of ``mover`` after each move from each state (N, A) of ids, (N, M).
+
+        As ``candidate_poses``: the obstacles are the objects of the mover's world
+        (tested once per pose) and the other agents where the state has them.
+        """
+        here = states[:, mover]
+        free = self.child[here]
+        if not self.collide:
+            return free
+        sc = self.prob.scene
+        stop = self.static[here]
+        others = [b for b in range(sc.n_agents) if b != mover]
+        if others:
+            xy = self.xyt[:, :2]
+            stop = stop | blocked(xy[here][:, None], xy[free], sc.radii[mover], xy[states[:, others]][:, None],
+                                  sc.radii[others])
+        return np.where(stop, self.held[here], free)
+
+
+def _expand(states: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
+    """States (N, A) x mover's candidates (N, M) -> children (N * M, A), lexicographic."""
+    n, m = cand.shape
+    children = np.repeat(states[:, None], m, axis=1)
     children[:, :, mover] = cand
-    return children.reshape(n * m, *agents.shape[1:])
+    return children.reshape(n * m, states.shape[1])
 
 
-def _prediction_requests(prob: PlanningProblem, agents: np.ndarray):
-    """Each other agent's candidate poses (N, M, 3) and the requests for their costs."""
-    out = []
-    for a in prob.others:
-        cand = candidate_poses(prob, a, world_of(prob, a, agents))
-        out.append((a, cand, other_request(prob, a, _expand(agents, a, cand))))
+def _outcomes(states: np.ndarray, cands: list[tuple[int, np.ndarray]]) -> np.ndarray:
+    """Every joint move of the others from each state, (N * K, A), the first other slowest."""
+    n, m = cands[0][1].shape
+    k = m ** len(cands)
+    out = np.repeat(states[:, None], k, axis=1)
+    for i, (a, cand) in enumerate(cands):
+        out[:, :, a] = cand[:, (np.arange(k) // m ** (len(cands) - 1 - i)) % m]
+    return out.reshape(n * k, states.shape[1])
+
+
+def _picked(prob: PlanningProblem, costs: list[np.ndarray], n: int) -> np.ndarray:
+    """Index (N,) of the predicted joint outcome: each other's first argmin (Algorithm 5)."""
+    m = len(prob.moves)
+    out = np.zeros(n, dtype=np.int64)
+    for cost in costs:
+        out = out * m + first_min(cost.reshape(n, m), prob.scene.params.tie_tolerance)
     return out
 
 
-def _apply_predictions(prob: PlanningProblem, agents: np.ndarray, preds, costs) -> np.ndarray:
-    """Every other agent moved by its predicted argmin (Algorithm 5), (N, A, 3)."""
-    out = agents.copy()
-    n = agents.shape[0]
-    for (a, cand, _), cost in zip(preds, costs):
-        pick = first_min(cost.reshape(n, -1), prob.scene.params.tie_tolerance)
-        out[:, a] = cand[np.arange(n), pick]
-    return out
+class _Terms:
+    """Costs of batches of states as sums of distinct D_KL terms (see the module docstring).
 
+    A request is (who, states): who = -1 for the subject's C_s, else the other
+    agent whose predicted cost is wanted (``problem.subject_request`` and
+    ``problem.other_request`` say what each sums).
+    """
 
-def predict_others(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
-    """Every other agent's predicted next pose in each state, (N, A, 3)."""
-    preds = _prediction_requests(prob, agents)
-    return _apply_predictions(prob, agents, preds, evaluate(prob, [r for _, _, r in preds]))
+    def __init__(self, prob: PlanningProblem, poses: _Poses):
+        sc = prob.scene
+        self.prob, self.poses = prob, poses
+        self.a, self.e = sc.n_agents, sc.n_entities
+        self.r = len(poses) + 1
+        if 2 * self.a * self.e * (self.a + 1) * self.r**3 >= 2**62:
+            raise ValueError("too many imagined poses for the term keys")
+        self._layout: dict[int, tuple] = {}
+
+    def layout(self, who: int) -> tuple:
+        """Per term of one state: its key's constant part, the id columns it reads, its weight."""
+        if who not in self._layout:
+            prob, a, e, r = self.prob, self.a, self.e, self.r
+            s = prob.subject
+            weights = prob.im[s] if who < 0 else prob.im[who]
+            code, col_b, col_s, col_e, use_s, use_e, w = [], [], [], [], [], [], []
+            for b in range(a):
+                if weights[b] == 0.0:
+                    continue
+                aimed = int(who < 0 and prob.scb and b != s)
+                world = b if who < 0 else who
+                for ent in range(e):
+                    if ent == b:
+                        continue
+                    kind = ((b * e + ent) * (a + 1) + (a if ent < a else world)) * 2 + aimed
+                    code.append(kind * r**3)
+                    col_b.append(b)
+                    col_s.append(s)
+                    col_e.append(ent if ent < a else 0)
+                    use_s.append(aimed * r)
+                    use_e.append(int(ent < a))
+                    w.append(weights[b] / (e - 1))
+            self._layout[who] = tuple(np.array(v) for v in (code, col_b, col_s, col_e, use_s, use_e, w))
+        return self._layout[who]
+
+    def costs(self, requests: list[tuple[int, np.ndarray]]) -> list[np.ndarray]:
+        keys = []
+        for who, states in requests:
+            code, col_b, col_s, col_e, use_s, use_e, _ = self.layout(who)
+            keys.append((code + states[:, col_b] * self.r**2 + states[:, col_s] * use_s
+                         + states[:, col_e] * use_e).ravel())
+        uniq, back = np.unique(np.concatenate(keys), return_inverse=True)
+        values = self.values(uniq)[back.ravel()]
+        out, at = [], 0
+        for (who, states), k in zip(requests, keys):
+            w = self.layout(who)[-1]
+            out.append(values[at : at + k.size].reshape(len(states), len(w)) @ w)
+            at += k.size
+        return out
+
+    def values(self, keys: np.ndarray) -> np.ndarray:
+        """D_KL of each distinct term (the summand of ``field_free_energy``)."""
+        prob, a, e, r = self.prob, self.a, self.e, self.r
+        kind, rest = np.divmod(keys, r**3)
+        id_b, rest = np.divmod(rest, r**2)
+        id_s, id_e = np.divmod(rest, r)
+        aimed = kind % 2 == 1
+        world = (kind // 2) % (a + 1)
+        b, ent = np.divmod(kind // (2 * (a + 1)), e)
+        xyt = self.poses.xyt
+        viewer = xyt[id_b]
+        if aimed.any():
+            viewer[aimed] = aim_at(viewer[aimed], xyt[id_s[aimed]])
+        is_obj = ent >= a
+        where = xyt[id_e]
+        where[is_obj] = prob.objects[world[is_obj], ent[is_obj] - a]
+        return entity_kl(prob.scene, viewer, ent, where, prob.prefs[b, ent])
 
 
 def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
-    """FE(path) = sum_k (1/dp) C_s(m^k, X^k) for every path, level by level."""
-    s, dp = prob.subject, prob.dp
-    agents = prob.poses[None, : prob.scene.n_agents].copy()
-    if prob.pred:
-        agents = predict_others(prob, agents)
+    """FE(path) = sum_k (1/dp) C_s(m^k, X^k) for every path, in about (dp + 1) / 2 batches."""
+    s, dp, m, a = prob.subject, prob.dp, len(prob.moves), prob.scene.n_agents
+    pred = prob.pred and bool(prob.others)
+    poses = _Poses(prob, [dp if b == s or pred else 0 for b in range(a)])
+    terms = _Terms(prob, poses)
+    x = np.arange(a)[None]  # the root: every agent at its id
+    costs: list[np.ndarray | None] = [None] * dp
+    if not pred:
+        levels = []
+        for _ in range(dp):
+            x = _expand(x, s, poses.moves(s, x))
+            levels.append(x)
+        return _finish(prob, terms.costs([(-1, lv) for lv in levels]), rng)
+    k_out = m ** len(prob.others)
+    pending: list[tuple[int, np.ndarray]] = []  # (level, states) whose C_s is still due
+    k = 0  # x: the nodes of level k, before the others' predicted move
+    while k < dp:
+        n = x.shape[0]
+        cands = [(o, poses.moves(o, x)) for o in prob.others]
+        reqs = [(-1, st) for _, st in pending] + [(o, _expand(x, o, c)) for o, c in cands]
+        zs = _outcomes(x, cands)
+        zs = _expand(zs, s, poses.moves(s, zs))  # level k + 1 under every outcome
+        last = k + 1 == dp
+        spec = zs.shape[0] * (1 if last else len(cands) * m) <= SPECULATION_LIMIT
+        cands2 = [(o, poses.moves(o, zs)) for o in prob.others] if spec and not last else []
+        if spec and last:
+            reqs.append((-1, zs))
+        reqs += [(o, _expand(zs, o, c)) for o, c in cands2]
+        out = terms.costs(reqs)
+        for (lv, _), c in zip(pending, out):
+            costs[lv] = c
+        out = out[len(pending):]
+        pending = []
+        rows = np.arange(n)
+        pick = _picked(prob, out[: len(cands)], n)
+        x1 = zs.reshape(n, k_out, m, a)[rows, pick].reshape(n * m, a)
+        if spec and last:
+            costs[k] = out[-1].reshape(n, k_out, m)[rows, pick].ravel()
+            break
+        pending.append((k, x1))
+        if not spec:
+            x, k = x1, k + 1
+            continue
+        # level k + 1's predictions were evaluated under every outcome: keep the actual one
+        sel = [(o, c.reshape(n, k_out, m, m)[rows, pick].reshape(n * m, m)) for o, c in cands2]
+        cost2 = [c.reshape(n, k_out, m * m)[rows, pick].ravel() for c in out[len(cands):]]
+        y1 = _outcomes(x1, sel).reshape(n * m, k_out, a)[np.arange(n * m), _picked(prob, cost2, n * m)]
+        x = _expand(y1, s, poses.moves(s, y1))
+        pending.append((k + 1, x))
+        k += 2
+    if pending:
+        for (lv, _), c in zip(pending, terms.costs([(-1, st) for _, st in pending])):
+            costs[lv] = c
+    return _finish(prob, costs, rng)
+
+
+def _finish(prob: PlanningProblem, costs, rng: np.random.Generator) -> Plan:
+    m, dp = len(prob.moves), prob.dp
     fe = np.zeros(1)
-    for level in range(dp):
-        cand = candidate_poses(prob, s, world_of(prob, s, agents))
-        m = cand.shape[1]
-        children = _expand(agents, s, cand)
-        preds = _prediction_requests(prob, children) if prob.pred and level < dp - 1 else []
-        costs = evaluate(prob, [subject_request(prob, children)] + [r for _, _, r in preds])
-        fe = np.repeat(fe, m) + costs[0] / dp
-        agents = _apply_predictions(prob, children, preds, costs[1:]) if preds else children
-    return make_plan(fe, len(prob.moves), dp, rng, prob.scene.params.tie_tolerance)
+    for c in costs:
+        fe = np.repeat(fe, m) + c / dp
+    return make_plan(fe, m, dp, rng, prob.scene.params.tie_tolerance)
