@@ -16,7 +16,7 @@ from .appraisal import attention, perceived_value, uncertainty, view_kl
 from .bodies import Body
 from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local
 from .params import ModelParams
-from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, sphere_outside, triangle_cone_volumes
+from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,11 +31,10 @@ class Scene:
     radii: np.ndarray = field(init=False)
     centroids: np.ndarray = field(init=False)  # (E, 3) body-frame centroids
     groups: tuple[tuple[Body, np.ndarray], ...] = field(init=False)
-    # every entity's mesh padded to one size (repeated vertex 0, degenerate faces of zero
-    # volume), so that placements of different bodies go through one clipping pass
-    mesh_vertices: np.ndarray = field(init=False)  # (V, E, 3), vertex-major
+    # every entity's centroid and mesh, padded to one size (repeated vertex, degenerate faces
+    # of zero volume) so that placements of different bodies go through one clipping pass
+    mesh_points: np.ndarray = field(init=False)  # (1 + V, E, 3) point-major: centroid, then vertices
     mesh_faces: np.ndarray = field(init=False)  # (F, 3) shared by all bodies, or (E, F, 3)
-    bounding_radii: np.ndarray = field(init=False)  # (E,) metres, about the centroid
 
     def __post_init__(self) -> None:
         if len(self.names) != len(self.bodies):
@@ -63,10 +62,9 @@ class Scene:
                           for b in self.bodies])
         if (faces == faces[0]).all():
             faces = faces[0]
-        object.__setattr__(self, "mesh_vertices", np.ascontiguousarray(verts.transpose(1, 0, 2)))
+        points = np.concatenate([self.centroids[:, None], verts], axis=1)
+        object.__setattr__(self, "mesh_points", np.ascontiguousarray(points.transpose(1, 0, 2)))
         object.__setattr__(self, "mesh_faces", faces)
-        object.__setattr__(self, "bounding_radii", np.array(
-            [np.linalg.norm(b.vertices - b.centroid, axis=1).max() for b in self.bodies]))
 
     @property
     def n_entities(self) -> int:
@@ -165,17 +163,11 @@ def entity_kl(scene: Scene, viewer_poses: np.ndarray, entities: np.ndarray, enti
     Same quantities as ``view_fields`` and ``field_free_energy``, every body in one pass.
     """
     p = scene.params
-    centres = place(scene.centroids[entities], entity_poses)
-    local = world_to_local(centres, viewer_poses, p)
-    gamma, sigma = _gamma_sigma(p, viewer_poses, centres, local)
-    v_p = np.zeros(len(entities))
-    # a body whose bounding sphere is beyond a side plane has v_p = 0: its vertices are not needed
-    seen = np.flatnonzero(~sphere_outside(local, scene.bounding_radii[entities] / p.unit_m, p))
-    if seen.size:
-        ent = entities[seen]
-        verts = world_to_local(place(scene.mesh_vertices[:, ent], entity_poses[seen]), viewer_poses[seen], p)
-        faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[ent]
-        v_p[seen] = placement_volumes(verts, faces, p)  # (V, Q, 3) vertex-major
+    world = place(scene.mesh_points[:, entities], entity_poses)  # (1 + V, Q, 3): centroid, then vertices
+    local = world_to_local(world, viewer_poses, p)
+    gamma, sigma = _gamma_sigma(p, viewer_poses, world[0], local[0])
+    faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[entities]
+    v_p = placement_volumes(local[1:], faces, p)
     mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
     return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor)
 

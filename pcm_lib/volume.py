@@ -190,45 +190,47 @@ def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams
 def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of mesh placements given vertex-major, (V, P, 3) in viewer frames (units), (P,).
 
-    ``faces`` (F, 3), or (P, F, 3) per placement.  Placements wholly beyond a side
-    plane are 0; the triangles of the others go through ``cut_cone_volumes``.
+    ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane
+    is 0; the triangles of the others go through ``_cut_cases``, and every
+    determinant of the batch is taken in one pass.
 
     Layout is what makes this fast: numpy loops over the innermost axis, so the
     long axis (placements, triangles) is kept innermost and coordinates, corners
-    and planes outermost (structure of arrays).  The AoS functions (``projective_chart``,
-    ``_det3``) are handed ``moveaxis`` views of that memory.
+    and planes outermost (structure of arrays); the AoS functions
+    (``projective_chart``, ``_det3``) are handed transposed views of that memory.
     """
     d = _plane_distances(verts, params)  # (V, P, 4)
-    top = d.max(axis=0)  # (P, 4) each plane's largest vertex distance
-    seen = np.flatnonzero(np.minimum(np.minimum(top[:, 0], top[:, 1]), np.minimum(top[:, 2], top[:, 3])) >= 0.0)
+    top = np.maximum.reduce(d, axis=0)  # (P, 4) each plane's largest vertex distance
+    seen = (np.minimum(np.minimum(top[:, 0], top[:, 1]), np.minimum(top[:, 2], top[:, 3])) >= 0.0).nonzero()[0]
     vol = np.zeros(verts.shape[1])
     if seen.size == 0:
         return vol
-    # np.take, not fancy indexing: indexing behind a slice takes a slow path
-    pts = np.take(verts, seen, axis=1).transpose(2, 0, 1)  # (3, V, S)
-    dist = np.take(d, seen, axis=1).transpose(2, 0, 1)  # (4, V, S)
-    if faces.ndim == 2:
-        tris, tri_d = np.take(pts, faces.T, axis=1), np.take(dist, faces.T, axis=1)  # (3, 3, F, S), (4, 3, F, S)
-    else:
-        flat = faces[seen].transpose(2, 1, 0) * seen.size + np.arange(seen.size)  # (corner, F, S) into (V, S)
-        tris = np.take(pts.reshape(3, -1), flat, axis=1)
-        tri_d = np.take(dist.reshape(4, -1), flat, axis=1)
-    n_faces = tris.shape[2]
-    cones = _cut_cone_volumes(tris.reshape(3, 3, -1), tri_d.reshape(4, 3, -1), params)
-    vol[seen] = cones.reshape(n_faces, seen.size).sum(axis=0)
+    t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S)
+    cases = _cut_cases(t, _placement_triangles(d, faces, seen), params)
+    det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
+    m = t.shape[2]
+    vol[seen] = np.add.reduce(cases.volumes(t, det[:m], det[m:], params).reshape(faces.shape[-2], -1), axis=0)
     return vol
 
 
-def sphere_outside(centres: np.ndarray, radii: np.ndarray, params: ModelParams) -> np.ndarray:
-    """Whether each ball (centres (Q, 3) in viewer frames, radii (Q,), units) is wholly beyond a side plane.
+def _placement_triangles(points: np.ndarray, faces: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Per-corner values (C, corner, F * W) of the faces of placements ``which``, from (V, P, C).
 
-    Conservative by a relative 1e-9: a body inside such a ball has every vertex
-    beyond that plane, so its v_p is 0 (``classify_placements``'s 'outside').
+    take, not fancy indexing: indexing behind a slice takes a slow path.
     """
-    normals = field_side_normals(params)
-    reach = radii * (1.0 + 1e-9) + 1e-12
-    d = centres @ normals.T + reach[:, None] * np.linalg.norm(normals, axis=1)  # (Q, 4)
-    return np.minimum(np.minimum(d[:, 0], d[:, 1]), np.minimum(d[:, 2], d[:, 3])) < 0.0
+    sel = points.take(which, axis=1).transpose(2, 0, 1)  # (C, V, W)
+    if faces.ndim == 2:
+        out = sel.take(faces.T, axis=1)  # (C, corner, F, W)
+    else:
+        flat = faces[which].transpose(2, 1, 0) * which.size + np.arange(which.size)  # (corner, F, W) into (V, W)
+        out = sel.reshape(len(sel), -1).take(flat, axis=1)
+    return out.reshape(len(sel), 3, -1)
+
+
+def _cone_dets(t: np.ndarray, c: float) -> np.ndarray:
+    """det of the chart images of triangles t (xyz, corner, M), / 6: the signed cone volume of each."""
+    mapped = projective_chart(t.transpose(1, 2, 0), c)  # (corner, M, xyz) view
+    return _det3(mapped[0], mapped[1], mapped[2]) / 6.0
 
 
 def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
@@ -238,65 +240,63 @@ def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
 
 def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
-    soa = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
-    return _cut_cone_volumes(soa, (field_side_normals(params) @ soa.reshape(3, -1)).reshape(4, 3, -1), params)
+    t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
+    cases = _cut_cases(t, (field_side_normals(params) @ t.reshape(3, -1)).reshape(4, 3, -1), params)
+    det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
+    return cases.volumes(t, det[: t.shape[2]], det[t.shape[2] :], params)
 
 
 _PLANE_BITS = np.array([1.0, 2.0, 4.0, 8.0])
 _SINGLE_PLANE = np.full(16, -1)  # the plane of a one-bit code, -1 otherwise
 _SINGLE_PLANE[[1, 2, 4, 8]] = [0, 1, 2, 3]
-
-
-def _cut_cone_volumes(t: np.ndarray, d: np.ndarray, params: ModelParams) -> np.ndarray:
-    """Cone volumes of triangles t (xyz, corner, M) with side-plane distances d (plane, corner, M).
-
-    Wholly inside: one determinant; beyond a side plane: 0.  Cut by one side
-    plane only, before the far plane: ``_one_cut_cone_volumes``.  Only the rest
-    are clipped polygon by polygon (``_clipped_cone_volume``).
-    """
-    neg = d < 0.0
-    cut = _PLANE_BITS @ (neg[:, 0] | neg[:, 1] | neg[:, 2])  # which planes have a vertex beyond them
-    outside = _PLANE_BITS @ (neg[:, 0] & neg[:, 1] & neg[:, 2]) > 0.0  # some plane has all three
-    z = t[2]
-    near = np.maximum(np.maximum(z[0], z[1]), z[2]) <= params.far_units
-    mapped = projective_chart(t.transpose(1, 2, 0), params.c)  # (corner, M, xyz) view
-    whole = _det3(mapped[0], mapped[1], mapped[2]) / 6.0
-    vol = np.where(near & (cut == 0.0), whole, 0.0)
-    plane = _SINGLE_PLANE[cut.astype(np.int64)]
-    one = np.flatnonzero(near & (plane >= 0) & ~outside)
-    if one.size:
-        m = t.shape[2]
-        d_one = np.take(d, (plane[one] * 3 * m + one) + m * np.arange(3)[:, None])  # (corner, K): its plane's
-        vol[one] = _one_cut_cone_volumes(np.take(t, one, axis=2), d_one, whole[one], params.c)
-    rest = np.flatnonzero(~outside & (~near | (plane < 0) & (cut > 0.0)))
-    if rest.size:
-        vol[rest] = _clipped_cone_volume(np.ascontiguousarray(np.transpose(t[:, :, rest], (2, 1, 0))), params)
-    return vol
-
-
 _KEPT_BITS = np.array([1.0, 2.0, 4.0])
 _LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
 
 
-def _one_cut_cone_volumes(t: np.ndarray, d: np.ndarray, whole: np.ndarray, c: float) -> np.ndarray:
-    """Chart volume of eye-cones over triangles t (xyz, corner, K) cut by one plane; d (corner, K).
+class _cut_cases:
+    """How each triangle t (xyz, corner, M), with side-plane distances d (plane, corner, M), meets the field.
 
-    Rolled so that the corner alone on its side comes first, (a, b, c) keeps
-    the tip (a, p, q) if a is kept, else the rest (p, b, c, q), whose cone is
-    the ``whole`` triangle's minus the tip's (phi keeps planes, so the split of
-    the triangle is a split of its chart image).  p on a->b and q on c->a are
-    placed as in ``_clip_polygons``.
+    Wholly inside: its cone's determinant; beyond a side plane: 0.  Cut by one
+    side plane only, before the far plane: the cut leaves the tip (a, p, q), a
+    the corner alone on its side, or the rest (p, b, c, q), whose cone is the
+    whole triangle's minus the tip's (phi keeps planes, so the split of the
+    triangle is a split of its chart image); p on a->b and q on c->a are placed
+    as in ``_clip_polygons``.  ``tips`` (xyz, corner, K) are for the caller's
+    determinant pass.  The rest are clipped polygon by polygon.
     """
-    k = t.shape[2]
-    order = (_LONE[(_KEPT_BITS @ (d >= 0.0)).astype(np.int64)] + np.arange(3)[:, None]) % 3
-    at = order * k + np.arange(k)  # (corner, K) into (corner, K) flattened
-    v, (da, db, dc) = np.take(t.reshape(3, -1), at, axis=1), np.take(d, at)
-    a, b, cc = v[:, 0], v[:, 1], v[:, 2]
-    p = a + (da / (da - db)) * (b - a)
-    q = cc + (dc / (dc - da)) * (a - cc)
-    ma, mp, mq = projective_chart(np.stack([a, p, q], axis=1).transpose(1, 2, 0), c)  # (K, xyz) views
-    tip = _det3(ma, mp, mq) / 6.0
-    return np.where(da >= 0.0, tip, whole - tip)
+
+    def __init__(self, t: np.ndarray, d: np.ndarray, params: ModelParams):
+        m = t.shape[2]
+        neg = d < 0.0
+        self.cut = _PLANE_BITS @ (neg[:, 0] | neg[:, 1] | neg[:, 2])  # which planes have a vertex beyond them
+        outside = _PLANE_BITS @ (neg[:, 0] & neg[:, 1] & neg[:, 2]) > 0.0  # some plane has all three
+        z = t[2]
+        self.near = np.maximum(np.maximum(z[0], z[1]), z[2]) <= params.far_units
+        plane = _SINGLE_PLANE[self.cut.astype(np.int64)]
+        self.one = (self.near & (plane >= 0) & ~outside).nonzero()[0]
+        self.rest = (~outside & (~self.near | (plane < 0) & (self.cut > 0.0))).nonzero()[0]
+        self.tips, self.kept = np.zeros((3, 3, 0)), np.zeros(0, dtype=bool)
+        if self.one.size:
+            one = self.one
+            d_one = d.take((plane[one] * 3 * m + one) + m * np.arange(3)[:, None])  # (corner, K): its plane's
+            k = one.size
+            order = (_LONE[(_KEPT_BITS @ (d_one >= 0.0)).astype(np.int64)] + np.arange(3)[:, None]) % 3
+            at = order * k + np.arange(k)  # rolled so that the lone corner comes first
+            v, (da, db, dc) = t.take(one, axis=2).reshape(3, -1).take(at, axis=1), d_one.take(at)
+            a, b, cc = v[:, 0], v[:, 1], v[:, 2]
+            p, q = a + (da / (da - db)) * (b - a), cc + (dc / (dc - da)) * (a - cc)
+            self.tips = np.concatenate([a[:, None], p[:, None], q[:, None]], axis=1)
+            self.kept = da >= 0.0
+
+    def volumes(self, t: np.ndarray, whole: np.ndarray, tip: np.ndarray, params: ModelParams) -> np.ndarray:
+        """Each triangle's cone volume, given the determinants of the triangles and of the tips."""
+        vol = np.where(self.near & (self.cut == 0.0), whole, 0.0)
+        if self.one.size:
+            vol[self.one] = np.where(self.kept, tip, whole[self.one] - tip)
+        if self.rest.size:
+            vol[self.rest] = _clipped_cone_volume(np.ascontiguousarray(np.transpose(t[:, :, self.rest], (2, 1, 0))),
+                                                  params)
+        return vol
 
 
 def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:

@@ -41,15 +41,15 @@ class _Poses:
     A move that leaves a pose unchanged maps to the same id: its subtree is shared.
     """
 
-    def __init__(self, prob: PlanningProblem, depths: list[int]):
+    def __init__(self, prob: PlanningProblem, movers: list[int]):
         sc, moves = prob.scene, prob.moves
         a, m = sc.n_agents, len(moves)
         fwd, turn = prob.forward_m, moves.turn_rad
         self.prob = prob
         self.collide = sc.params.imagined_collisions
         # each move's free and blocked result as a column of [parent, the parent's new poses]
-        moved = (fwd != 0.0) | (turn != 0.0)
-        free_col = np.where(moved, np.cumsum(moved), 0)
+        moved = [bool(fwd[j] != 0.0 or turn[j] != 0.0) for j in range(m)]
+        free_col = list(np.cumsum(moved) * moved)
         held_col, extra = [], []
         for j in range(m):
             twin = [i for i in range(m) if fwd[i] == 0.0 and turn[i] == turn[j]]
@@ -57,41 +57,43 @@ class _Poses:
                 held_col.append(free_col[twin[0]] if twin else free_col[j])
             else:
                 extra.append(j)
-                held_col.append(int(moved.sum()) + len(extra))
-        n_new = int(moved.sum()) + len(extra)
-        depth = np.asarray(depths)
-        ids, here, who = np.arange(a), prob.poses[:a], np.arange(a)
-        xyt, owner, tables, count = [here], [who], [], a
-        for level in range(int(depth.max())):
-            keep = depth[who] > level
-            ids, here, who = ids[keep], here[keep], who[keep]
-            if ids.size == 0:
-                break
+                held_col.append(sum(moved) + len(extra))
+        n_new = sum(moved) + len(extra)
+        free_col, held_col, moved = np.array(free_col), np.array(held_col), np.flatnonzero(moved)
+        # ids: the agents' poses first, then level by level the new poses of the movers
+        ids, here, who = np.array(movers, dtype=np.int64), prob.poses[movers], np.array(movers, dtype=np.int64)
+        xyt, owner = [prob.poses[:a]], [np.arange(a)]
+        child = [np.arange(a)[:, None].repeat(m, axis=1)]  # a pose not expanded leads to itself
+        held = [child[0].copy()]
+        count = a
+        for level in range(prob.dp):
             free = apply_moves(here, fwd, turn)  # (F, M, 3)
             new = free[:, moved]
             if extra:
                 stay = free[:, extra]
                 stay[..., :2] = here[:, None, :2]
                 new = np.concatenate([new, stay], axis=1)
-            new_ids = count + np.arange(ids.size * n_new).reshape(ids.size, n_new)
+            new_ids = np.arange(count, count + ids.size * n_new).reshape(ids.size, n_new)
             cols = np.concatenate([ids[:, None], new_ids], axis=1)
-            tables.append((ids, cols[:, free_col], cols[:, held_col]))
-            ids, here, who = new_ids.ravel(), new.reshape(-1, 3), np.repeat(who, n_new)
+            if level == 0:
+                child[0][ids], held[0][ids] = cols[:, free_col], cols[:, held_col]
+            else:
+                child.append(cols[:, free_col])
+                held.append(cols[:, held_col])
+            ids, here, who = new_ids.ravel(), new.reshape(-1, 3), who.repeat(n_new)
             xyt.append(here)
             owner.append(who)
             count += ids.size
+        child.append(ids[:, None].repeat(m, axis=1))
+        held.append(child[-1])
         self.xyt = np.concatenate(xyt)
-        self.child = np.zeros((count, m), dtype=np.int64)
-        self.held = np.zeros((count, m), dtype=np.int64)
-        self.static = np.zeros((count, m), dtype=bool)
-        for ids, c, h in tables:
-            self.child[ids], self.held[ids] = c, h
-        if self.collide and prob.objects.shape[1] and tables:
-            ids = np.concatenate([t[0] for t in tables])
-            who = np.concatenate(owner)[ids]
+        self.child, self.held = np.concatenate(child), np.concatenate(held)
+        self.static = np.zeros(self.child.shape, dtype=bool)
+        if self.collide and prob.objects.shape[1]:
+            who = np.concatenate(owner)
             xy = self.xyt[:, :2]
-            self.static[ids] = blocked(xy[ids][:, None], xy[self.child[ids]], sc.radii[who][:, None, None],
-                                       prob.objects[who][:, None, :, :2], sc.radii[a:])
+            self.static = blocked(xy[:, None], xy[self.child], sc.radii[who][:, None, None],
+                                  prob.objects[who][:, None, :, :2], sc.radii[a:])
 
     def __len__(self) -> int:
         return len(self.xyt)
@@ -119,7 +121,7 @@ class _Poses:
 def _expand(states: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
     """States (N, A) x mover's candidates (N, M) -> children (N * M, A), lexicographic."""
     n, m = cand.shape
-    children = np.repeat(states[:, None], m, axis=1)
+    children = states[:, None].repeat(m, axis=1)
     children[:, :, mover] = cand
     return children.reshape(n * m, states.shape[1])
 
@@ -128,7 +130,7 @@ def _outcomes(states: np.ndarray, cands: list[tuple[int, np.ndarray]]) -> np.nda
     """Every joint move of the others from each state, (N * K, A), the first other slowest."""
     n, m = cands[0][1].shape
     k = m ** len(cands)
-    out = np.repeat(states[:, None], k, axis=1)
+    out = states[:, None].repeat(k, axis=1)
     for i, (a, cand) in enumerate(cands):
         out[:, :, a] = cand[:, (np.arange(k) // m ** (len(cands) - 1 - i)) % m]
     return out.reshape(n * k, states.shape[1])
@@ -160,43 +162,42 @@ class _Terms:
             raise ValueError("too many imagined poses for the term keys")
         self._layout: dict[int, tuple] = {}
 
-    def layout(self, who: int) -> tuple:
-        """Per term of one state: its key's constant part, the id columns it reads, its weight."""
+    def layout(self, who: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The terms of one state's cost: key = ids @ coef + base, and each term's weight.
+
+        Key = ((kind * r + id_b) * r + id_s) * r + id_e, with kind = (b, e, e's world, aimed);
+        id_s is the subject's pose if b's field is aimed at it (Scb), id_e e's pose if
+        e is an agent (an object's pose is its world's), 0 otherwise.
+        """
         if who not in self._layout:
             prob, a, e, r = self.prob, self.a, self.e, self.r
             s = prob.subject
             weights = prob.im[s] if who < 0 else prob.im[who]
-            code, col_b, col_s, col_e, use_s, use_e, w = [], [], [], [], [], [], []
-            for b in range(a):
-                if weights[b] == 0.0:
-                    continue
+            base, coef, w = [], [], []
+            for b in np.flatnonzero(weights):
                 aimed = int(who < 0 and prob.scb and b != s)
-                world = b if who < 0 else who
                 for ent in range(e):
                     if ent == b:
                         continue
-                    kind = ((b * e + ent) * (a + 1) + (a if ent < a else world)) * 2 + aimed
-                    code.append(kind * r**3)
-                    col_b.append(b)
-                    col_s.append(s)
-                    col_e.append(ent if ent < a else 0)
-                    use_s.append(aimed * r)
-                    use_e.append(int(ent < a))
+                    kind = ((b * e + ent) * (a + 1) + (a if ent < a else (b if who < 0 else who))) * 2 + aimed
+                    col = np.zeros(a, dtype=np.int64)
+                    col[b] += r**2
+                    col[s] += aimed * r
+                    if ent < a:
+                        col[ent] += 1
+                    base.append(kind * r**3)
+                    coef.append(col)
                     w.append(weights[b] / (e - 1))
-            self._layout[who] = tuple(np.array(v) for v in (code, col_b, col_s, col_e, use_s, use_e, w))
+            self._layout[who] = (np.array(base), np.array(coef).T, np.array(w))
         return self._layout[who]
 
     def costs(self, requests: list[tuple[int, np.ndarray]]) -> list[np.ndarray]:
-        keys = []
-        for who, states in requests:
-            code, col_b, col_s, col_e, use_s, use_e, _ = self.layout(who)
-            keys.append((code + states[:, col_b] * self.r**2 + states[:, col_s] * use_s
-                         + states[:, col_e] * use_e).ravel())
-        uniq, back = np.unique(np.concatenate(keys), return_inverse=True)
-        values = self.values(uniq)[back.ravel()]
+        keys = [(states @ self.layout(who)[1] + self.layout(who)[0]).ravel() for who, states in requests]
+        uniq, back = _distinct(np.concatenate(keys))
+        values = self.values(uniq)[back]
         out, at = [], 0
         for (who, states), k in zip(requests, keys):
-            w = self.layout(who)[-1]
+            w = self.layout(who)[2]
             out.append(values[at : at + k.size].reshape(len(states), len(w)) @ w)
             at += k.size
         return out
@@ -204,27 +205,38 @@ class _Terms:
     def values(self, keys: np.ndarray) -> np.ndarray:
         """D_KL of each distinct term (the summand of ``field_free_energy``)."""
         prob, a, e, r = self.prob, self.a, self.e, self.r
-        kind, rest = np.divmod(keys, r**3)
-        id_b, rest = np.divmod(rest, r**2)
-        id_s, id_e = np.divmod(rest, r)
-        aimed = kind % 2 == 1
-        world = (kind // 2) % (a + 1)
-        b, ent = np.divmod(kind // (2 * (a + 1)), e)
+        kind, id_b, id_s, id_e = keys // r**3, keys // r**2 % r, keys // r % r, keys % r
+        be = kind // (2 * (a + 1))
+        b, ent = be // e, be % e
         xyt = self.poses.xyt
         viewer = xyt[id_b]
-        if aimed.any():
+        if prob.scb:
+            aimed = (kind % 2).nonzero()[0]
             viewer[aimed] = aim_at(viewer[aimed], xyt[id_s[aimed]])
-        is_obj = ent >= a
         where = xyt[id_e]
-        where[is_obj] = prob.objects[world[is_obj], ent[is_obj] - a]
+        obj = (ent >= a).nonzero()[0]
+        where[obj] = prob.objects[(kind[obj] // 2) % (a + 1), ent[obj] - a]
         return entity_kl(prob.scene, viewer, ent, where, prob.prefs[b, ent])
+
+
+def _distinct(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, return_inverse=True), without its generality."""
+    order = keys.argsort()
+    ranked = keys[order]
+    new = np.empty(len(keys), dtype=bool)
+    new[0] = True
+    np.not_equal(ranked[1:], ranked[:-1], out=new[1:])
+    back = np.empty(len(keys), dtype=np.int64)
+    back[order] = np.cumsum(new) - 1
+    return ranked[new], back
 
 
 def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
     """FE(path) = sum_k (1/dp) C_s(m^k, X^k) for every path, in about (dp + 1) / 2 batches."""
     s, dp, m, a = prob.subject, prob.dp, len(prob.moves), prob.scene.n_agents
-    pred = prob.pred and bool(prob.others)
-    poses = _Poses(prob, [dp if b == s or pred else 0 for b in range(a)])
+    others = prob.others
+    pred = prob.pred and bool(others)
+    poses = _Poses(prob, list(range(a)) if pred else [s])
     terms = _Terms(prob, poses)
     x = np.arange(a)[None]  # the root: every agent at its id
     costs: list[np.ndarray | None] = [None] * dp
@@ -234,18 +246,18 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
             x = _expand(x, s, poses.moves(s, x))
             levels.append(x)
         return _finish(prob, terms.costs([(-1, lv) for lv in levels]), rng)
-    k_out = m ** len(prob.others)
+    k_out = m ** len(others)
     pending: list[tuple[int, np.ndarray]] = []  # (level, states) whose C_s is still due
     k = 0  # x: the nodes of level k, before the others' predicted move
     while k < dp:
         n = x.shape[0]
-        cands = [(o, poses.moves(o, x)) for o in prob.others]
+        cands = [(o, poses.moves(o, x)) for o in others]
         reqs = [(-1, st) for _, st in pending] + [(o, _expand(x, o, c)) for o, c in cands]
         zs = _outcomes(x, cands)
         zs = _expand(zs, s, poses.moves(s, zs))  # level k + 1 under every outcome
         last = k + 1 == dp
         spec = zs.shape[0] * (1 if last else len(cands) * m) <= SPECULATION_LIMIT
-        cands2 = [(o, poses.moves(o, zs)) for o in prob.others] if spec and not last else []
+        cands2 = [(o, poses.moves(o, zs)) for o in others] if spec and not last else []
         if spec and last:
             reqs.append((-1, zs))
         reqs += [(o, _expand(zs, o, c)) for o, c in cands2]
@@ -281,5 +293,5 @@ def _finish(prob: PlanningProblem, costs, rng: np.random.Generator) -> Plan:
     m, dp = len(prob.moves), prob.dp
     fe = np.zeros(1)
     for c in costs:
-        fe = np.repeat(fe, m) + c / dp
+        fe = fe.repeat(m) + c / dp
     return make_plan(fe, m, dp, rng, prob.scene.params.tie_tolerance)

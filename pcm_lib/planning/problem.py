@@ -164,7 +164,7 @@ def first_min(values: np.ndarray, tol: float) -> np.ndarray:
     How the subject predicts another's argmin: deterministically, so that a
     prediction never depends on the subject's random state (docs/model.md).
     """
-    return np.argmax(values <= values.min(axis=-1, keepdims=True) + tol, axis=-1)
+    return (values <= np.minimum.reduce(values, axis=-1, keepdims=True) + tol).argmax(axis=-1)
 
 
 def choose_first_move(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random.Generator, tol: float) -> int:
@@ -174,7 +174,7 @@ def choose_first_move(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random
     is among the distinct first moves of the paths within ``tol`` of the best.
     """
     best = path_fe <= path_fe.min() + tol
-    firsts = np.unique(np.flatnonzero(best) // n_moves ** (dp - 1))
+    firsts = np.logical_or.reduce(best.reshape(n_moves, -1), axis=1).nonzero()[0]
     return int(firsts[0]) if len(firsts) == 1 else int(rng.choice(firsts))
 
 
