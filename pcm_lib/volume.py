@@ -205,8 +205,12 @@ def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams)
     vol = np.zeros(verts.shape[1])
     if seen.size == 0:
         return vol
-    t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S)
-    cases = _cut_cases(t, _placement_triangles(d, faces, seen), params)
+    t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S), face-major
+    cases = _cut_cases(t, _placement_triangles(((d < 0.0) @ _PLANE_BITS)[..., None], faces, seen)[0], params)
+    if cases.one.size:  # the cut plane's distances at the corners of the triangles it cuts alone
+        face, at = np.divmod(cases.one, seen.size)
+        corner = faces.T[:, face] if faces.ndim == 2 else faces[seen[at], face].T  # (corner, K) vertex ids
+        cases.cut(t, d[corner, seen[at], cases.plane[cases.one]])
     det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
     m = t.shape[2]
     vol[seen] = np.add.reduce(cases.volumes(t, det[:m], det[m:], params).reshape(faces.shape[-2], -1), axis=0)
@@ -241,56 +245,59 @@ def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
 def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
     t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
-    cases = _cut_cases(t, (field_side_normals(params) @ t.reshape(3, -1)).reshape(4, 3, -1), params)
+    d = _plane_distances(np.ascontiguousarray(t.transpose(1, 2, 0)), params)  # (corner, M, 4)
+    cases = _cut_cases(t, (d < 0.0) @ _PLANE_BITS, params)
+    if cases.one.size:
+        cases.cut(t, d[:, cases.one, cases.plane[cases.one]])
     det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
     return cases.volumes(t, det[: t.shape[2]], det[t.shape[2] :], params)
 
 
-_PLANE_BITS = np.array([1.0, 2.0, 4.0, 8.0])
+_PLANE_BITS = np.array([1, 2, 4, 8])
 _SINGLE_PLANE = np.full(16, -1)  # the plane of a one-bit code, -1 otherwise
 _SINGLE_PLANE[[1, 2, 4, 8]] = [0, 1, 2, 3]
-_KEPT_BITS = np.array([1.0, 2.0, 4.0])
+_KEPT_BITS = np.array([1, 2, 4])
 _LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
 
 
 class _cut_cases:
-    """How each triangle t (xyz, corner, M), with side-plane distances d (plane, corner, M), meets the field.
+    """How each triangle t (xyz, corner, M) meets the field, from its corners' plane codes (corner, M).
 
-    Wholly inside: its cone's determinant; beyond a side plane: 0.  Cut by one
-    side plane only, before the far plane: the cut leaves the tip (a, p, q), a
-    the corner alone on its side, or the rest (p, b, c, q), whose cone is the
-    whole triangle's minus the tip's (phi keeps planes, so the split of the
-    triangle is a split of its chart image); p on a->b and q on c->a are placed
-    as in ``_clip_polygons``.  ``tips`` (xyz, corner, K) are for the caller's
-    determinant pass.  The rest are clipped polygon by polygon.
+    A corner's code has bit j set when it is beyond side plane j.  Wholly inside:
+    its cone's determinant; beyond a side plane: 0.  Cut by one side plane only,
+    before the far plane: the cut leaves the tip (a, p, q), a the corner alone
+    on its side, or the rest (p, b, c, q), whose cone is the whole triangle's
+    minus the tip's (phi keeps planes, so the split of the triangle is a split
+    of its chart image); p on a->b and q on c->a are placed as in
+    ``_clip_polygons``.  ``cut`` makes the ``tips`` (xyz, corner, K) for the
+    caller's determinant pass.  The rest are clipped polygon by polygon.
     """
 
-    def __init__(self, t: np.ndarray, d: np.ndarray, params: ModelParams):
-        m = t.shape[2]
-        neg = d < 0.0
-        self.cut = _PLANE_BITS @ (neg[:, 0] | neg[:, 1] | neg[:, 2])  # which planes have a vertex beyond them
-        outside = _PLANE_BITS @ (neg[:, 0] & neg[:, 1] & neg[:, 2]) > 0.0  # some plane has all three
+    def __init__(self, t: np.ndarray, code: np.ndarray, params: ModelParams):
+        c0, c1, c2 = code
+        self.any_cut = c0 | c1 | c2  # the planes a corner is beyond
+        outside = (c0 & c1 & c2) != 0  # some plane has all three
         z = t[2]
         self.near = np.maximum(np.maximum(z[0], z[1]), z[2]) <= params.far_units
-        plane = _SINGLE_PLANE[self.cut.astype(np.int64)]
-        self.one = (self.near & (plane >= 0) & ~outside).nonzero()[0]
-        self.rest = (~outside & (~self.near | (plane < 0) & (self.cut > 0.0))).nonzero()[0]
+        self.plane = _SINGLE_PLANE[self.any_cut]
+        self.one = (self.near & (self.plane >= 0) & ~outside).nonzero()[0]
+        self.rest = (~outside & (~self.near | (self.plane < 0) & (self.any_cut > 0))).nonzero()[0]
         self.tips, self.kept = np.zeros((3, 3, 0)), np.zeros(0, dtype=bool)
-        if self.one.size:
-            one = self.one
-            d_one = d.take((plane[one] * 3 * m + one) + m * np.arange(3)[:, None])  # (corner, K): its plane's
-            k = one.size
-            order = (_LONE[(_KEPT_BITS @ (d_one >= 0.0)).astype(np.int64)] + np.arange(3)[:, None]) % 3
-            at = order * k + np.arange(k)  # rolled so that the lone corner comes first
-            v, (da, db, dc) = t.take(one, axis=2).reshape(3, -1).take(at, axis=1), d_one.take(at)
-            a, b, cc = v[:, 0], v[:, 1], v[:, 2]
-            p, q = a + (da / (da - db)) * (b - a), cc + (dc / (dc - da)) * (a - cc)
-            self.tips = np.concatenate([a[:, None], p[:, None], q[:, None]], axis=1)
-            self.kept = da >= 0.0
+
+    def cut(self, t: np.ndarray, d: np.ndarray) -> None:
+        """The tips of the triangles ``one``, given their corners' distances (corner, K) to the cutting plane."""
+        k = self.one.size
+        order = (_LONE[_KEPT_BITS @ (d >= 0.0)] + np.arange(3)[:, None]) % 3
+        at = order * k + np.arange(k)  # rolled so that the lone corner comes first
+        v, (da, db, dc) = t.take(self.one, axis=2).reshape(3, -1).take(at, axis=1), d.take(at)
+        a, b, cc = v[:, 0], v[:, 1], v[:, 2]
+        p, q = a + (da / (da - db)) * (b - a), cc + (dc / (dc - da)) * (a - cc)
+        self.tips = np.concatenate([a[:, None], p[:, None], q[:, None]], axis=1)
+        self.kept = da >= 0.0
 
     def volumes(self, t: np.ndarray, whole: np.ndarray, tip: np.ndarray, params: ModelParams) -> np.ndarray:
         """Each triangle's cone volume, given the determinants of the triangles and of the tips."""
-        vol = np.where(self.near & (self.cut == 0.0), whole, 0.0)
+        vol = np.where(self.near & (self.any_cut == 0), whole, 0.0)
         if self.one.size:
             vol[self.one] = np.where(self.kept, tip, whole[self.one] - tip)
         if self.rest.size:

@@ -89,11 +89,16 @@ class _Poses:
         self.xyt = np.concatenate(xyt)
         self.child, self.held = np.concatenate(child), np.concatenate(held)
         self.static = np.zeros(self.child.shape, dtype=bool)
-        if self.collide and prob.objects.shape[1]:
-            who = np.concatenate(owner)
-            xy = self.xyt[:, :2]
+        who = np.concatenate(owner)
+        xy = self.xyt[:, :2]
+        # a test that cannot succeed is skipped: no two reachable footprints overlap
+        self.apart = all(_apart(xy[who == i], xy[who == j], sc.radii[i] + sc.radii[j])
+                         for i in range(a) for j in range(i + 1, a))
+        if self.collide and prob.objects.shape[1] and not all(
+                _apart(xy[who == i], prob.objects[i, :, :2], sc.radii[i] + sc.radii[a:]) for i in movers):
             self.static = blocked(xy[:, None], xy[self.child], sc.radii[who][:, None, None],
                                   prob.objects[who][:, None, :, :2], sc.radii[a:])
+        self.collide = self.collide and not (self.apart and not self.static.any())
 
     def __len__(self) -> int:
         return len(self.xyt)
@@ -111,11 +116,17 @@ class _Poses:
         sc = self.prob.scene
         stop = self.static[here]
         others = [b for b in range(sc.n_agents) if b != mover]
-        if others:
+        if others and not self.apart:
             xy = self.xyt[:, :2]
             stop = stop | blocked(xy[here][:, None], xy[free], sc.radii[mover], xy[states[:, others]][:, None],
                                   sc.radii[others])
         return np.where(stop, self.held[here], free)
+
+
+def _apart(xy: np.ndarray, other_xy: np.ndarray, reach) -> bool:
+    """Whether no point of ``xy`` is within ``reach`` of a point of ``other_xy`` (as ``blocked`` computes it)."""
+    d = xy[:, None, :] - other_xy[None, :, :]
+    return bool(((d[..., 0] ** 2 + d[..., 1] ** 2) >= np.square(reach)).all())
 
 
 def _expand(states: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
