@@ -206,7 +206,8 @@ def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams)
     if seen.size == 0:
         return vol
     t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S), face-major
-    cases = _cut_cases(t, _placement_triangles(((d < 0.0) @ _PLANE_BITS)[..., None], faces, seen)[0], params)
+    cases = _cut_cases(t, _placement_triangles(((d < 0.0).view(np.uint8) @ _PLANE_BITS)[..., None], faces, seen)[0],
+                       params)
     if cases.one.size:  # the cut plane's distances at the corners of the triangles it cuts alone
         face, at = np.divmod(cases.one, seen.size)
         corner = faces.T[:, face] if faces.ndim == 2 else faces[seen[at], face].T  # (corner, K) vertex ids
@@ -246,17 +247,17 @@ def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
     t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
     d = _plane_distances(np.ascontiguousarray(t.transpose(1, 2, 0)), params)  # (corner, M, 4)
-    cases = _cut_cases(t, (d < 0.0) @ _PLANE_BITS, params)
+    cases = _cut_cases(t, (d < 0.0).view(np.uint8) @ _PLANE_BITS, params)
     if cases.one.size:
         cases.cut(t, d[:, cases.one, cases.plane[cases.one]])
     det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
     return cases.volumes(t, det[: t.shape[2]], det[t.shape[2] :], params)
 
 
-_PLANE_BITS = np.array([1, 2, 4, 8])
+_PLANE_BITS = np.array([1, 2, 4, 8], dtype=np.uint8)
 _SINGLE_PLANE = np.full(16, -1)  # the plane of a one-bit code, -1 otherwise
 _SINGLE_PLANE[[1, 2, 4, 8]] = [0, 1, 2, 3]
-_KEPT_BITS = np.array([1, 2, 4])
+_KEPT_BITS = np.array([1, 2, 4], dtype=np.uint8)
 _LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
 
 
@@ -287,7 +288,7 @@ class _cut_cases:
     def cut(self, t: np.ndarray, d: np.ndarray) -> None:
         """The tips of the triangles ``one``, given their corners' distances (corner, K) to the cutting plane."""
         k = self.one.size
-        order = (_LONE[_KEPT_BITS @ (d >= 0.0)] + np.arange(3)[:, None]) % 3
+        order = (_LONE[_KEPT_BITS @ (d >= 0.0).view(np.uint8)] + np.arange(3)[:, None]) % 3
         at = order * k + np.arange(k)  # rolled so that the lone corner comes first
         v, (da, db, dc) = t.take(self.one, axis=2).reshape(3, -1).take(at, axis=1), d.take(at)
         a, b, cc = v[:, 0], v[:, 1], v[:, 2]

@@ -48,18 +48,18 @@ class _Poses:
         self.prob = prob
         self.collide = sc.params.imagined_collisions
         # each move's free and blocked result as a column of [parent, the parent's new poses]
-        moved = [bool(fwd[j] != 0.0 or turn[j] != 0.0) for j in range(m)]
-        free_col = list(np.cumsum(moved) * moved)
+        f, t = fwd.tolist(), turn.tolist()
+        moved = [j for j in range(m) if f[j] != 0.0 or t[j] != 0.0]
+        free_col = [moved.index(j) + 1 if j in moved else 0 for j in range(m)]
         held_col, extra = [], []
         for j in range(m):
-            twin = [i for i in range(m) if fwd[i] == 0.0 and turn[i] == turn[j]]
-            if fwd[j] == 0.0 or twin:  # never blocked, or blocked = its pure turn
+            twin = [i for i in range(m) if f[i] == 0.0 and t[i] == t[j]]
+            if f[j] == 0.0 or twin:  # never blocked, or blocked = its pure turn
                 held_col.append(free_col[twin[0]] if twin else free_col[j])
             else:
                 extra.append(j)
-                held_col.append(sum(moved) + len(extra))
-        n_new = sum(moved) + len(extra)
-        free_col, held_col, moved = np.array(free_col), np.array(held_col), np.flatnonzero(moved)
+                held_col.append(len(moved) + len(extra))
+        n_new = len(moved) + len(extra)
         # ids: the agents' poses first, then level by level the new poses of the movers
         ids, here, who = np.array(movers, dtype=np.int64), prob.poses[movers], np.array(movers, dtype=np.int64)
         xyt, owner = [prob.poses[:a]], [np.arange(a)]
@@ -91,11 +91,11 @@ class _Poses:
         self.static = np.zeros(self.child.shape, dtype=bool)
         who = np.concatenate(owner)
         xy = self.xyt[:, :2]
+        mine = [xy[who == i] for i in range(a)]
         # a test that cannot succeed is skipped: no two reachable footprints overlap
-        self.apart = all(_apart(xy[who == i], xy[who == j], sc.radii[i] + sc.radii[j])
-                         for i in range(a) for j in range(i + 1, a))
+        self.apart = all(_apart(mine[i], mine[j], sc.radii[i] + sc.radii[j]) for i in range(a) for j in range(i + 1, a))
         if self.collide and prob.objects.shape[1] and not all(
-                _apart(xy[who == i], prob.objects[i, :, :2], sc.radii[i] + sc.radii[a:]) for i in movers):
+                _apart(mine[i], prob.objects[i, :, :2], sc.radii[i] + sc.radii[a:]) for i in movers):
             self.static = blocked(xy[:, None], xy[self.child], sc.radii[who][:, None, None],
                                   prob.objects[who][:, None, :, :2], sc.radii[a:])
         self.collide = self.collide and not (self.apart and not self.static.any())
@@ -125,8 +125,8 @@ class _Poses:
 
 def _apart(xy: np.ndarray, other_xy: np.ndarray, reach) -> bool:
     """Whether no point of ``xy`` is within ``reach`` of a point of ``other_xy`` (as ``blocked`` computes it)."""
-    d = xy[:, None, :] - other_xy[None, :, :]
-    return bool(((d[..., 0] ** 2 + d[..., 1] ** 2) >= np.square(reach)).all())
+    dx, dy = xy[:, 0, None] - other_xy[:, 0], xy[:, 1, None] - other_xy[:, 1]
+    return bool((dx**2 + dy**2 >= np.square(reach)).all())
 
 
 def _expand(states: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
@@ -161,73 +161,72 @@ class _Terms:
 
     A request is (who, states): who = -1 for the subject's C_s, else the other
     agent whose predicted cost is wanted (``problem.subject_request`` and
-    ``problem.other_request`` say what each sums).
+    ``problem.other_request`` say what each sums).  A term's key packs its kind
+    (viewer b, entity e, aimed) and the ids of b's pose, of the subject's pose
+    if b's field is aimed at it (Scb), and of e's pose; an object's pose in a
+    given world gets an id of its own, after the agents' poses.
     """
 
     def __init__(self, prob: PlanningProblem, poses: _Poses):
         sc = prob.scene
-        self.prob, self.poses = prob, poses
+        self.prob = prob
         self.a, self.e = sc.n_agents, sc.n_entities
-        self.r = len(poses) + 1
-        if 2 * self.a * self.e * (self.a + 1) * self.r**3 >= 2**62:
+        n_obj = self.e - self.a
+        self.first_object = len(poses)  # id of object o in world w: first_object + w * n_obj + o
+        self.xyt = np.concatenate([poses.xyt, prob.objects.reshape(-1, 3)])
+        self.bits = max(1, int(len(self.xyt) - 1).bit_length())
+        if 3 * self.bits + (2 * self.a * self.e).bit_length() > 62:
             raise ValueError("too many imagined poses for the term keys")
+        kinds = np.arange(2 * self.a * self.e)
+        self.kind_b, self.kind_e = (kinds >> 1) // self.e, (kinds >> 1) % self.e
         self._layout: dict[int, tuple] = {}
 
     def layout(self, who: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The terms of one state's cost: key = ids @ coef + base, and each term's weight.
-
-        Key = ((kind * r + id_b) * r + id_s) * r + id_e, with kind = (b, e, e's world, aimed);
-        id_s is the subject's pose if b's field is aimed at it (Scb), id_e e's pose if
-        e is an agent (an object's pose is its world's), 0 otherwise.
-        """
+        """The terms of one state's cost: their keys = ids @ coef + base, and each term's weight."""
         if who not in self._layout:
-            prob, a, e, r = self.prob, self.a, self.e, self.r
+            prob, a, e, bits = self.prob, self.a, self.e, self.bits
             s = prob.subject
             weights = prob.im[s] if who < 0 else prob.im[who]
             base, coef, w = [], [], []
             for b in np.flatnonzero(weights):
                 aimed = int(who < 0 and prob.scb and b != s)
+                world = b if who < 0 else who
                 for ent in range(e):
                     if ent == b:
                         continue
-                    kind = ((b * e + ent) * (a + 1) + (a if ent < a else (b if who < 0 else who))) * 2 + aimed
                     col = np.zeros(a, dtype=np.int64)
-                    col[b] += r**2
-                    col[s] += aimed * r
+                    col[b] += 1 << 2 * bits
+                    col[s] += aimed << bits
                     if ent < a:
                         col[ent] += 1
-                    base.append(kind * r**3)
+                    obj = 0 if ent < a else self.first_object + world * (e - a) + ent - a
+                    base.append((((b * e + ent) * 2 + aimed) << 3 * bits) + obj)
                     coef.append(col)
                     w.append(weights[b] / (e - 1))
             self._layout[who] = (np.array(base), np.array(coef).T, np.array(w))
         return self._layout[who]
 
     def costs(self, requests: list[tuple[int, np.ndarray]]) -> list[np.ndarray]:
-        keys = [(states @ self.layout(who)[1] + self.layout(who)[0]).ravel() for who, states in requests]
+        layouts = [self.layout(who) for who, _ in requests]
+        keys = [(states @ coef + base).ravel() for (_, states), (base, coef, _) in zip(requests, layouts)]
         uniq, back = _distinct(np.concatenate(keys))
         values = self.values(uniq)[back]
         out, at = [], 0
-        for (who, states), k in zip(requests, keys):
-            w = self.layout(who)[2]
+        for (_, states), k, (_, _, w) in zip(requests, keys, layouts):
             out.append(values[at : at + k.size].reshape(len(states), len(w)) @ w)
             at += k.size
         return out
 
     def values(self, keys: np.ndarray) -> np.ndarray:
         """D_KL of each distinct term (the summand of ``field_free_energy``)."""
-        prob, a, e, r = self.prob, self.a, self.e, self.r
-        kind, id_b, id_s, id_e = keys // r**3, keys // r**2 % r, keys // r % r, keys % r
-        be = kind // (2 * (a + 1))
-        b, ent = be // e, be % e
-        xyt = self.poses.xyt
-        viewer = xyt[id_b]
-        if prob.scb:
-            aimed = (kind % 2).nonzero()[0]
-            viewer[aimed] = aim_at(viewer[aimed], xyt[id_s[aimed]])
-        where = xyt[id_e]
-        obj = (ent >= a).nonzero()[0]
-        where[obj] = prob.objects[(kind[obj] // 2) % (a + 1), ent[obj] - a]
-        return entity_kl(prob.scene, viewer, ent, where, prob.prefs[b, ent])
+        bits, mask = self.bits, (1 << self.bits) - 1
+        kind = keys >> 3 * bits
+        ent = self.kind_e[kind]
+        viewer = self.xyt[(keys >> 2 * bits) & mask]
+        if self.prob.scb:
+            aimed = (kind & 1).nonzero()[0]
+            viewer[aimed] = aim_at(viewer[aimed], self.xyt[(keys[aimed] >> bits) & mask])
+        return entity_kl(self.prob.scene, viewer, ent, self.xyt[keys & mask], self.prob.prefs[self.kind_b[kind], ent])
 
 
 def _distinct(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
