@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+import trimesh
+from shapely.geometry import Polygon
 
 from pcm_lib.beliefs import in_field
-from pcm_lib.bodies import cozmo_body, cube_body
+from pcm_lib.bodies import Body, cozmo_body, cube_body
 from pcm_lib.influence import normalise_rows
 from pcm_lib.metrics import aa_move
 from pcm_lib.mind import AgentSpec, Mind
@@ -51,6 +53,39 @@ def test_fast_planner_matches_reference(n_agents, dp, pred, seed):
     np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
     assert fast.move == ref.move
     assert fast.fe == pytest.approx(ref.fe, abs=1e-9)
+
+
+def test_fast_planner_matches_reference_on_mixed_bodies_and_move_sets():
+    """The fast path's padded meshes, per-entity faces and pose table against the reference.
+
+    A non-box body (different vertex and face counts), a move that turns and steps
+    at once (its blocked result is a pose of its own), a backward step, and the
+    imagination without collisions.
+    """
+    l_prism = Body.from_trimesh("L", trimesh.creation.extrude_polygon(
+        Polygon([(0, 0), (0.09, 0), (0.09, 0.03), (0.03, 0.03), (0.03, 0.08), (0, 0.08)]), 0.05))
+    ball = Body.from_trimesh("ball", trimesh.creation.icosphere(subdivisions=1, radius=0.025))
+    variants = [
+        (PARAMS, None),
+        (ModelParams(allow_backward=True), None),
+        (ModelParams(imagined_collisions=False), None),
+        (PARAMS, MoveSet(("stay", "forward", "left", "right", "veer"), np.array([0.0, 0.06, 0.0, 0.0, 0.05]),
+                         np.radians([0.0, 0.0, 40.0, -40.0, 20.0]))),
+    ]
+    for k, (params, moves) in enumerate(variants):
+        for seed in range(3):
+            rng = np.random.default_rng(50 + 10 * k + seed)
+            base = random_problem(rng, 2, 2 + seed % 2, True)
+            scene = Scene(base.scene.names, (ROBOT, ROBOT, l_prism, ball), 2, params)
+            poses = base.poses.copy()
+            poses[:2, :2] *= 0.5  # closer: collisions between agents happen in imagination
+            attributed = np.repeat(poses[None], 2, axis=0)
+            prob = PlanningProblem(scene, 0, poses, attributed, base.prefs, base.im, base.dp, True, base.scb,
+                                   moves or MoveSet.from_params(params))
+            fast = plan_fast(prob, np.random.default_rng(seed))
+            ref = plan_reference(prob, np.random.default_rng(seed))
+            np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
+            assert fast.move == ref.move
 
 
 def test_prediction_changes_the_plan_somewhere():

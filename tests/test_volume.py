@@ -33,6 +33,7 @@ from pcm_lib.geometry import chart_matrix, projective_chart
 from pcm_lib.params import ModelParams
 from pcm_lib.volume import (
     apparent_volume,
+    cut_cone_volumes,
     field_volume,
     mesh_chart_volumes,
     triangle_cone_volumes,
@@ -327,6 +328,21 @@ def test_triangle_cone_volumes_sum_to_mesh_volume():
         per_tri = triangle_cone_volumes(verts[L_BODY.faces], params)
         whole = mesh_chart_volumes(verts[None], L_BODY.faces, params)[0]
         assert per_tri.sum() == pytest.approx(whole, rel=1e-12, abs=1e-15)
+
+
+def test_closed_form_cuts_match_the_clipping_pass():
+    """cut_cone_volumes (one side plane in closed form) against triangle_cone_volumes, triangle by triangle.
+
+    Random triangles about the field, large and small, so that every case occurs:
+    inside, outside, cut by one or several side planes, beyond the far plane.
+    """
+    rng = np.random.default_rng(3)
+    for params in [P, ModelParams(far_units=8.0, fov_h_deg=120.0, fov_v_deg=50.0, depth_of_field=3.0)]:
+        centres = rng.normal(size=(6000, 1, 3)) * [3.0, 8.0, 6.0] + [0.0, 0.0, 3.0]
+        for spread in (0.3, 3.0):
+            tris = centres + rng.normal(size=(6000, 3, 3)) * spread
+            got, ref = cut_cone_volumes(tris, params), triangle_cone_volumes(tris, params)
+            np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
 
 
 # --------------------------------------------------------------------------------------
