@@ -15,8 +15,12 @@ to rays and planes to planes, so the chart image of each piece is again a cone
 over a planar polygon, whose volume is a fan of determinants.  No cap faces are
 needed, and any closed mesh, convex or not, is exact.
 
-The fast path classifies triangles first: wholly inside (one determinant),
-wholly outside a side plane (zero), and clips only the rest, all vectorised.
+``triangle_cone_volumes`` classifies triangles first: wholly inside (one
+determinant), wholly outside a side plane (zero), and clips only the rest, all
+vectorised.  ``placement_volumes``, the planner's batched path, also does the
+common straddling case, a triangle cut by a single side plane, in closed form
+(the cut leaves a triangle or a quadrilateral), and lays its arrays out so that
+numpy's inner loops run over placements and triangles.
 """
 
 from __future__ import annotations
@@ -169,16 +173,9 @@ def classify_placements(verts: np.ndarray, params: ModelParams) -> tuple[np.ndar
     return inside, outside
 
 
-def _triangles(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(P, F, 3, 3) triangles of placements (P, V, 3); ``faces`` (F, 3), or (P, F, 3) per placement."""
-    if faces.ndim == 2:
-        return verts[:, faces]
-    return verts[np.arange(len(verts))[:, None, None], faces]
-
-
 def inside_mesh_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """Chart volume of placements wholly inside the field: a sum of mapped tetrahedra."""
-    t = _triangles(projective_chart(verts, params.c), faces)  # (P, F, 3, 3)
+    t = projective_chart(verts, params.c)[:, faces]  # (P, F, 3, 3)
     return _det3(t[..., 0, :], t[..., 1, :], t[..., 2, :]).sum(axis=1) / 6.0
 
 
@@ -191,7 +188,7 @@ def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams)
     """v_p of mesh placements given vertex-major, (V, P, 3) in viewer frames (units), (P,).
 
     ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane
-    is 0; the triangles of the others go through ``_cut_cases``, and every
+    is 0; the triangles of the others go through ``_CutCases``, and every
     determinant of the batch is taken in one pass.
 
     Layout is what makes this fast: numpy loops over the innermost axis, so the
@@ -206,7 +203,7 @@ def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams)
     if seen.size == 0:
         return vol
     t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S), face-major
-    cases = _cut_cases(t, _placement_triangles(((d < 0.0).view(np.uint8) @ _PLANE_BITS)[..., None], faces, seen)[0],
+    cases = _CutCases(t, _placement_triangles(((d < 0.0).view(np.uint8) @ _PLANE_BITS)[..., None], faces, seen)[0],
                        params)
     if cases.one.size:  # the cut plane's distances at the corners of the triangles it cuts alone
         face, at = np.divmod(cases.one, seen.size)
@@ -247,7 +244,7 @@ def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
     t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
     d = _plane_distances(np.ascontiguousarray(t.transpose(1, 2, 0)), params)  # (corner, M, 4)
-    cases = _cut_cases(t, (d < 0.0).view(np.uint8) @ _PLANE_BITS, params)
+    cases = _CutCases(t, (d < 0.0).view(np.uint8) @ _PLANE_BITS, params)
     if cases.one.size:
         cases.cut(t, d[:, cases.one, cases.plane[cases.one]])
     det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
@@ -261,7 +258,7 @@ _KEPT_BITS = np.array([1, 2, 4], dtype=np.uint8)
 _LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
 
 
-class _cut_cases:
+class _CutCases:
     """How each triangle t (xyz, corner, M) meets the field, from its corners' plane codes (corner, M).
 
     A corner's code has bit j set when it is beyond side plane j.  Wholly inside:
@@ -309,8 +306,8 @@ class _cut_cases:
 
 def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of placements (P, V, 3) by clipping every triangle: exact in every case."""
-    tris = _triangles(verts, faces)
-    return triangle_cone_volumes(tris.reshape(-1, 3, 3), params).reshape(tris.shape[:2]).sum(axis=1)
+    tris = verts[:, faces].reshape(-1, 3, 3)
+    return triangle_cone_volumes(tris, params).reshape(verts.shape[0], len(faces)).sum(axis=1)
 
 
 def apparent_volume(body: Body, body_poses: np.ndarray, viewer_poses: np.ndarray, params: ModelParams) -> np.ndarray:
