@@ -15,8 +15,12 @@ to rays and planes to planes, so the chart image of each piece is again a cone
 over a planar polygon, whose volume is a fan of determinants.  No cap faces are
 needed, and any closed mesh, convex or not, is exact.
 
-The fast path classifies triangles first: wholly inside (one determinant),
-wholly outside a side plane (zero), and clips only the rest, all vectorised.
+``triangle_cone_volumes`` classifies triangles first: wholly inside (one
+determinant), wholly outside a side plane (zero), and clips only the rest, all
+vectorised.  ``placement_volumes``, the planner's batched path, also does the
+common straddling case, a triangle cut by a single side plane, in closed form
+(the cut leaves a triangle or a quadrilateral), and lays its arrays out so that
+numpy's inner loops run over placements and triangles.
 """
 
 from __future__ import annotations
@@ -177,14 +181,127 @@ def inside_mesh_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParam
 
 def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of placements (P, V, 3) of one closed mesh, each in its viewer's frame (units)."""
-    inside, outside = classify_placements(verts, params)
-    vol = np.zeros(verts.shape[0])
-    if inside.any():
-        vol[inside] = inside_mesh_volumes(verts[inside], faces, params)
-    rest = np.flatnonzero(~(inside | outside))
-    if rest.size:
-        vol[rest] = mesh_cone_volumes(verts[rest], faces, params)
+    return placement_volumes(np.swapaxes(verts, 0, 1), faces, params)
+
+
+def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
+    """v_p of mesh placements given vertex-major, (V, P, 3) in viewer frames (units), (P,).
+
+    ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane
+    is 0; the triangles of the others go through ``_CutCases``, and every
+    determinant of the batch is taken in one pass.
+
+    Layout is what makes this fast: numpy loops over the innermost axis, so the
+    long axis (placements, triangles) is kept innermost and coordinates, corners
+    and planes outermost (structure of arrays); the AoS functions
+    (``projective_chart``, ``_det3``) are handed transposed views of that memory.
+    """
+    d = _plane_distances(verts, params)  # (V, P, 4)
+    top = np.maximum.reduce(d, axis=0)  # (P, 4) each plane's largest vertex distance
+    seen = (np.minimum(np.minimum(top[:, 0], top[:, 1]), np.minimum(top[:, 2], top[:, 3])) >= 0.0).nonzero()[0]
+    vol = np.zeros(verts.shape[1])
+    if seen.size == 0:
+        return vol
+    t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S), face-major
+    cases = _CutCases(t, _placement_triangles(((d < 0.0).view(np.uint8) @ _PLANE_BITS)[..., None], faces, seen)[0],
+                       params)
+    if cases.one.size:  # the cut plane's distances at the corners of the triangles it cuts alone
+        face, at = np.divmod(cases.one, seen.size)
+        corner = faces.T[:, face] if faces.ndim == 2 else faces[seen[at], face].T  # (corner, K) vertex ids
+        cases.cut(t, d[corner, seen[at], cases.plane[cases.one]])
+    det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
+    m = t.shape[2]
+    vol[seen] = np.add.reduce(cases.volumes(t, det[:m], det[m:], params).reshape(faces.shape[-2], -1), axis=0)
     return vol
+
+
+def _placement_triangles(points: np.ndarray, faces: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Per-corner values (C, corner, F * W) of the faces of placements ``which``, from (V, P, C).
+
+    take, not fancy indexing: indexing behind a slice takes a slow path.
+    """
+    sel = points.take(which, axis=1).transpose(2, 0, 1)  # (C, V, W)
+    if faces.ndim == 2:
+        out = sel.take(faces.T, axis=1)  # (C, corner, F, W)
+    else:
+        flat = faces[which].transpose(2, 1, 0) * which.size + np.arange(which.size)  # (corner, F, W) into (V, W)
+        out = sel.reshape(len(sel), -1).take(flat, axis=1)
+    return out.reshape(len(sel), 3, -1)
+
+
+def _cone_dets(t: np.ndarray, c: float) -> np.ndarray:
+    """det of the chart images of triangles t (xyz, corner, M), / 6: the signed cone volume of each."""
+    mapped = projective_chart(t.transpose(1, 2, 0), c)  # (corner, M, xyz) view
+    return _det3(mapped[0], mapped[1], mapped[2]) / 6.0
+
+
+def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
+    """Signed distances (..., 4) of points (..., 3) to the field's side planes, as one 2-D product."""
+    return (points.reshape(-1, 3) @ field_side_normals(params).T).reshape(*points.shape[:-1], 4)
+
+
+def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
+    """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
+    t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
+    d = _plane_distances(np.ascontiguousarray(t.transpose(1, 2, 0)), params)  # (corner, M, 4)
+    cases = _CutCases(t, (d < 0.0).view(np.uint8) @ _PLANE_BITS, params)
+    if cases.one.size:
+        cases.cut(t, d[:, cases.one, cases.plane[cases.one]])
+    det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
+    return cases.volumes(t, det[: t.shape[2]], det[t.shape[2] :], params)
+
+
+_PLANE_BITS = np.array([1, 2, 4, 8], dtype=np.uint8)
+_SINGLE_PLANE = np.full(16, -1)  # the plane of a one-bit code, -1 otherwise
+_SINGLE_PLANE[[1, 2, 4, 8]] = [0, 1, 2, 3]
+_KEPT_BITS = np.array([1, 2, 4], dtype=np.uint8)
+_LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
+
+
+class _CutCases:
+    """How each triangle t (xyz, corner, M) meets the field, from its corners' plane codes (corner, M).
+
+    A corner's code has bit j set when it is beyond side plane j.  Wholly inside:
+    its cone's determinant; beyond a side plane: 0.  Cut by one side plane only,
+    before the far plane: the cut leaves the tip (a, p, q), a the corner alone
+    on its side, or the rest (p, b, c, q), whose cone is the whole triangle's
+    minus the tip's (phi keeps planes, so the split of the triangle is a split
+    of its chart image); p on a->b and q on c->a are placed as in
+    ``_clip_polygons``.  ``cut`` makes the ``tips`` (xyz, corner, K) for the
+    caller's determinant pass.  The rest are clipped polygon by polygon.
+    """
+
+    def __init__(self, t: np.ndarray, code: np.ndarray, params: ModelParams):
+        c0, c1, c2 = code
+        self.any_cut = c0 | c1 | c2  # the planes a corner is beyond
+        outside = (c0 & c1 & c2) != 0  # some plane has all three
+        z = t[2]
+        self.near = np.maximum(np.maximum(z[0], z[1]), z[2]) <= params.far_units
+        self.plane = _SINGLE_PLANE[self.any_cut]
+        self.one = (self.near & (self.plane >= 0) & ~outside).nonzero()[0]
+        self.rest = (~outside & (~self.near | (self.plane < 0) & (self.any_cut > 0))).nonzero()[0]
+        self.tips, self.kept = np.zeros((3, 3, 0)), np.zeros(0, dtype=bool)
+
+    def cut(self, t: np.ndarray, d: np.ndarray) -> None:
+        """The tips of the triangles ``one``, given their corners' distances (corner, K) to the cutting plane."""
+        k = self.one.size
+        order = (_LONE[_KEPT_BITS @ (d >= 0.0).view(np.uint8)] + np.arange(3)[:, None]) % 3
+        at = order * k + np.arange(k)  # rolled so that the lone corner comes first
+        v, (da, db, dc) = t.take(self.one, axis=2).reshape(3, -1).take(at, axis=1), d.take(at)
+        a, b, cc = v[:, 0], v[:, 1], v[:, 2]
+        p, q = a + (da / (da - db)) * (b - a), cc + (dc / (dc - da)) * (a - cc)
+        self.tips = np.concatenate([a[:, None], p[:, None], q[:, None]], axis=1)
+        self.kept = da >= 0.0
+
+    def volumes(self, t: np.ndarray, whole: np.ndarray, tip: np.ndarray, params: ModelParams) -> np.ndarray:
+        """Each triangle's cone volume, given the determinants of the triangles and of the tips."""
+        vol = np.where(self.near & (self.any_cut == 0), whole, 0.0)
+        if self.one.size:
+            vol[self.one] = np.where(self.kept, tip, whole[self.one] - tip)
+        if self.rest.size:
+            vol[self.rest] = _clipped_cone_volume(np.ascontiguousarray(np.transpose(t[:, :, self.rest], (2, 1, 0))),
+                                                  params)
+        return vol
 
 
 def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:

@@ -1,68 +1,307 @@
-"""The fast planner: every node of a tree level evaluated in one batch.
+"""The fast planner: whole tree levels evaluated in a few batches.
 
 Same semantics as ``reference.plan_reference`` (Algorithm 6 with Algorithm 5's
-prediction at every imagined step).  A level of N nodes becomes one batch of
-fields: the costs of its N * M children and the candidate moves of every other
-agent from each child (the prediction the next level needs) go through a
-single clipping pass, so depth dp costs dp + 1 batched evaluations instead of
-M^dp Python-level node visits.
+prediction at every imagined step), organised for numpy:
+
+* Poses by id.  Every pose an agent can reach within dp imagined moves is
+  computed once (``_Poses``), with the two possible results of each move from
+  it (free or blocked); a tree state is then a row of integer ids and a move is
+  a lookup plus the collision test against the other agents.
+* Summands by key.  A cost is a weighted sum over perspectives b and entities
+  e != b of D_KL terms, and each term depends only on b's pose (aimed at the
+  subject under Scb), e's pose or world, and p_{s,b,e}: a few integer ids.  A
+  batch evaluates each distinct term once.
+* Few batches.  The only sequential dependency is the prediction: level k + 1
+  exists once the others' argmin at level k is known.  A batch also carries
+  level k + 1 for every joint outcome of that argmin (K = M^(A-1) per node) and
+  keeps the actual one afterwards, so one batch settles two levels.  Subject
+  costs never feed back into the tree: they ride along in the next batch.
+  With Pred off the whole tree is one batch.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .problem import (
-    Plan, PlanningProblem, candidate_poses, evaluate, first_min, make_plan, other_request, subject_request, world_of,
-)
+from ..moves import apply_moves, blocked
+from ..perspective import entity_kl
+from .problem import Plan, PlanningProblem, aim_at, first_min, make_plan
+
+#: Most imagined states a batch takes on speculatively (beyond this, evaluating
+#: every outcome costs more than the batch it saves).
+SPECULATION_LIMIT = 1500
 
 
-def _expand(agents: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
-    """States (N, A, 3) x mover's candidates (N, M, 3) -> children (N * M, A, 3)."""
-    n, m = cand.shape[:2]
-    children = np.repeat(agents[:, None], m, axis=1)
+class _Poses:
+    """The poses agents reach in imagination (ids), and each move's free and blocked result.
+
+    ``child[i, m]``: move m from pose i, unobstructed; ``held[i, m]``: the same
+    move blocked (position kept, turn done; ``moves.resolve_moves``); ``static[i, m]``:
+    m is blocked by an object of the mover's world (agents are tested per state).
+    A move that leaves a pose unchanged maps to the same id: its subtree is shared.
+    """
+
+    def __init__(self, prob: PlanningProblem, movers: list[int]):
+        sc, moves = prob.scene, prob.moves
+        a, m = sc.n_agents, len(moves)
+        fwd, turn = prob.forward_m, moves.turn_rad
+        self.prob = prob
+        self.collide = sc.params.imagined_collisions
+        # each move's free and blocked result as a column of [parent, the parent's new poses]
+        f, t = fwd.tolist(), turn.tolist()
+        moved = [j for j in range(m) if f[j] != 0.0 or t[j] != 0.0]
+        free_col = [moved.index(j) + 1 if j in moved else 0 for j in range(m)]
+        held_col, extra = [], []
+        for j in range(m):
+            twin = [i for i in range(m) if f[i] == 0.0 and t[i] == t[j]]
+            if f[j] == 0.0 or twin:  # never blocked, or blocked = its pure turn
+                held_col.append(free_col[twin[0]] if twin else free_col[j])
+            else:
+                extra.append(j)
+                held_col.append(len(moved) + len(extra))
+        n_new = len(moved) + len(extra)
+        # ids: the agents' poses first, then level by level the new poses of the movers
+        ids, here, who = np.array(movers, dtype=np.int64), prob.poses[movers], np.array(movers, dtype=np.int64)
+        xyt, owner = [prob.poses[:a]], [np.arange(a)]
+        child = [np.arange(a)[:, None].repeat(m, axis=1)]  # a pose not expanded leads to itself
+        held = [child[0].copy()]
+        count = a
+        for level in range(prob.dp):
+            free = apply_moves(here, fwd, turn)  # (F, M, 3)
+            new = free[:, moved]
+            if extra:
+                stay = free[:, extra]
+                stay[..., :2] = here[:, None, :2]
+                new = np.concatenate([new, stay], axis=1)
+            new_ids = np.arange(count, count + ids.size * n_new).reshape(ids.size, n_new)
+            cols = np.concatenate([ids[:, None], new_ids], axis=1)
+            if level == 0:
+                child[0][ids], held[0][ids] = cols[:, free_col], cols[:, held_col]
+            else:
+                child.append(cols[:, free_col])
+                held.append(cols[:, held_col])
+            ids, here, who = new_ids.ravel(), new.reshape(-1, 3), who.repeat(n_new)
+            xyt.append(here)
+            owner.append(who)
+            count += ids.size
+        child.append(ids[:, None].repeat(m, axis=1))
+        held.append(child[-1])
+        self.xyt = np.concatenate(xyt)
+        self.child, self.held = np.concatenate(child), np.concatenate(held)
+        self.static = np.zeros(self.child.shape, dtype=bool)
+        who = np.concatenate(owner)
+        xy = self.xyt[:, :2]
+        mine = [xy[who == i] for i in range(a)]
+        # a test that cannot succeed is skipped: no two reachable footprints overlap
+        self.apart = all(_apart(mine[i], mine[j], sc.radii[i] + sc.radii[j]) for i in range(a) for j in range(i + 1, a))
+        if self.collide and prob.objects.shape[1] and not all(
+                _apart(mine[i], prob.objects[i, :, :2], sc.radii[i] + sc.radii[a:]) for i in movers):
+            self.static = blocked(xy[:, None], xy[self.child], sc.radii[who][:, None, None],
+                                  prob.objects[who][:, None, :, :2], sc.radii[a:])
+        self.collide = self.collide and not (self.apart and not self.static.any())
+
+    def __len__(self) -> int:
+        return len(self.xyt)
+
+    def moves(self, mover: int, states: np.ndarray) -> np.ndarray:
+        """Pose id of ``mover`` after each move from each state (N, A) of ids, (N, M).
+
+        As ``candidate_poses``: the obstacles are the objects of the mover's world
+        (tested once per pose) and the other agents where the state has them.
+        """
+        here = states[:, mover]
+        free = self.child[here]
+        if not self.collide:
+            return free
+        sc = self.prob.scene
+        stop = self.static[here]
+        others = [b for b in range(sc.n_agents) if b != mover]
+        if others and not self.apart:
+            xy = self.xyt[:, :2]
+            stop = stop | blocked(xy[here][:, None], xy[free], sc.radii[mover], xy[states[:, others]][:, None],
+                                  sc.radii[others])
+        return np.where(stop, self.held[here], free)
+
+
+def _apart(xy: np.ndarray, other_xy: np.ndarray, reach) -> bool:
+    """Whether no point of ``xy`` is within ``reach`` of a point of ``other_xy`` (as ``blocked`` computes it)."""
+    dx, dy = xy[:, 0, None] - other_xy[:, 0], xy[:, 1, None] - other_xy[:, 1]
+    return bool((dx**2 + dy**2 >= np.square(reach)).all())
+
+
+def _expand(states: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
+    """States (N, A) x mover's candidates (N, M) -> children (N * M, A), lexicographic."""
+    n, m = cand.shape
+    children = states[:, None].repeat(m, axis=1)
     children[:, :, mover] = cand
-    return children.reshape(n * m, *agents.shape[1:])
+    return children.reshape(n * m, states.shape[1])
 
 
-def _prediction_requests(prob: PlanningProblem, agents: np.ndarray):
-    """Each other agent's candidate poses (N, M, 3) and the requests for their costs."""
-    out = []
-    for a in prob.others:
-        cand = candidate_poses(prob, a, world_of(prob, a, agents))
-        out.append((a, cand, other_request(prob, a, _expand(agents, a, cand))))
+def _outcomes(states: np.ndarray, cands: list[tuple[int, np.ndarray]]) -> np.ndarray:
+    """Every joint move of the others from each state, (N * K, A), the first other slowest."""
+    n, m = cands[0][1].shape
+    k = m ** len(cands)
+    out = states[:, None].repeat(k, axis=1)
+    for i, (a, cand) in enumerate(cands):
+        out[:, :, a] = cand[:, (np.arange(k) // m ** (len(cands) - 1 - i)) % m]
+    return out.reshape(n * k, states.shape[1])
+
+
+def _picked(prob: PlanningProblem, costs: list[np.ndarray], n: int) -> np.ndarray:
+    """Index (N,) of the predicted joint outcome: each other's first argmin (Algorithm 5)."""
+    m = len(prob.moves)
+    out = np.zeros(n, dtype=np.int64)
+    for cost in costs:
+        out = out * m + first_min(cost.reshape(n, m), prob.scene.params.tie_tolerance)
     return out
 
 
-def _apply_predictions(prob: PlanningProblem, agents: np.ndarray, preds, costs) -> np.ndarray:
-    """Every other agent moved by its predicted argmin (Algorithm 5), (N, A, 3)."""
-    out = agents.copy()
-    n = agents.shape[0]
-    for (a, cand, _), cost in zip(preds, costs):
-        pick = first_min(cost.reshape(n, -1), prob.scene.params.tie_tolerance)
-        out[:, a] = cand[np.arange(n), pick]
-    return out
+class _Terms:
+    """Costs of batches of states as sums of distinct D_KL terms (see the module docstring).
+
+    A request is (who, states): who = -1 for the subject's C_s, else the other
+    agent whose predicted cost is wanted (``problem.subject_request`` and
+    ``problem.other_request`` say what each sums).  A term's key packs its kind
+    (viewer b, entity e, aimed) and the ids of b's pose, of the subject's pose
+    if b's field is aimed at it (Scb), and of e's pose; an object's pose in a
+    given world gets an id of its own, after the agents' poses.
+    """
+
+    def __init__(self, prob: PlanningProblem, poses: _Poses):
+        sc = prob.scene
+        self.prob = prob
+        self.a, self.e = sc.n_agents, sc.n_entities
+        n_obj = self.e - self.a
+        self.first_object = len(poses)  # id of object o in world w: first_object + w * n_obj + o
+        self.xyt = np.concatenate([poses.xyt, prob.objects.reshape(-1, 3)])
+        self.bits = max(1, int(len(self.xyt) - 1).bit_length())
+        if 3 * self.bits + (2 * self.a * self.e).bit_length() > 62:
+            raise ValueError("too many imagined poses for the term keys")
+        kinds = np.arange(2 * self.a * self.e)
+        self.kind_b, self.kind_e = (kinds >> 1) // self.e, (kinds >> 1) % self.e
+        self._layout: dict[int, tuple] = {}
+
+    def layout(self, who: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The terms of one state's cost: their keys = ids @ coef + base, and each term's weight."""
+        if who not in self._layout:
+            prob, a, e, bits = self.prob, self.a, self.e, self.bits
+            s = prob.subject
+            weights = prob.im[s] if who < 0 else prob.im[who]
+            base, coef, w = [], [], []
+            for b in np.flatnonzero(weights):
+                aimed = int(who < 0 and prob.scb and b != s)
+                world = b if who < 0 else who
+                for ent in range(e):
+                    if ent == b:
+                        continue
+                    col = np.zeros(a, dtype=np.int64)
+                    col[b] += 1 << 2 * bits
+                    col[s] += aimed << bits
+                    if ent < a:
+                        col[ent] += 1
+                    obj = 0 if ent < a else self.first_object + world * (e - a) + ent - a
+                    base.append((((b * e + ent) * 2 + aimed) << 3 * bits) + obj)
+                    coef.append(col)
+                    w.append(weights[b] / (e - 1))
+            self._layout[who] = (np.array(base), np.array(coef).T, np.array(w))
+        return self._layout[who]
+
+    def costs(self, requests: list[tuple[int, np.ndarray]]) -> list[np.ndarray]:
+        layouts = [self.layout(who) for who, _ in requests]
+        keys = [(states @ coef + base).ravel() for (_, states), (base, coef, _) in zip(requests, layouts)]
+        uniq, back = _distinct(np.concatenate(keys))
+        values = self.values(uniq)[back]
+        out, at = [], 0
+        for (_, states), k, (_, _, w) in zip(requests, keys, layouts):
+            out.append(values[at : at + k.size].reshape(len(states), len(w)) @ w)
+            at += k.size
+        return out
+
+    def values(self, keys: np.ndarray) -> np.ndarray:
+        """D_KL of each distinct term (the summand of ``field_free_energy``)."""
+        bits, mask = self.bits, (1 << self.bits) - 1
+        kind = keys >> 3 * bits
+        ent = self.kind_e[kind]
+        viewer = self.xyt[(keys >> 2 * bits) & mask]
+        if self.prob.scb:
+            aimed = (kind & 1).nonzero()[0]
+            viewer[aimed] = aim_at(viewer[aimed], self.xyt[(keys[aimed] >> bits) & mask])
+        return entity_kl(self.prob.scene, viewer, ent, self.xyt[keys & mask], self.prob.prefs[self.kind_b[kind], ent])
 
 
-def predict_others(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
-    """Every other agent's predicted next pose in each state, (N, A, 3)."""
-    preds = _prediction_requests(prob, agents)
-    return _apply_predictions(prob, agents, preds, evaluate(prob, [r for _, _, r in preds]))
+def _distinct(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, return_inverse=True), without its generality."""
+    order = keys.argsort()
+    ranked = keys[order]
+    new = np.empty(len(keys), dtype=bool)
+    new[0] = True
+    np.not_equal(ranked[1:], ranked[:-1], out=new[1:])
+    back = np.empty(len(keys), dtype=np.int64)
+    back[order] = np.cumsum(new) - 1
+    return ranked[new], back
 
 
 def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
-    """FE(path) = sum_k (1/dp) C_s(m^k, X^k) for every path, level by level."""
-    s, dp = prob.subject, prob.dp
-    agents = prob.poses[None, : prob.scene.n_agents].copy()
-    if prob.pred:
-        agents = predict_others(prob, agents)
+    """FE(path) = sum_k (1/dp) C_s(m^k, X^k) for every path, in about (dp + 1) / 2 batches."""
+    s, dp, m, a = prob.subject, prob.dp, len(prob.moves), prob.scene.n_agents
+    others = prob.others
+    pred = prob.pred and bool(others)
+    poses = _Poses(prob, list(range(a)) if pred else [s])
+    terms = _Terms(prob, poses)
+    x = np.arange(a)[None]  # the root: every agent at its id
+    costs: list[np.ndarray | None] = [None] * dp
+    if not pred:
+        levels = []
+        for _ in range(dp):
+            x = _expand(x, s, poses.moves(s, x))
+            levels.append(x)
+        return _finish(prob, terms.costs([(-1, lv) for lv in levels]), rng)
+    k_out = m ** len(others)
+    pending: list[tuple[int, np.ndarray]] = []  # (level, states) whose C_s is still due
+    k = 0  # x: the nodes of level k, before the others' predicted move
+    while k < dp:
+        n = x.shape[0]
+        cands = [(o, poses.moves(o, x)) for o in others]
+        reqs = [(-1, st) for _, st in pending] + [(o, _expand(x, o, c)) for o, c in cands]
+        zs = _outcomes(x, cands)
+        zs = _expand(zs, s, poses.moves(s, zs))  # level k + 1 under every outcome
+        last = k + 1 == dp
+        spec = zs.shape[0] * (1 if last else len(cands) * m) <= SPECULATION_LIMIT
+        cands2 = [(o, poses.moves(o, zs)) for o in others] if spec and not last else []
+        if spec and last:
+            reqs.append((-1, zs))
+        reqs += [(o, _expand(zs, o, c)) for o, c in cands2]
+        out = terms.costs(reqs)
+        for (lv, _), c in zip(pending, out):
+            costs[lv] = c
+        out = out[len(pending):]
+        pending = []
+        rows = np.arange(n)
+        pick = _picked(prob, out[: len(cands)], n)
+        x1 = zs.reshape(n, k_out, m, a)[rows, pick].reshape(n * m, a)
+        if spec and last:
+            costs[k] = out[-1].reshape(n, k_out, m)[rows, pick].ravel()
+            break
+        pending.append((k, x1))
+        if not spec:
+            x, k = x1, k + 1
+            continue
+        # level k + 1's predictions were evaluated under every outcome: keep the actual one
+        sel = [(o, c.reshape(n, k_out, m, m)[rows, pick].reshape(n * m, m)) for o, c in cands2]
+        cost2 = [c.reshape(n, k_out, m * m)[rows, pick].ravel() for c in out[len(cands):]]
+        y1 = _outcomes(x1, sel).reshape(n * m, k_out, a)[np.arange(n * m), _picked(prob, cost2, n * m)]
+        x = _expand(y1, s, poses.moves(s, y1))
+        pending.append((k + 1, x))
+        k += 2
+    if pending:
+        for (lv, _), c in zip(pending, terms.costs([(-1, st) for _, st in pending])):
+            costs[lv] = c
+    return _finish(prob, costs, rng)
+
+
+def _finish(prob: PlanningProblem, costs, rng: np.random.Generator) -> Plan:
+    m, dp = len(prob.moves), prob.dp
     fe = np.zeros(1)
-    for level in range(dp):
-        cand = candidate_poses(prob, s, world_of(prob, s, agents))
-        m = cand.shape[1]
-        children = _expand(agents, s, cand)
-        preds = _prediction_requests(prob, children) if prob.pred and level < dp - 1 else []
-        costs = evaluate(prob, [subject_request(prob, children)] + [r for _, _, r in preds])
-        fe = np.repeat(fe, m) + costs[0] / dp
-        agents = _apply_predictions(prob, children, preds, costs[1:]) if preds else children
-    return make_plan(fe, len(prob.moves), dp, rng, prob.scene.params.tie_tolerance)
+    for c in costs:
+        fe = fe.repeat(m) + c / dp
+    return make_plan(fe, m, dp, rng, prob.scene.params.tie_tolerance)
