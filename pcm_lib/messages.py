@@ -200,7 +200,7 @@ class Heartbeat(Message):
     """'Keep going' from whoever commands the robots; silence for ``stop_after_s`` stops them."""
 
     SCHEMA: ClassVar[str] = "pcm.Heartbeat"
-    stop_after_s: Finite = Field(0.12, gt=0.0, le=5.0)
+    stop_after_s: Finite = Field(0.15, gt=0.0, le=5.0)
 
 
 class Stop(Message):

@@ -117,7 +117,7 @@ class Replay:
         while True:
             bus.publish(topics.robot_heartbeat(self.run_id), Heartbeat.make(
                 run_id=self.run_id, tick=-1, sender="replay").encode())
-            await asyncio.sleep(0.04)
+            await asyncio.sleep(0.03)
 
     # -- processes ------------------------------------------------------------------------------
     async def _spawn(self, argv: list[str]) -> None:

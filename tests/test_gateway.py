@@ -60,7 +60,7 @@ def robot():
 class Beating:
     """Heartbeats to a gateway from a thread, until ``stop()``; remembers the last one."""
 
-    def __init__(self, gateway: Gateway, period: float = 0.04, stop_after: float = 0.12):
+    def __init__(self, gateway: Gateway, period: float = 0.03, stop_after: float = 0.15):
         self.gateway, self.period, self.stop_after = gateway, period, stop_after
         self.last = 0.0
         self._on = True
@@ -158,7 +158,7 @@ def test_silence_stops_the_robot_within_300_ms_and_a_latched_stop_refuses_moves(
         assert wait_until(lambda: gw.fixes >= 1, 5.0)
         latencies = []
         for _ in range(3):
-            beat = Beating(gw, stop_after=0.12)
+            beat = Beating(gw, stop_after=0.15)
             result = {}
             mover = threading.Thread(target=lambda: result.setdefault("o", gw.execute(0.5, 0.0)))
             mover.start()
@@ -239,14 +239,17 @@ def test_gateway_service_over_zenoh_moves_reports_and_obeys_pcm_estop(tmp_path):
                                lambda s: poses.append(RobotPose.decode(s.payload.to_bytes())))
     session.declare_subscriber(topics.robot_outcome(run_id, "agent1"),
                                lambda s: outcomes.append(RobotOutcome.decode(s.payload.to_bytes())))
+    statuses = []
+    session.declare_subscriber(topics.status(run_id, "gateway-agent1"),
+                               lambda s: statuses.append(json.loads(s.payload.to_bytes())))
     beating = threading.Event()
     beating.set()
 
     def beat():
         while beating.is_set():
             session.put(topics.robot_heartbeat(run_id),
-                        Heartbeat.make(run_id=run_id, tick=0, sender="world", stop_after_s=0.12).encode())
-            time.sleep(0.05)
+                        Heartbeat.make(run_id=run_id, tick=0, sender="world", stop_after_s=0.15).encode())
+            time.sleep(0.03)
 
     def command(move_id, fwd, turn):
         session.put(topics.robot_command(run_id, "agent1"), RobotCommand.make(
@@ -265,9 +268,14 @@ def test_gateway_service_over_zenoh_moves_reports_and_obeys_pcm_estop(tmp_path):
         assert wait_until(lambda: fake.record.lights, 3.0)
         red = pycozmo_lights.Color(rgb=valence_colour(-0.08)).to_int16()
         assert fake.record.lights[-1][1] == (red,) * 3 and valence_colour(-0.08)[0] > 150
+        # bad input is rejected, counted, and changes nothing
+        session.put(topics.robot_command(run_id, "agent1"), b"\xff not json")
+        session.put(topics.robot_command(run_id, "agent1"), RobotCommand.make(
+            run_id=run_id, tick=0, sender="world", body="agent2", move_id=7, forward_m=0.1, turn_rad=0.0).encode())
+        session.put(topics.robot_heartbeat(run_id), b'{"schema": "pcm.Heartbeat"}')
         command(1, 0.06, 0.0)
         assert wait_until(lambda: len(outcomes) == 1, 10.0)
-        assert outcomes[0].status == "done" and outcomes[0].move_id == 1
+        assert outcomes[0].status == "done" and outcomes[0].move_id == 1, outcomes[0]
         # a long move, then the emergency stop (the same function `pcm estop` calls)
         command(2, 0.4, 0.0)
         assert wait_until(lambda: poses[-1].moving, 3.0)
@@ -277,18 +285,20 @@ def test_gateway_service_over_zenoh_moves_reports_and_obeys_pcm_estop(tmp_path):
         assert fake.record.stopped_since() - sent < 0.3
         print(f"wheels stopped {1000 * (fake.record.stopped_since() - sent):.0f} ms after estop()")
         assert wait_until(lambda: len(outcomes) == 2, 5.0)
-        assert (outcomes[1].status, outcomes[1].reason) == ("failed", "estop")
+        assert (outcomes[1].status, outcomes[1].reason) == ("failed", "estop"), outcomes[1]
         command(3, 0.0, 0.7)  # latched: refused while the heartbeat goes on
         assert wait_until(lambda: len(outcomes) == 3, 5.0) and outcomes[2].reason == "estop"
         rc = subprocess.run([sys.executable, "-m", "services.cli", "estop", "--connect", endpoint, "--release"],
                             capture_output=True, text=True, timeout=60)
         assert rc.returncode == 0, rc.stderr
         command(4, 0.0, 0.7)
-        assert wait_until(lambda: len(outcomes) == 4, 5.0) and outcomes[3].status == "done"
+        assert wait_until(lambda: len(outcomes) == 4, 5.0) and outcomes[3].status == "done", outcomes[3]
         # the run's end: the gateway stops and exits
         session.put(topics.world_state(run_id), WorldState.make(run_id=run_id, tick=5, sender="world", poses={},
                                                                  done=True).encode())
         assert proc.wait(20) == 0
+        assert wait_until(lambda: statuses and statuses[-1]["state"] == "done", 5.0)
+        assert statuses[-1]["rejected"] == {"pcm.RobotCommand": 2, "pcm.Heartbeat": 1}
     finally:
         beating.clear()
         if proc.poll() is None:

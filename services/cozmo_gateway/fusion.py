@@ -40,9 +40,13 @@ class PoseFusion:
     """Keeps world <- odometry; ``drift_per_m`` and ``drift_per_rad`` grow the uncertainty."""
 
     def __init__(self, drift_per_m: float = 0.05, drift_per_rad: float = 0.05, min_quality: str = "fair",
-                 floor_m: float = 0.004, floor_rad: float = math.radians(0.3)):
+                 floor_m: float = 0.004, floor_rad: float = math.radians(0.3), independent_fixes: bool = False):
         self.floor_m, self.floor_rad = floor_m, floor_rad
         self.same_view_m, self.same_view_rad = 0.01, math.radians(5.0)
+        # fixes from nearby viewpoints share their bias (the same markers at similar angles): by
+        # default the uncertainty falls only to the better of estimate and fix, as covariance
+        # intersection does for unknown correlations; True: a Kalman update across viewpoints
+        self.independent_fixes = independent_fixes
         self.anchor: Pose2D | None = None  # world pose of the odometry origin
         self.base_sigma = (float("inf"), float("inf"))
         self.drift_per_m, self.drift_per_rad = drift_per_m, drift_per_rad
@@ -60,10 +64,10 @@ class PoseFusion:
         Position and heading are each the inverse-variance blend of the
         dead-reckoned estimate and the fix (a Kalman update with a diagonal
         covariance): a far, uncertain fix barely moves a fresh estimate, a good
-        one after a long drive takes over.  Successive fixes from one viewpoint
-        share most of their error (the same markers at the same angles): from
-        where the last fix was taken the pose is still blended, but the sigma
-        only falls to the better of the two, and never below the floor.
+        one after a long drive takes over.  Fixes share much of their error (the
+        same markers at similar angles: corner bias of small, far markers), so
+        the pose is blended but the sigma only falls to the better of the two
+        (``independent_fixes`` for a Kalman update), and never below the floor.
         """
         if fix.quality not in self.accept:
             return False
@@ -76,7 +80,7 @@ class PoseFusion:
             pose = Pose2D(now.pose.x + wp * (fix.pose.x - now.pose.x), now.pose.y + wp * (fix.pose.y - now.pose.y),
                           now.pose.theta + wh * d_th)
             same_view = self._travel[0] < self.same_view_m and self._travel[1] < self.same_view_rad
-            if same_view:
+            if same_view or not self.independent_fixes:
                 sp, sh = min(ep, sp), min(eh, sh)
             else:
                 sp, sh = math.sqrt(1.0 / (1.0 / ep**2 + 1.0 / sp**2)), math.sqrt(1.0 / (1.0 / eh**2 + 1.0 / sh**2))

@@ -46,7 +46,8 @@ class Gateway:
         self.frames = 0
         # safety: the wheels may turn only while heartbeats are fresh and no stop is latched
         self._heartbeat_at = -math.inf
-        self._stop_after = 0.12
+        self._stop_after = 0.15
+        self.resume_within_s = 1.0
         self._latched = ""  # reason of a latched stop ('' when none)
         self._moving = False
         self.safety_stops = 0
@@ -158,10 +159,25 @@ class Gateway:
                 return self.pose().pose
             return compose(anchor, odo)
 
-        out = self.controller.execute(
-            forward_m, turn_rad, read_pose=read_pose, drive=self._drive, step=time.sleep, dt=dt,
-            lifted=self.robot.picked_up, abort=lambda: self.safety().reason if self.safety().halted else "")
+        out = self.controller.execute(forward_m, turn_rad, read_pose=read_pose, drive=self._drive, step=time.sleep,
+                                      dt=dt, lifted=self.robot.picked_up, abort=self._hold_or_abort)
         return Outcome(out.status, out.reason, self.pose().pose, out.seconds)
+
+    def _hold_or_abort(self) -> str:
+        """'' to go on; else why the move ends.
+
+        A silence is waited out for ``resume_within_s`` with the wheels stopped
+        (the watchdog stopped them): a loaded machine can miss a few heartbeats,
+        and failing the move would make the model believe the body was blocked.
+        A latched stop or a lift ends the move at once.
+        """
+        s = self.safety()
+        if s.halted and s.reason == "stopped":
+            end = time.monotonic() + self.resume_within_s
+            while s.halted and s.reason == "stopped" and time.monotonic() < end:
+                time.sleep(0.01)
+                s = self.safety()
+        return s.reason if s.halted else ""
 
     def close(self) -> None:
         self._quit.set()

@@ -35,8 +35,8 @@ from ..bus import Bus
 class WorldService(Service):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, initial: np.ndarray, clock: str = "lockstep",
                  deadline_s: float = 10.0, period_s: float = 0.5, start_timeout_s: float = 20.0,
-                 physical: tuple[str, ...] = (), move_timeout_s: float = 15.0, heartbeat_s: float = 0.04,
-                 stop_after_s: float = 0.12, start_sigma_m: float = 0.02):
+                 physical: tuple[str, ...] = (), move_timeout_s: float = 15.0, heartbeat_s: float = 0.03,
+                 stop_after_s: float = 0.15, start_sigma_m: float = 0.02):
         super().__init__(bus, run_id, "world")
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"unknown clock {clock!r}")
