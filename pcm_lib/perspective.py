@@ -11,8 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.special import log_ndtr
 
-from .appraisal import attention, perceived_value, uncertainty, view_kl
+from .appraisal import _INV_SQRT_2PI, _log_diff_ndtr, attention, perceived_value, uncertainty, view_kl
 from .bodies import Body
 from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local
 from .params import ModelParams
@@ -153,23 +154,91 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
     return gamma, uncertainty(dist, ecc, p.kappa)
 
 
-def entity_kl(scene: Scene, viewer_poses: np.ndarray, entities: np.ndarray, entity_poses: np.ndarray,
-              prefs: np.ndarray) -> np.ndarray:
-    """D_KL(Q(.|mu_e, sigma_e) || P) of one entity per row, (Q,): a field's summands one by one.
+@dataclass(frozen=True, eq=False)
+class PoseTable:
+    """Poses named by id, for batches of D_KL summands that name their poses by id.
 
-    For batches that repeat summands (a planning tree revisits the same viewer and
-    entity poses): the caller computes each distinct one once.  Rows: the viewer's
-    pose (Q, 3), the entity (Q,) at its pose (Q, 3), the viewer's preference for it (Q,).
-    Same quantities as ``view_fields`` and ``field_free_energy``, every body in one pass.
+    A planning tree's summands reuse a few poses many times: each pose's frame,
+    the mesh of the entity standing there (world metres, heights already in the
+    viewer's units) and P's part of the KL are computed once per table.
     """
+
+    scene: Scene
+    frame: np.ndarray  # (5, P): x, y, theta, cos theta, sin theta
+    mesh: np.ndarray  # (3, 1 + V, P): x, y (metres), up (units) of the entity's centroid, then vertices
+    entity: np.ndarray  # (P,) the entity at each pose
+    kl_const: float  # log(Z_P s_P) of the KL to the ideal state
+
+
+def pose_table(scene: Scene, poses: np.ndarray, entities: np.ndarray) -> PoseTable:
+    """The table of ``poses`` (P, 3), ``entities[i]`` standing at pose i."""
     p = scene.params
-    world = place(scene.mesh_points[:, entities], entity_poses)  # (1 + V, Q, 3): centroid, then vertices
-    local = world_to_local(world, viewer_poses, p)
-    gamma, sigma = _gamma_sigma(p, viewer_poses, world[0], local[0])
-    faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[entities]
-    v_p = placement_volumes(local[1:], faces, p)
+    poses = np.asarray(poses, dtype=float)
+    theta = poses[:, 2]
+    frame = np.stack([poses[:, 0], poses[:, 1], theta, np.cos(theta), np.sin(theta)])
+    world = place(scene.mesh_points[:, entities], poses)  # (1 + V, P, 3)
+    mesh = np.ascontiguousarray(world.transpose(2, 0, 1))
+    mesh[2] = (mesh[2] - p.eye_height_m) / p.unit_m  # as world_to_local
+    zp = _log_diff_ndtr(np.asarray((1.0 - p.mu0) / np.sqrt(p.sigma0)), np.asarray(-p.mu0 / np.sqrt(p.sigma0)))
+    return PoseTable(scene, frame, mesh, np.asarray(entities), float(zp + 0.5 * np.log(p.sigma0)))
+
+
+def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.ndarray,
+            aim: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """D_KL(Q(.|mu_e, sigma_e) || P) of one summand per row, (Q,), poses by id in ``table``.
+
+    Row i: the viewer at pose ``viewers[i]``, the entity at pose ``at[i]``, the
+    viewer's preference ``prefs[i]`` for it.  ``aim`` (rows, target pose ids):
+    those viewers turned to face their targets (Scb, ``problem.aim_at``).  The
+    quantities of ``view_fields`` and ``field_free_energy``, every body in one
+    pass, coordinates as planes (xyz, point, row) so that numpy loops over rows.
+    """
+    scene = table.scene
+    p = scene.params
+    x, y, theta, cos_t, sin_t = f = table.frame.take(viewers, axis=1)
+    if aim is not None and aim[0].size:
+        rows, target = aim
+        to = table.frame[:2].take(target, axis=1)
+        turned = np.arctan2(to[1] - y[rows], to[0] - x[rows])
+        f[2:, rows] = turned, np.cos(turned), np.sin(turned)
+    m = table.mesh.take(at, axis=2)  # (3, 1 + V, Q)
+    dx, dy = m[0] - x, m[1] - y
+    local = np.empty_like(m)  # the viewer's frame: up, right, front (units), as world_to_local
+    local[0] = m[2]
+    np.divide(dx * sin_t - dy * cos_t, p.unit_m, out=local[1])
+    np.divide(dx * cos_t + dy * sin_t, p.unit_m, out=local[2])
+    # gamma and sigma of the centroid, as _gamma_sigma
+    up, right, front = local[:, 0]
+    w = p.c * front + 1.0
+    in_chart = w > 0.0
+    w = np.where(in_chart, w, 1.0)
+    gamma = np.where(in_chart, np.exp(-(np.square(up / w) + np.square(right / w)) / p.attention_width_units**2), 0.0)
+    dist = np.hypot(dx[0], dy[0]) / p.unit_m
+    ecc = np.abs(np.pi - np.mod(np.pi - (np.arctan2(dy[0], dx[0]) - theta), 2 * np.pi)) * p.eccentricity_scale
+    sigma = uncertainty(dist, ecc, p.kappa)
+    faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[table.entity.take(at)]
+    v_p = placement_volumes(local[:, 1:], faces, p)
     mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
-    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor)
+    return _kl_to_ideal(mu, np.maximum(sigma, p.variance_floor), p.mu0, p.sigma0, table.kl_const)
+
+
+def _kl_to_ideal(mu: np.ndarray, var: np.ndarray, mu0: float, var0: float, const: float) -> np.ndarray:
+    """``appraisal.kl_truncated_normal`` with P's normaliser given, and two log_ndtr calls instead of four."""
+    s = np.sqrt(var)
+    a = (0.0 - mu) / s
+    b = (1.0 - mu) / s
+    upper = a > 0  # both in the right tail: use symmetry (as _log_diff_ndtr)
+    lb = log_ndtr(np.where(upper, -a, b))
+    log_zq = lb + np.log1p(-np.exp(log_ndtr(np.where(upper, -b, a)) - lb))
+    z = np.exp(log_zq)
+    pa = _INV_SQRT_2PI * np.exp(-0.5 * a * a)
+    pb = _INV_SQRT_2PI * np.exp(-0.5 * b * b)
+    r = (pa - pb) / z
+    ex = mu + s * r
+    vx = var * (1.0 + (a * pa - b * pb) / z - r * r)
+    e_q = vx + np.square(ex - mu)
+    e_p = vx + np.square(ex - mu0)
+    return const - (log_zq + 0.5 * np.log(var)) - e_q / (2.0 * var) + e_p / (2.0 * var0)
 
 
 def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:

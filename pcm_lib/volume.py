@@ -181,46 +181,52 @@ def inside_mesh_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParam
 
 def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of placements (P, V, 3) of one closed mesh, each in its viewer's frame (units)."""
-    return placement_volumes(np.swapaxes(verts, 0, 1), faces, params)
+    return placement_volumes(np.ascontiguousarray(np.transpose(verts, (2, 1, 0))), faces, params)
 
 
 def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
-    """v_p of mesh placements given vertex-major, (V, P, 3) in viewer frames (units), (P,).
+    """v_p of mesh placements given as coordinate planes, (xyz, V, P) in viewer frames (units), (P,).
 
     ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane
-    is 0; the triangles of the others go through ``_CutCases``, and every
-    determinant of the batch is taken in one pass.
+    is 0; the triangles of the others go through ``_corner_volumes``.
 
     Layout is what makes this fast: numpy loops over the innermost axis, so the
     long axis (placements, triangles) is kept innermost and coordinates, corners
-    and planes outermost (structure of arrays); the AoS functions
-    (``projective_chart``, ``_det3``) are handed transposed views of that memory.
+    and planes outermost (structure of arrays).  Each vertex carries its side
+    plane distances and its code, so that one gather makes the triangles.
     """
-    d = _plane_distances(verts, params)  # (V, P, 4)
-    top = np.maximum.reduce(d, axis=0)  # (P, 4) each plane's largest vertex distance
-    seen = (np.minimum(np.minimum(top[:, 0], top[:, 1]), np.minimum(top[:, 2], top[:, 3])) >= 0.0).nonzero()[0]
-    vol = np.zeros(verts.shape[1])
+    v, n = verts.shape[1:]
+    pts = np.empty((8, v, n))  # per vertex: xyz, its distances to the four side planes, its code
+    pts[:3] = verts
+    d = pts[3:7]
+    np.matmul(field_side_normals(params), verts.reshape(3, -1), out=d.reshape(4, -1))
+    seen = (np.minimum.reduce(np.maximum.reduce(d, axis=1), axis=0) >= 0.0).nonzero()[0]
+    vol = np.zeros(n)
     if seen.size == 0:
         return vol
-    t = _placement_triangles(verts, faces, seen)  # (xyz, corner, F * S), face-major
-    cases = _CutCases(t, _placement_triangles(((d < 0.0).view(np.uint8) @ _PLANE_BITS)[..., None], faces, seen)[0],
-                       params)
-    if cases.one.size:  # the cut plane's distances at the corners of the triangles it cuts alone
-        face, at = np.divmod(cases.one, seen.size)
-        corner = faces.T[:, face] if faces.ndim == 2 else faces[seen[at], face].T  # (corner, K) vertex ids
-        cases.cut(t, d[corner, seen[at], cases.plane[cases.one]])
-    det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
-    m = t.shape[2]
-    vol[seen] = np.add.reduce(cases.volumes(t, det[:m], det[m:], params).reshape(faces.shape[-2], -1), axis=0)
+    _codes(d, verts[2], params.far_units, out=pts[7])
+    corners = _placement_triangles(pts, faces, seen)  # (8, corner, F * S), face-major
+    vol[seen] = np.add.reduce(_corner_volumes(corners, params).reshape(faces.shape[-2], -1), axis=0)
     return vol
 
 
+def _codes(d: np.ndarray, z: np.ndarray, far: float, out: np.ndarray | None = None) -> np.ndarray:
+    """Each point's code (as a float): bit j if beyond side plane j (distances d (4, ...)), bit 4 beyond the far plane."""
+    beyond = np.empty((5,) + z.shape, dtype=bool)
+    np.less(d, 0.0, out=beyond[:4])
+    np.greater(z, far, out=beyond[4])
+    if out is None:
+        out = np.empty(z.shape)
+    np.matmul(_CODE_BITS, beyond.reshape(5, -1), out=out.reshape(-1))
+    return out
+
+
 def _placement_triangles(points: np.ndarray, faces: np.ndarray, which: np.ndarray) -> np.ndarray:
-    """Per-corner values (C, corner, F * W) of the faces of placements ``which``, from (V, P, C).
+    """Per-corner values (C, corner, F * W) of the faces of placements ``which``, from (C, V, P).
 
     take, not fancy indexing: indexing behind a slice takes a slow path.
     """
-    sel = points.take(which, axis=1).transpose(2, 0, 1)  # (C, V, W)
+    sel = points.take(which, axis=2)  # (C, V, W)
     if faces.ndim == 2:
         out = sel.take(faces.T, axis=1)  # (C, corner, F, W)
     else:
@@ -231,77 +237,80 @@ def _placement_triangles(points: np.ndarray, faces: np.ndarray, which: np.ndarra
 
 def _cone_dets(t: np.ndarray, c: float) -> np.ndarray:
     """det of the chart images of triangles t (xyz, corner, M), / 6: the signed cone volume of each."""
-    mapped = projective_chart(t.transpose(1, 2, 0), c)  # (corner, M, xyz) view
-    return _det3(mapped[0], mapped[1], mapped[2]) / 6.0
+    (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = t / (c * t[2] + 1.0)  # phi, then coordinate by corner
+    return (a0 * (b1 * c2 - b2 * c1) + a1 * (b2 * c0 - b0 * c2) + a2 * (b0 * c1 - b1 * c0)) / 6.0
 
 
 def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
-    """Signed distances (..., 4) of points (..., 3) to the field's side planes, as one 2-D product."""
-    return (points.reshape(-1, 3) @ field_side_normals(params).T).reshape(*points.shape[:-1], 4)
+    """Signed distances (4, ...) of points (xyz, ...) to the field's side planes, as one 2-D product."""
+    return (field_side_normals(params) @ points.reshape(3, -1)).reshape(4, *points.shape[1:])
 
 
 def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
     t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
-    d = _plane_distances(np.ascontiguousarray(t.transpose(1, 2, 0)), params)  # (corner, M, 4)
-    cases = _CutCases(t, (d < 0.0).view(np.uint8) @ _PLANE_BITS, params)
-    if cases.one.size:
-        cases.cut(t, d[:, cases.one, cases.plane[cases.one]])
-    det = _cone_dets(np.concatenate([t, cases.tips], axis=2), params.c)
-    return cases.volumes(t, det[: t.shape[2]], det[t.shape[2] :], params)
+    d = _plane_distances(t, params)  # (4, corner, M)
+    return _corner_volumes(np.concatenate([t, d, _codes(d, t[2], params.far_units)[None]]), params)
 
 
-_PLANE_BITS = np.array([1, 2, 4, 8], dtype=np.uint8)
-_SINGLE_PLANE = np.full(16, -1)  # the plane of a one-bit code, -1 otherwise
-_SINGLE_PLANE[[1, 2, 4, 8]] = [0, 1, 2, 3]
-_KEPT_BITS = np.array([1, 2, 4], dtype=np.uint8)
-_LONE = np.array([0, 0, 1, 2, 2, 1, 0, 0])  # by kept code: the corner alone on its side
+def _triangle_cases() -> np.ndarray:
+    """How a triangle meets the field, by its corners' codes c0 + 32 c1 + 1024 c2 (see ``_codes``).
 
-
-class _CutCases:
-    """How each triangle t (xyz, corner, M) meets the field, from its corners' plane codes (corner, M).
-
-    A corner's code has bit j set when it is beyond side plane j.  Wholly inside:
-    its cone's determinant; beyond a side plane: 0.  Cut by one side plane only,
-    before the far plane: the cut leaves the tip (a, p, q), a the corner alone
-    on its side, or the rest (p, b, c, q), whose cone is the whole triangle's
-    minus the tip's (phi keeps planes, so the split of the triangle is a split
-    of its chart image); p on a->b and q on c->a are placed as in
-    ``_clip_polygons``.  ``cut`` makes the ``tips`` (xyz, corner, K) for the
-    caller's determinant pass.  The rest are clipped polygon by polygon.
+    0: beyond a side plane (all three corners beyond it); 1: wholly inside; 2:
+    clipped polygon by polygon (beyond the far plane, or cut by several side
+    planes); 4 + 8 plane + 2 lone + kept: cut by one side plane only, ``lone``
+    the corner alone on its side, ``kept`` whether that corner is inside.
     """
+    c = np.arange(1 << 15)[None] >> np.array([[0], [5], [10]]) & 31  # (corner, code)
+    side = (c[0] | c[1] | c[2]) & 15
+    outside = (c[0] & c[1] & c[2] & 15) != 0
+    near = ((c[0] | c[1] | c[2]) & 16) == 0
+    plane = np.select([side == 1, side == 2, side == 4, side == 8], [0, 1, 2, 3], -1)
+    out = (c & side) != 0  # (corner, code) beyond the cutting plane
+    lone = np.where(out.sum(axis=0) == 1, out.argmax(axis=0), (~out).argmax(axis=0))
+    cases = np.where(outside, 0, np.where(near & (side == 0), 1, 2))
+    one = near & (plane >= 0) & ~outside
+    cases[one] = (4 + 8 * plane + 2 * lone + (out.sum(axis=0) == 2))[one]
+    cases = cases.astype(np.int32)
+    cases.flags.writeable = False
+    return cases
 
-    def __init__(self, t: np.ndarray, code: np.ndarray, params: ModelParams):
-        c0, c1, c2 = code
-        self.any_cut = c0 | c1 | c2  # the planes a corner is beyond
-        outside = (c0 & c1 & c2) != 0  # some plane has all three
-        z = t[2]
-        self.near = np.maximum(np.maximum(z[0], z[1]), z[2]) <= params.far_units
-        self.plane = _SINGLE_PLANE[self.any_cut]
-        self.one = (self.near & (self.plane >= 0) & ~outside).nonzero()[0]
-        self.rest = (~outside & (~self.near | (self.plane < 0) & (self.any_cut > 0))).nonzero()[0]
-        self.tips, self.kept = np.zeros((3, 3, 0)), np.zeros(0, dtype=bool)
 
-    def cut(self, t: np.ndarray, d: np.ndarray) -> None:
-        """The tips of the triangles ``one``, given their corners' distances (corner, K) to the cutting plane."""
-        k = self.one.size
-        order = (_LONE[_KEPT_BITS @ (d >= 0.0).view(np.uint8)] + np.arange(3)[:, None]) % 3
-        at = order * k + np.arange(k)  # rolled so that the lone corner comes first
-        v, (da, db, dc) = t.take(self.one, axis=2).reshape(3, -1).take(at, axis=1), d.take(at)
-        a, b, cc = v[:, 0], v[:, 1], v[:, 2]
-        p, q = a + (da / (da - db)) * (b - a), cc + (dc / (dc - da)) * (a - cc)
-        self.tips = np.concatenate([a[:, None], p[:, None], q[:, None]], axis=1)
-        self.kept = da >= 0.0
+_CODE_BITS = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
+_CORNER_WEIGHTS = np.array([1.0, 32.0, 1024.0])
+_TRIANGLE_CASES = _triangle_cases()
+_ROLL = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])  # [i, lone]: the corner i places after the lone one
 
-    def volumes(self, t: np.ndarray, whole: np.ndarray, tip: np.ndarray, params: ModelParams) -> np.ndarray:
-        """Each triangle's cone volume, given the determinants of the triangles and of the tips."""
-        vol = np.where(self.near & (self.any_cut == 0), whole, 0.0)
-        if self.one.size:
-            vol[self.one] = np.where(self.kept, tip, whole[self.one] - tip)
-        if self.rest.size:
-            vol[self.rest] = _clipped_cone_volume(np.ascontiguousarray(np.transpose(t[:, :, self.rest], (2, 1, 0))),
-                                                  params)
-        return vol
+
+def _corner_volumes(corners: np.ndarray, params: ModelParams) -> np.ndarray:
+    """Signed chart volume of the eye-cone over each triangle, clipped to the field, (M,).
+
+    ``corners`` (8, corner, M): each corner's xyz, distances to the four side
+    planes and code.  Wholly inside: the cone's determinant; beyond a side plane:
+    0.  Cut by one side plane only, before the far plane: the cut leaves the tip
+    (a, p, q), a the corner alone on its side, or the rest (p, b, c, q), whose
+    cone is the whole triangle's minus the tip's (phi keeps planes, so the split
+    of the triangle is a split of its chart image); p on a->b and q on c->a are
+    placed as in ``_clip_polygons``.  Every determinant in one pass; the rest
+    (``_triangle_cases``) are clipped polygon by polygon.
+    """
+    t = corners[:3]
+    m = t.shape[2]
+    case = _TRIANGLE_CASES.take((_CORNER_WEIGHTS @ corners[7]).astype(np.intp))
+    one = (case >= 4).nonzero()[0]
+    u = case.take(one) - 4
+    at = _ROLL.take(u >> 1 & 3, axis=1) * m + one  # (corner, K): a, b, c of each cut triangle
+    a, b, cc = t.reshape(3, -1).take(at, axis=1).transpose(1, 0, 2)
+    da, db, dc = corners[3:7].reshape(-1).take((u >> 3) * (3 * m) + at)  # their distances to the cutting plane
+    tips = np.stack([a, a + (da / (da - db)) * (b - a), cc + (dc / (dc - da)) * (a - cc)], axis=1)
+    det = _cone_dets(np.concatenate([t, tips], axis=2), params.c)
+    vol = np.where(case == 1, det[:m], 0.0)
+    tip = det[m:]
+    vol[one] = np.where(u & 1, tip, det.take(one) - tip)
+    rest = (case == 2).nonzero()[0]
+    if rest.size:
+        vol[rest] = _clipped_cone_volume(np.ascontiguousarray(np.transpose(t[:, :, rest], (2, 1, 0))), params)
+    return vol
 
 
 def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..moves import apply_moves, blocked
-from ..perspective import entity_kl
+from ..perspective import pose_kl, pose_table
 from .problem import Plan, PlanningProblem, aim_at, first_min, make_plan
 
 #: Most imagined states a batch takes on speculatively (beyond this, evaluating
@@ -89,7 +89,7 @@ class _Poses:
         self.xyt = np.concatenate(xyt)
         self.child, self.held = np.concatenate(child), np.concatenate(held)
         self.static = np.zeros(self.child.shape, dtype=bool)
-        who = np.concatenate(owner)
+        self.owner = who = np.concatenate(owner)
         xy = self.xyt[:, :2]
         mine = [xy[who == i] for i in range(a)]
         # a test that cannot succeed is skipped: no two reachable footprints overlap
@@ -173,12 +173,13 @@ class _Terms:
         self.a, self.e = sc.n_agents, sc.n_entities
         n_obj = self.e - self.a
         self.first_object = len(poses)  # id of object o in world w: first_object + w * n_obj + o
-        self.xyt = np.concatenate([poses.xyt, prob.objects.reshape(-1, 3)])
-        self.bits = max(1, int(len(self.xyt) - 1).bit_length())
+        xyt = np.concatenate([poses.xyt, prob.objects.reshape(-1, 3)])
+        self.table = pose_table(sc, xyt, np.concatenate([poses.owner, np.tile(np.arange(self.a, self.e), self.a)]))
+        self.bits = max(1, int(len(xyt) - 1).bit_length())
         if 3 * self.bits + (2 * self.a * self.e).bit_length() > 62:
             raise ValueError("too many imagined poses for the term keys")
         kinds = np.arange(2 * self.a * self.e)
-        self.kind_b, self.kind_e = (kinds >> 1) // self.e, (kinds >> 1) % self.e
+        self.kind_pref = prob.prefs[(kinds >> 1) // self.e, (kinds >> 1) % self.e]
         self._layout: dict[int, tuple] = {}
 
     def layout(self, who: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -221,12 +222,11 @@ class _Terms:
         """D_KL of each distinct term (the summand of ``field_free_energy``)."""
         bits, mask = self.bits, (1 << self.bits) - 1
         kind = keys >> 3 * bits
-        ent = self.kind_e[kind]
-        viewer = self.xyt[(keys >> 2 * bits) & mask]
+        aim = None
         if self.prob.scb:
             aimed = (kind & 1).nonzero()[0]
-            viewer[aimed] = aim_at(viewer[aimed], self.xyt[(keys[aimed] >> bits) & mask])
-        return entity_kl(self.prob.scene, viewer, ent, self.xyt[keys & mask], self.prob.prefs[self.kind_b[kind], ent])
+            aim = (aimed, (keys[aimed] >> bits) & mask)
+        return pose_kl(self.table, (keys >> 2 * bits) & mask, keys & mask, self.kind_pref[kind], aim)
 
 
 def _distinct(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
