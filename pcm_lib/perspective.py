@@ -170,15 +170,15 @@ class PoseTable:
     kl_const: float  # log(Z_P s_P) of the KL to the ideal state
 
 
-def pose_table(scene: Scene, poses: np.ndarray, entities: np.ndarray) -> PoseTable:
-    """The table of ``poses`` (P, 3), ``entities[i]`` standing at pose i."""
+def pose_table(scene: Scene, frame: np.ndarray, entities: np.ndarray) -> PoseTable:
+    """The table of poses ``frame`` (5, P): x, y, theta, cos theta, sin theta; ``entities[i]`` at pose i."""
     p = scene.params
-    poses = np.asarray(poses, dtype=float)
-    theta = poses[:, 2]
-    frame = np.stack([poses[:, 0], poses[:, 1], theta, np.cos(theta), np.sin(theta)])
-    world = place(scene.mesh_points[:, entities], poses)  # (1 + V, P, 3)
-    mesh = np.ascontiguousarray(world.transpose(2, 0, 1))
-    mesh[2] = (mesh[2] - p.eye_height_m) / p.unit_m  # as world_to_local
+    x, y, _, cos_t, sin_t = frame
+    px, py, pz = scene.mesh_points.transpose(2, 0, 1).take(entities, axis=2)  # body frames (1 + V, P)
+    mesh = np.empty((3,) + px.shape)
+    np.subtract(x + cos_t * px, sin_t * py, out=mesh[0])  # as geometry.place
+    np.add(y + sin_t * px, cos_t * py, out=mesh[1])
+    np.divide(pz - p.eye_height_m, p.unit_m, out=mesh[2])  # as world_to_local
     zp = _log_diff_ndtr(np.asarray((1.0 - p.mu0) / np.sqrt(p.sigma0)), np.asarray(-p.mu0 / np.sqrt(p.sigma0)))
     return PoseTable(scene, frame, mesh, np.asarray(entities), float(zp + 0.5 * np.log(p.sigma0)))
 

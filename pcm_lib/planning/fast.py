@@ -39,69 +39,107 @@ class _Poses:
     move blocked (position kept, turn done; ``moves.resolve_moves``); ``static[i, m]``:
     m is blocked by an object of the mover's world (agents are tested per state).
     A move that leaves a pose unchanged maps to the same id: its subtree is shared.
+
+    Ids: an agent that does not move has one; a mover has a block, its pose at
+    the root then level by level the new poses (local index l's children at
+    1 + l * n + c, n new poses per parent), so that the tables are arithmetic
+    and each level's poses are a few vectorised operations over all movers.
+    ``frame`` (5, P): x, y, theta and its cos and sin, computed as ``apply_moves`` does.
     """
 
     def __init__(self, prob: PlanningProblem, movers: list[int]):
         sc, moves = prob.scene, prob.moves
-        a, m = sc.n_agents, len(moves)
-        fwd, turn = prob.forward_m, moves.turn_rad
+        a, m, dp = sc.n_agents, len(moves), prob.dp
+        fwd, turn = prob.forward_m.tolist(), moves.turn_rad.tolist()
         self.prob = prob
-        self.collide = sc.params.imagined_collisions
         # each move's free and blocked result as a column of [parent, the parent's new poses]
-        f, t = fwd.tolist(), turn.tolist()
-        moved = [j for j in range(m) if f[j] != 0.0 or t[j] != 0.0]
+        moved = [j for j in range(m) if fwd[j] != 0.0 or turn[j] != 0.0]
         free_col = [moved.index(j) + 1 if j in moved else 0 for j in range(m)]
         held_col, extra = [], []
         for j in range(m):
-            twin = [i for i in range(m) if f[i] == 0.0 and t[i] == t[j]]
-            if f[j] == 0.0 or twin:  # never blocked, or blocked = its pure turn
+            twin = [i for i in range(m) if fwd[i] == 0.0 and turn[i] == turn[j]]
+            if fwd[j] == 0.0 or twin:  # never blocked, or blocked = its pure turn
                 held_col.append(free_col[twin[0]] if twin else free_col[j])
             else:
                 extra.append(j)
                 held_col.append(len(moved) + len(extra))
-        n_new = len(moved) + len(extra)
-        # ids: the agents' poses first, then level by level the new poses of the movers
-        ids, here, who = np.array(movers, dtype=np.int64), prob.poses[movers], np.array(movers, dtype=np.int64)
-        xyt, owner = [prob.poses[:a]], [np.arange(a)]
-        child = [np.arange(a)[:, None].repeat(m, axis=1)]  # a pose not expanded leads to itself
-        held = [child[0].copy()]
-        count = a
-        for level in range(prob.dp):
-            free = apply_moves(here, fwd, turn)  # (F, M, 3)
-            new = free[:, moved]
-            if extra:
-                stay = free[:, extra]
-                stay[..., :2] = here[:, None, :2]
-                new = np.concatenate([new, stay], axis=1)
-            new_ids = np.arange(count, count + ids.size * n_new).reshape(ids.size, n_new)
-            cols = np.concatenate([ids[:, None], new_ids], axis=1)
-            if level == 0:
-                child[0][ids], held[0][ids] = cols[:, free_col], cols[:, held_col]
-            else:
-                child.append(cols[:, free_col])
-                held.append(cols[:, held_col])
-            ids, here, who = new_ids.ravel(), new.reshape(-1, 3), who.repeat(n_new)
-            xyt.append(here)
-            owner.append(who)
-            count += ids.size
-        child.append(ids[:, None].repeat(m, axis=1))
-        held.append(child[-1])
-        self.xyt = np.concatenate(xyt)
-        self.child, self.held = np.concatenate(child), np.concatenate(held)
-        self.static = np.zeros(self.child.shape, dtype=bool)
-        self.owner = who = np.concatenate(owner)
-        xy = self.xyt[:, :2]
-        mine = [xy[who == i] for i in range(a)]
+        n = len(moved) + len(extra)
+        step_f = np.array([fwd[j] for j in moved] + [0.0] * len(extra))  # a blocked step keeps x, y (x + 0 cos)
+        step_t = np.array([turn[j] for j in moved + extra])
+        still = [i for i in range(a) if i not in movers]
+        size = sum(n**k for k in range(dp + 1))  # a mover's block
+        expanded = size - n**dp
+        start = np.array([len(still) + j * size for j in range(len(movers))])
+        self.root = np.empty(a, dtype=np.int64)
+        self.root[still] = np.arange(len(still))
+        self.root[movers] = start
+        total = len(still) + len(movers) * size
+        self.owner = np.concatenate([np.array(still, dtype=np.int64), np.repeat(movers, size)])
+        frame = self.frame = np.empty((5, total))
+        frame[:3, : len(still)] = prob.poses[still].T
+        block = frame[:, len(still) :].reshape(5, len(movers), size)
+        block[:3, :, 0] = prob.poses[movers].T
+        np.cos(frame[2], out=frame[3])  # the roots' (the rest is overwritten level by level)
+        np.sin(frame[2], out=frame[4])
+        lo, width = 0, 1
+        for _ in range(dp):
+            x, y, th = block[0, :, lo : lo + width, None], block[1, :, lo : lo + width, None], block[2, :, lo : lo + width, None]
+            new = block[:, :, lo + width : lo + width * (1 + n)].reshape(5, len(movers), width, n)
+            np.add(th, step_t, out=new[2])
+            np.cos(new[2], out=new[3])
+            np.sin(new[2], out=new[4])
+            np.add(x, np.multiply(step_f, new[3]), out=new[0])
+            np.add(y, np.multiply(step_f, new[4]), out=new[1])
+            lo, width = lo + width, width * n
+        local = np.arange(size)[:, None]
+        cols = np.where(local < expanded, 1 + local * n, 0)  # column c >= 1 of pose l: its new pose c - 1
+        tables = []
+        for col in (free_col, held_col):
+            col = np.array(col)
+            rel = np.where(col == 0, local, cols + col - 1)  # (size, M)
+            tables.append(np.concatenate([np.array(still, dtype=np.int64)[:, None].repeat(m, axis=1),
+                                          (start[:, None, None] + rel).reshape(-1, m)]))
+        self.child, self.held = tables
+        xy = self.xy = np.ascontiguousarray(frame[:2].T)
         # a test that cannot succeed is skipped: no two reachable footprints overlap
+        mine = [xy[self.root[i] : self.root[i] + (size if i in movers else 1)] for i in range(a)]
         self.apart = all(_apart(mine[i], mine[j], sc.radii[i] + sc.radii[j]) for i in range(a) for j in range(i + 1, a))
-        if self.collide and prob.objects.shape[1] and not all(
-                _apart(mine[i], prob.objects[i, :, :2], sc.radii[i] + sc.radii[a:]) for i in movers):
-            self.static = blocked(xy[:, None], xy[self.child], sc.radii[who][:, None, None],
-                                  prob.objects[who][:, None, :, :2], sc.radii[a:])
-        self.collide = self.collide and not (self.apart and not self.static.any())
+        self.collide = sc.params.imagined_collisions
+        self.static = None
+        if self.collide and prob.objects.shape[1]:
+            self.static = self._blocked_by_objects(fwd)
+        self.collide = self.collide and not (self.apart and self.static is None)
+        # agents apart: a move's result depends on the mover's pose only
+        self.next = None if not self.apart else (
+            self.child if self.static is None else np.where(self.static, self.held, self.child))
+
+    def _blocked_by_objects(self, fwd: list[float]) -> np.ndarray | None:
+        """``static`` as ``moves.blocked`` computes it, coordinates as planes; None if nothing is ever blocked.
+
+        Only moves that step can be blocked (a turn in place never closes in on anything).
+        """
+        prob, owner = self.prob, self.owner
+        radii = prob.scene.radii
+        a = prob.scene.n_agents
+        steps = [j for j in range(len(fwd)) if fwd[j] != 0.0]
+        if not steps:
+            return None
+        x, y = self.frame[0], self.frame[1]
+        ox, oy = prob.objects[owner, :, 0], prob.objects[owner, :, 1]  # (P, O): the objects of the mover's world
+        dx, dy = x[:, None] - ox, y[:, None] - oy
+        old = (dx**2 + dy**2)[:, None]
+        to = self.child[:, steps]
+        dx, dy = x[to][..., None] - ox[:, None], y[to][..., None] - oy[:, None]  # (P, S, O)
+        new = dx**2 + dy**2
+        hit = ((new < np.square(radii[owner][:, None] + radii[a:])[:, None]) & (new < old)).any(axis=2)
+        if not hit.any():
+            return None
+        static = np.zeros(self.child.shape, dtype=bool)
+        static[:, steps] = hit
+        return static
 
     def __len__(self) -> int:
-        return len(self.xyt)
+        return self.frame.shape[1]
 
     def moves(self, mover: int, states: np.ndarray) -> np.ndarray:
         """Pose id of ``mover`` after each move from each state (N, A) of ids, (N, M).
@@ -110,14 +148,14 @@ class _Poses:
         (tested once per pose) and the other agents where the state has them.
         """
         here = states[:, mover]
-        free = self.child[here]
-        if not self.collide:
-            return free
+        if not self.collide or self.next is not None:
+            return (self.child if self.next is None else self.next)[here]
         sc = self.prob.scene
-        stop = self.static[here]
+        free = self.child[here]
+        stop = np.zeros(free.shape, dtype=bool) if self.static is None else self.static[here]
         others = [b for b in range(sc.n_agents) if b != mover]
-        if others and not self.apart:
-            xy = self.xyt[:, :2]
+        if others:
+            xy = self.xy
             stop = stop | blocked(xy[here][:, None], xy[free], sc.radii[mover], xy[states[:, others]][:, None],
                                   sc.radii[others])
         return np.where(stop, self.held[here], free)
@@ -173,9 +211,11 @@ class _Terms:
         self.a, self.e = sc.n_agents, sc.n_entities
         n_obj = self.e - self.a
         self.first_object = len(poses)  # id of object o in world w: first_object + w * n_obj + o
-        xyt = np.concatenate([poses.xyt, prob.objects.reshape(-1, 3)])
-        self.table = pose_table(sc, xyt, np.concatenate([poses.owner, np.tile(np.arange(self.a, self.e), self.a)]))
-        self.bits = max(1, int(len(xyt) - 1).bit_length())
+        objects = prob.objects.reshape(-1, 3).T
+        frame = np.concatenate([poses.frame, np.concatenate([objects, np.cos(objects[2:]), np.sin(objects[2:])])],
+                               axis=1)
+        self.table = pose_table(sc, frame, np.concatenate([poses.owner, np.tile(np.arange(self.a, self.e), self.a)]))
+        self.bits = max(1, int(frame.shape[1] - 1).bit_length())
         if 3 * self.bits + (2 * self.a * self.e).bit_length() > 62:
             raise ValueError("too many imagined poses for the term keys")
         kinds = np.arange(2 * self.a * self.e)
@@ -187,15 +227,17 @@ class _Terms:
         if who not in self._layout:
             prob, a, e, bits = self.prob, self.a, self.e, self.bits
             s = prob.subject
-            weights = prob.im[s] if who < 0 else prob.im[who]
+            weights = (prob.im[s] if who < 0 else prob.im[who]).tolist()
             base, coef, w = [], [], []
-            for b in np.flatnonzero(weights):
+            for b in range(a):
+                if weights[b] == 0.0:
+                    continue
                 aimed = int(who < 0 and prob.scb and b != s)
                 world = b if who < 0 else who
                 for ent in range(e):
                     if ent == b:
                         continue
-                    col = np.zeros(a, dtype=np.int64)
+                    col = [0] * a
                     col[b] += 1 << 2 * bits
                     col[s] += aimed << bits
                     if ent < a:
@@ -204,7 +246,7 @@ class _Terms:
                     base.append((((b * e + ent) * 2 + aimed) << 3 * bits) + obj)
                     coef.append(col)
                     w.append(weights[b] / (e - 1))
-            self._layout[who] = (np.array(base), np.array(coef).T, np.array(w))
+            self._layout[who] = (np.array(base), np.array(coef, dtype=np.int64).T, np.array(w))
         return self._layout[who]
 
     def costs(self, requests: list[tuple[int, np.ndarray]]) -> list[np.ndarray]:
@@ -248,7 +290,7 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
     pred = prob.pred and bool(others)
     poses = _Poses(prob, list(range(a)) if pred else [s])
     terms = _Terms(prob, poses)
-    x = np.arange(a)[None]  # the root: every agent at its id
+    x = poses.root[None]  # the root
     costs: list[np.ndarray | None] = [None] * dp
     if not pred:
         levels = []
