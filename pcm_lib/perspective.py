@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import log_ndtr
 
-from .appraisal import _INV_SQRT_2PI, _log_diff_ndtr, attention, perceived_value, uncertainty, view_kl
+from .appraisal import _INV_SQRT_2PI, attention, perceived_value, uncertainty, view_kl
 from .bodies import Body
 from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local
 from .params import ModelParams
@@ -179,7 +179,10 @@ def pose_table(scene: Scene, frame: np.ndarray, entities: np.ndarray) -> PoseTab
     np.subtract(x + cos_t * px, sin_t * py, out=mesh[0])  # as geometry.place
     np.add(y + sin_t * px, cos_t * py, out=mesh[1])
     np.divide(pz - p.eye_height_m, p.unit_m, out=mesh[2])  # as world_to_local
-    zp = _log_diff_ndtr(np.asarray((1.0 - p.mu0) / np.sqrt(p.sigma0)), np.asarray(-p.mu0 / np.sqrt(p.sigma0)))
+    s0 = np.sqrt(p.sigma0)
+    a, b = -p.mu0 / s0, (1.0 - p.mu0) / s0
+    lb, la = (log_ndtr(-a), log_ndtr(-b)) if a > 0 else (log_ndtr(b), log_ndtr(a))  # as _log_diff_ndtr(b, a)
+    zp = lb + np.log1p(-np.exp(la - lb))
     return PoseTable(scene, frame, mesh, np.asarray(entities), float(zp + 0.5 * np.log(p.sigma0)))
 
 
@@ -215,11 +218,12 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     gamma = np.where(in_chart, np.exp(-(np.square(up / w) + np.square(right / w)) / p.attention_width_units**2), 0.0)
     dist = np.hypot(dx[0], dy[0]) / p.unit_m
     ecc = np.abs(np.pi - np.mod(np.pi - (np.arctan2(dy[0], dx[0]) - theta), 2 * np.pi)) * p.eccentricity_scale
-    sigma = uncertainty(dist, ecc, p.kappa)
+    rho = 2.0 * np.exp(-p.kappa * ecc) / np.maximum(dist, 1e-12)  # as appraisal.uncertainty
+    var = np.maximum(1.0 - np.minimum(np.maximum(rho, 0.0), 1.0), p.variance_floor)  # sigma, floored as view_kl
     faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[table.entity.take(at)]
     v_p = placement_volumes(local[:, 1:], faces, p)
     mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
-    return _kl_to_ideal(mu, np.maximum(sigma, p.variance_floor), p.mu0, p.sigma0, table.kl_const)
+    return _kl_to_ideal(mu, var, p.mu0, p.sigma0, table.kl_const)
 
 
 def _kl_to_ideal(mu: np.ndarray, var: np.ndarray, mu0: float, var0: float, const: float) -> np.ndarray:

@@ -74,7 +74,7 @@ class _Poses:
         self.root[still] = np.arange(len(still))
         self.root[movers] = start
         total = len(still) + len(movers) * size
-        self.owner = np.concatenate([np.array(still, dtype=np.int64), np.repeat(movers, size)])
+        self.owner = np.repeat(still + movers, [1] * len(still) + [size] * len(movers))
         frame = self.frame = np.empty((5, total))
         frame[:3, : len(still)] = prob.poses[still].T
         block = frame[:, len(still) :].reshape(5, len(movers), size)
@@ -92,13 +92,11 @@ class _Poses:
             np.add(y, np.multiply(step_f, new[4]), out=new[1])
             lo, width = lo + width, width * n
         local = np.arange(size)[:, None]
-        cols = np.where(local < expanded, 1 + local * n, 0)  # column c >= 1 of pose l: its new pose c - 1
-        tables = []
-        for col in (free_col, held_col):
-            col = np.array(col)
-            rel = np.where(col == 0, local, cols + col - 1)  # (size, M)
-            tables.append(np.concatenate([np.array(still, dtype=np.int64)[:, None].repeat(m, axis=1),
-                                          (start[:, None, None] + rel).reshape(-1, m)]))
+        cols = np.array([free_col, held_col])[:, None]  # column c >= 1 of pose l (expanded): its new pose c - 1
+        rel = np.where(cols == 0, local, np.where(local < expanded, 1 + local * n, 0) + cols - 1)  # (2, size, M)
+        tables = (start[:, None, None] + rel[:, None]).reshape(2, -1, m)
+        if still:
+            tables = np.concatenate([np.array(still)[None, :, None].repeat(2, axis=0).repeat(m, axis=2), tables], axis=1)
         self.child, self.held = tables
         xy = self.xy = np.ascontiguousarray(frame[:2].T)
         # a test that cannot succeed is skipped: no two reachable footprints overlap
@@ -216,7 +214,8 @@ class _Terms:
                                axis=1)
         self.table = pose_table(sc, frame, np.concatenate([poses.owner, np.tile(np.arange(self.a, self.e), self.a)]))
         self.bits = max(1, int(frame.shape[1] - 1).bit_length())
-        if 3 * self.bits + (2 * self.a * self.e).bit_length() > 62:
+        self.key_bits = 3 * self.bits + (2 * self.a * self.e - 1).bit_length()
+        if self.key_bits > 62:
             raise ValueError("too many imagined poses for the term keys")
         kinds = np.arange(2 * self.a * self.e)
         self.kind_pref = prob.prefs[(kinds >> 1) // self.e, (kinds >> 1) % self.e]
@@ -252,7 +251,7 @@ class _Terms:
     def costs(self, requests: list[tuple[int, np.ndarray]]) -> list[np.ndarray]:
         layouts = [self.layout(who) for who, _ in requests]
         keys = [(states @ coef + base).ravel() for (_, states), (base, coef, _) in zip(requests, layouts)]
-        uniq, back = _distinct(np.concatenate(keys))
+        uniq, back = _distinct(np.concatenate(keys), self.key_bits)
         values = self.values(uniq)[back]
         out, at = [], 0
         for (_, states), k, (_, _, w) in zip(requests, keys, layouts):
@@ -271,14 +270,24 @@ class _Terms:
         return pose_kl(self.table, (keys >> 2 * bits) & mask, keys & mask, self.kind_pref[kind], aim)
 
 
-def _distinct(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.unique(keys, return_inverse=True), without its generality."""
-    order = keys.argsort()
-    ranked = keys[order]
-    new = np.empty(len(keys), dtype=bool)
+def _distinct(keys: np.ndarray, key_bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, return_inverse=True) for keys in [0, 2**key_bits), without its generality.
+
+    With each key's position packed into its low bits, a sort of values (several
+    times faster in numpy than argsort) gives the order too.
+    """
+    n = len(keys)
+    shift = max(1, (n - 1).bit_length())
+    if key_bits + shift <= 63:
+        packed = np.sort(keys << shift | np.arange(n))
+        order, ranked = packed & ((1 << shift) - 1), packed >> shift
+    else:
+        order = keys.argsort()
+        ranked = keys[order]
+    new = np.empty(n, dtype=bool)
     new[0] = True
     np.not_equal(ranked[1:], ranked[:-1], out=new[1:])
-    back = np.empty(len(keys), dtype=np.int64)
+    back = np.empty(n, dtype=np.int64)
     back[order] = np.cumsum(new) - 1
     return ranked[new], back
 
