@@ -22,22 +22,14 @@ from pcm_lib.scenario import build, draw_layout, load_scenario
 from pcm_lib.planning import plan_fast, plan_reference
 
 
-def median_ms(fns: list, repeats: list[int]) -> list[float]:
-    """Median wall time (ms) of each fn over its repeats, the runs interleaved.
-
-    Round r times every fn that still has a repeat left, so that a burst of load
-    from elsewhere on the machine falls on both planners rather than on one.
-    """
-    for fn in fns:
-        fn()  # warm-up
-    times: list[list[float]] = [[] for _ in fns]
-    for r in range(max(repeats)):
-        for fn, n, out in zip(fns, repeats, times):
-            if r < n:
-                t = time.perf_counter()
-                fn()
-                out.append(time.perf_counter() - t)
-    return [statistics.median(ts) * 1e3 for ts in times]
+def median_ms(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times) * 1e3
 
 
 def main() -> None:
@@ -53,9 +45,9 @@ def main() -> None:
         spec = base.specs[0]
         spec = type(spec)(spec.name, spec.prefs, spec.ip, spec.im, dp, spec.pred, spec.scb)
         prob = Mind(base.scene, 0, spec, init, base.kinds).problem()
+        fast = median_ms(lambda: plan_fast(prob, np.random.default_rng(0)), args.repeats)
         ref_repeats = max(5, args.repeats // (2 ** (dp - 1)))
-        fast, ref = median_ms([lambda: plan_fast(prob, np.random.default_rng(0)),
-                               lambda: plan_reference(prob, np.random.default_rng(0))], [args.repeats, ref_repeats])
+        ref = median_ms(lambda: plan_reference(prob, np.random.default_rng(0)), ref_repeats)
         a, b = plan_fast(prob, np.random.default_rng(0)), plan_reference(prob, np.random.default_rng(0))
         agree = bool(a.move == b.move and np.allclose(a.path_fe, b.path_fe, atol=1e-9, rtol=0))
         rows.append({"dp": dp, "fast_ms_median": round(fast, 3), "reference_ms_median": round(ref, 3),
