@@ -46,7 +46,7 @@ def main() -> None:
         spec = type(spec)(spec.name, spec.prefs, spec.ip, spec.im, dp, spec.pred, spec.scb)
         prob = Mind(base.scene, 0, spec, init, base.kinds).problem()
         fast = median_ms(lambda: plan_fast(prob, np.random.default_rng(0)), args.repeats)
-        ref_repeats = max(3, args.repeats // (2 ** (dp - 1)))
+        ref_repeats = max(5, args.repeats // (2 ** (dp - 1)))
         ref = median_ms(lambda: plan_reference(prob, np.random.default_rng(0)), ref_repeats)
         a, b = plan_fast(prob, np.random.default_rng(0)), plan_reference(prob, np.random.default_rng(0))
         agree = bool(a.move == b.move and np.allclose(a.path_fe, b.path_fe, atol=1e-9, rtol=0))
