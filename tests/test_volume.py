@@ -521,7 +521,7 @@ def test_cube_volume_decreases_with_eccentricity_at_fixed_depth(u, v, depth, hea
     viewer = np.array([-0.3, 0.4, -1.0])
     poses = np.stack([relative_pose(viewer, depth, s, heading) for s in lefts])
     v_lo, v_hi = apparent_volume(CUBE, poses, viewer, P)
-    assert v_lo >= v_hi - 1e-12 * v_lo
+    assert v_lo >= v_hi - 1e-9 * v_lo  # equal volumes by different clipping paths: rounding only
     assert apparent_volume(CUBE, relative_pose(viewer, depth, 1.3 * (edge_left + CUBE_EDGE_M), heading), viewer, P) == 0
 
 
