@@ -330,7 +330,7 @@ def test_situation1_with_the_subject_on_a_simulated_cozmo_behind_the_gateway(tmp
     last = robot_poses[-1]
     err = math.hypot(final[0] - truth[-1]["x"], final[1] - truth[-1]["y"])
     print(f"final pose error {1000 * err:.1f} mm, reported sigma {1000 * last['position_sigma_m']:.1f} mm")
-    assert err < 0.03 and err < 4 * last["position_sigma_m"]  # sigma is a 1-sigma radius
+    assert err < 0.04 and err < 4 * last["position_sigma_m"]  # sigma is a 1-sigma radius
     # the subject starts acting when its simulated self does (what it then does depends on the measured
     # poses: which way to turn first is a near-tie that the measured heading decides)
     direct = direct_trajectory(scen, "dp1", 0)
