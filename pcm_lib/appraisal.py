@@ -69,32 +69,42 @@ def truncated_normal_moments(mean: np.ndarray, var: np.ndarray) -> tuple[np.ndar
 def _log_diff_ndtr(b: np.ndarray, a: np.ndarray) -> np.ndarray:
     """log(Phi(b) - Phi(a)) for b > a, accurate in both tails."""
     upper = a > 0  # both in the right tail: use symmetry
-    lb = np.where(upper, log_ndtr(-a), log_ndtr(b))
-    la = np.where(upper, log_ndtr(-b), log_ndtr(a))
+    lb = log_ndtr(np.where(upper, -a, b))  # choose the argument, then one call (not both branches)
+    la = log_ndtr(np.where(upper, -b, a))
     return lb + np.log1p(-np.exp(la - lb))
 
 
-def kl_truncated_normal(mu: np.ndarray, var: np.ndarray, mu0: float, var0: float) -> np.ndarray:
+def ideal_log_normaliser(mu0: float, var0: float) -> float:
+    """log(Z_P sqrt(var_P)): the ideal state's part of the KL, a constant of the run."""
+    s0 = np.sqrt(var0)
+    return float(_log_diff_ndtr(np.asarray((1.0 - mu0) / s0), np.asarray(-mu0 / s0)) + 0.5 * np.log(var0))
+
+
+def kl_truncated_normal(mu: np.ndarray, var: np.ndarray, mu0: float, var0: float,
+                        p_term: float | None = None) -> np.ndarray:
     """D_KL(Q(.|mu, sigma) || P) for Gaussians truncated to [0, 1], in closed form.
 
     Appendix 'mu and sigma parameterise probability distributions': Q is a
     truncated Gaussian of mean mu and variance sigma, P the ideal state
     (mu_0, sigma_0) shared by all agents.  Both have the support [0, 1], so
     KL = log(Z_P s_P) - log(Z_Q s_Q) - E_Q[(x-mu)^2]/(2 var) + E_Q[(x-mu0)^2]/(2 var0).
+    ``p_term``: log(Z_P s_P) if already known (``ideal_log_normaliser``).
     """
     mu = np.asarray(mu, dtype=float)
     var = np.asarray(var, dtype=float)
     log_zq, ex, vx = truncated_normal_moments(mu, var)
-    log_zp = _log_diff_ndtr(np.asarray((1.0 - mu0) / np.sqrt(var0)), np.asarray(-mu0 / np.sqrt(var0)))
+    if p_term is None:
+        p_term = ideal_log_normaliser(mu0, var0)
     e_q = vx + np.square(ex - mu)
     e_p = vx + np.square(ex - mu0)
-    return (log_zp + 0.5 * np.log(var0)) - (log_zq + 0.5 * np.log(var)) - e_q / (2.0 * var) + e_p / (2.0 * var0)
+    return p_term - (log_zq + 0.5 * np.log(var)) - e_q / (2.0 * var) + e_p / (2.0 * var0)
 
 
-def view_kl(mu: np.ndarray, sigma: np.ndarray, mu0: float, sigma0: float, variance_floor: float) -> np.ndarray:
+def view_kl(mu: np.ndarray, sigma: np.ndarray, mu0: float, sigma0: float, variance_floor: float,
+            p_term: float | None = None) -> np.ndarray:
     """The building block of the cost: KL of one entity in one field.
 
     sigma is used as the variance of Q, floored so that a perfectly certain view
     (sigma = 0 at close range) stays a proper distribution (docs/model.md).
     """
-    return kl_truncated_normal(mu, np.maximum(sigma, variance_floor), mu0, sigma0)
+    return kl_truncated_normal(mu, np.maximum(sigma, variance_floor), mu0, sigma0, p_term)

@@ -11,11 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import log_ndtr
 
-from .appraisal import _INV_SQRT_2PI, attention, perceived_value, uncertainty, view_kl
+from .appraisal import attention, ideal_log_normaliser, perceived_value, uncertainty, view_kl
 from .bodies import Body
-from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local
+from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local, wrap_angle
 from .params import ModelParams
 from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
 
@@ -167,7 +166,7 @@ class PoseTable:
     frame: np.ndarray  # (5, P): x, y, theta, cos theta, sin theta
     mesh: np.ndarray  # (3, 1 + V, P): x, y (metres), up (units) of the entity's centroid, then vertices
     entity: np.ndarray  # (P,) the entity at each pose
-    kl_const: float  # log(Z_P s_P) of the KL to the ideal state
+    kl_const: float  # log(Z_P s_P) of the KL to the ideal state (appraisal.ideal_log_normaliser)
 
 
 def pose_table(scene: Scene, frame: np.ndarray, entities: np.ndarray) -> PoseTable:
@@ -179,11 +178,7 @@ def pose_table(scene: Scene, frame: np.ndarray, entities: np.ndarray) -> PoseTab
     np.subtract(x + cos_t * px, sin_t * py, out=mesh[0])  # as geometry.place
     np.add(y + sin_t * px, cos_t * py, out=mesh[1])
     np.divide(pz - p.eye_height_m, p.unit_m, out=mesh[2])  # as world_to_local
-    s0 = np.sqrt(p.sigma0)
-    a, b = -p.mu0 / s0, (1.0 - p.mu0) / s0
-    lb, la = (log_ndtr(-a), log_ndtr(-b)) if a > 0 else (log_ndtr(b), log_ndtr(a))  # as _log_diff_ndtr(b, a)
-    zp = lb + np.log1p(-np.exp(la - lb))
-    return PoseTable(scene, frame, mesh, np.asarray(entities), float(zp + 0.5 * np.log(p.sigma0)))
+    return PoseTable(scene, frame, mesh, np.asarray(entities), ideal_log_normaliser(p.mu0, p.sigma0))
 
 
 def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.ndarray,
@@ -210,39 +205,19 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     local[0] = m[2]
     np.divide(dx * sin_t - dy * cos_t, p.unit_m, out=local[1])
     np.divide(dx * cos_t + dy * sin_t, p.unit_m, out=local[2])
-    # gamma and sigma of the centroid, as _gamma_sigma
+    # gamma and sigma of the centroid, as _gamma_sigma (the chart divides by w = c front + 1)
     up, right, front = local[:, 0]
     w = p.c * front + 1.0
     in_chart = w > 0.0
     w = np.where(in_chart, w, 1.0)
-    gamma = np.where(in_chart, np.exp(-(np.square(up / w) + np.square(right / w)) / p.attention_width_units**2), 0.0)
+    gamma = np.where(in_chart, attention(up / w, right / w, p.attention_width_units), 0.0)
     dist = np.hypot(dx[0], dy[0]) / p.unit_m
-    ecc = np.abs(np.pi - np.mod(np.pi - (np.arctan2(dy[0], dx[0]) - theta), 2 * np.pi)) * p.eccentricity_scale
-    rho = 2.0 * np.exp(-p.kappa * ecc) / np.maximum(dist, 1e-12)  # as appraisal.uncertainty
-    var = np.maximum(1.0 - np.minimum(np.maximum(rho, 0.0), 1.0), p.variance_floor)  # sigma, floored as view_kl
+    ecc = np.abs(wrap_angle(np.arctan2(dy[0], dx[0]) - theta)) * p.eccentricity_scale  # as geometry.bearing
+    sigma = uncertainty(dist, ecc, p.kappa)
     faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[table.entity.take(at)]
     v_p = placement_volumes(local[:, 1:], faces, p)
     mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
-    return _kl_to_ideal(mu, var, p.mu0, p.sigma0, table.kl_const)
-
-
-def _kl_to_ideal(mu: np.ndarray, var: np.ndarray, mu0: float, var0: float, const: float) -> np.ndarray:
-    """``appraisal.kl_truncated_normal`` with P's normaliser given, and two log_ndtr calls instead of four."""
-    s = np.sqrt(var)
-    a = (0.0 - mu) / s
-    b = (1.0 - mu) / s
-    upper = a > 0  # both in the right tail: use symmetry (as _log_diff_ndtr)
-    lb = log_ndtr(np.where(upper, -a, b))
-    log_zq = lb + np.log1p(-np.exp(log_ndtr(np.where(upper, -b, a)) - lb))
-    z = np.exp(log_zq)
-    pa = _INV_SQRT_2PI * np.exp(-0.5 * a * a)
-    pb = _INV_SQRT_2PI * np.exp(-0.5 * b * b)
-    r = (pa - pb) / z
-    ex = mu + s * r
-    vx = var * (1.0 + (a * pa - b * pb) / z - r * r)
-    e_q = vx + np.square(ex - mu)
-    e_p = vx + np.square(ex - mu0)
-    return const - (log_zq + 0.5 * np.log(var)) - e_q / (2.0 * var) + e_p / (2.0 * var0)
+    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor, table.kl_const)
 
 
 def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:

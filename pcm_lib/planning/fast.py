@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..moves import apply_moves, blocked
+from ..moves import blocked
 from ..perspective import pose_kl, pose_table
-from .problem import Plan, PlanningProblem, aim_at, first_min, make_plan
+from .problem import Plan, PlanningProblem, first_min, make_plan
 
 #: Most imagined states a batch takes on speculatively (beyond this, evaluating
 #: every outcome costs more than the batch it saves).
@@ -207,7 +207,6 @@ class _Terms:
         sc = prob.scene
         self.prob = prob
         self.a, self.e = sc.n_agents, sc.n_entities
-        n_obj = self.e - self.a
         self.first_object = len(poses)  # id of object o in world w: first_object + w * n_obj + o
         objects = prob.objects.reshape(-1, 3).T
         frame = np.concatenate([poses.frame, np.concatenate([objects, np.cos(objects[2:]), np.sin(objects[2:])])],
