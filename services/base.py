@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
+import time
 from collections import Counter
 from typing import Callable
 
@@ -10,6 +12,21 @@ from pcm_lib import topics
 from pcm_lib.messages import Message, MessageError, Status
 
 from .bus import Bus
+
+
+async def wait_until(predicate: Callable[[], bool], event: asyncio.Event, timeout: float) -> bool:
+    """Until ``predicate()`` holds, re-checked each time ``event`` is set; False after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        left = end - time.monotonic()
+        if left <= 0:
+            return False
+        event.clear()
+        try:
+            await asyncio.wait_for(event.wait(), left)
+        except asyncio.TimeoutError:
+            return predicate()
+    return True
 
 
 class Service:

@@ -28,6 +28,7 @@ from pathlib import Path
 from pcm_lib import topics
 from pcm_lib.messages import Heartbeat, MessageError, RobotCommand, RobotOutcome, RobotPose, Stop
 
+from .base import wait_until
 from .bus import ZenohBus, zenoh_config
 from .cozmo_gateway.robots_file import RobotDef, load_robots
 from .recorder import read_messages
@@ -101,17 +102,7 @@ class Replay:
             self._changed.set()
 
     async def _until(self, predicate, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while not predicate():
-            left = end - time.monotonic()
-            if left <= 0:
-                return False
-            self._changed.clear()
-            try:
-                await asyncio.wait_for(self._changed.wait(), min(left, 0.1))
-            except asyncio.TimeoutError:
-                pass
-        return True
+        return await wait_until(predicate, self._changed, timeout)
 
     async def _beat(self, bus) -> None:
         while True:

@@ -99,7 +99,8 @@ class PoseFusion:
             self._since = odometry
         pose = compose(self.anchor, odometry)
         dist, turn = self._travel
-        source = "markers" if dist == 0.0 and turn == 0.0 else "odometry"
+        # 'markers' while dead reckoning has added nothing that matters (a gyro drifts even at rest)
+        source = "markers" if dist < 1e-3 and turn < math.radians(0.5) else "odometry"
         return FusedPose(pose, source, self.base_sigma[0] + self.drift_per_m * dist + 0.02 * turn * dist,
                          self.base_sigma[1] + self.drift_per_rad * turn + 0.05 * dist)
 

@@ -28,7 +28,7 @@ from pcm_lib.moves import MoveSet, resolve_moves
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
 
-from ..base import Service
+from ..base import Service, wait_until
 from ..bus import Bus
 
 
@@ -160,17 +160,7 @@ class WorldService(Service):
         self._arrived.set()
 
     async def _wait_for(self, predicate, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while not predicate():
-            left = end - time.monotonic()
-            if left <= 0:
-                return False
-            self._arrived.clear()
-            try:
-                await asyncio.wait_for(self._arrived.wait(), left)
-            except asyncio.TimeoutError:
-                return predicate()
-        return True
+        return await wait_until(predicate, self._arrived, timeout)
 
     async def run(self) -> int:
         """Play every iteration; returns the number of ticks completed."""
