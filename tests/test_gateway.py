@@ -344,7 +344,9 @@ def test_situation1_with_the_subject_on_a_simulated_cozmo_behind_the_gateway(tmp
     # tolerances allow (2 degrees per turn swings the later path, the treads slip by a few percent)
     commands = [m for sch, m in msgs if sch == "pcm.RobotCommand"]
     outcomes = [m for sch, m in msgs if sch == "pcm.RobotOutcome"]
-    assert len(commands) == sum(1 for m in moves.values() if m != "stay") == len(outcomes) > 0
+    # (a forward step the model itself blocks, into a simulated cube, is not sent to the robot)
+    acting = {t for t, m in moves.items() if m != "stay"}
+    assert 0 < len(commands) == len(outcomes) <= len(acting) and {c["tick"] for c in commands} <= acting
     assert all(o["status"] == "done" for o in outcomes)
     x, y, th = truth[0]["x"], truth[0]["y"], truth[0]["theta"]
     for c in commands:
