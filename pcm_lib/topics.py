@@ -70,6 +70,11 @@ def alive(run: str, service: str) -> str:
     return f"{root(run)}/alive/{check_id(service)}"
 
 
+def gateway(body: str) -> str:
+    """The service name of a body's gateway: its status, liveliness token and sender."""
+    return f"gateway-{check_id(body)}"
+
+
 def robot_command(run: str, body: str) -> str:
     return f"{root(run)}/robot/{check_id(body)}/command"
 

@@ -79,6 +79,12 @@ class World:
         return out
 
     def apply_move(self, agent: int, move: int) -> MoveOutcome:
+        out = self.resolve_move(agent, move)
+        self.poses[agent] = out.pose
+        return out
+
+    def resolve_move(self, agent: int, move: int) -> MoveOutcome:
+        """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is."""
         sc = self.scene
         others = [i for i in range(sc.n_entities) if i != agent]
         cand = resolve_moves(
@@ -87,5 +93,4 @@ class World:
         )[0]
         # resolve_moves keeps the exact old position of a blocked translation
         was_blocked = bool(self.moves.forward_m[move] != 0 and np.array_equal(cand[:2], self.poses[agent, :2]))
-        self.poses[agent] = cand
         return MoveOutcome(move, cand.copy(), was_blocked)

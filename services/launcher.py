@@ -242,7 +242,7 @@ class Launcher:
             for name, kind, agent in launched_services(self.agents, self.humans, tuple(self.robots)):
                 if kind == "world":
                     await self._wait_alive(alive, {"recorder", "perception", *self.agents,
-                                                   *(f"gateway-{b}" for b in self.robots)}, 30.0)
+                                                   *(topics.gateway(b) for b in self.robots)}, 30.0)
                 self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
                 await self._start(self.procs[name])
             world_rc = await self._supervise(stop)

@@ -88,7 +88,7 @@ class Replay:
             msg = RobotPose.decode(payload)
         except MessageError:
             return
-        if msg.run_id == self.run_id and msg.sender == f"gateway-{msg.body}":
+        if msg.run_id == self.run_id and msg.sender == topics.gateway(msg.body):
             self.poses[msg.body] = msg
             self._changed.set()
 
@@ -97,7 +97,7 @@ class Replay:
             msg = RobotOutcome.decode(payload)
         except MessageError:
             return
-        if msg.run_id == self.run_id and msg.sender == f"gateway-{msg.body}":
+        if msg.run_id == self.run_id and msg.sender == topics.gateway(msg.body):
             self.outcomes[(msg.body, msg.move_id)] = msg
             self._changed.set()
 

@@ -23,7 +23,7 @@ def router_acl(agents: list[str], infra_users: tuple[str, ...] = INFRA_USERS, ro
     """The ``access_control`` block of the router's configuration; ``robots``: bodies with a gateway."""
     rules, subjects, policies = [], [], []
     for b in robots:
-        g = f"gateway-{topics.check_id(b)}"
+        g = topics.gateway(b)
         hears = topics.gateway_subscriptions("*", [b]) + [topics.world_state("*")]
         rules.append({"id": f"{g}-publish", "permission": "allow", "flows": ["ingress"],
                       "messages": ["put", "liveliness_token"],
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "router.json5").write_text(json.dumps(router_config(args.agents, robots=args.robots), indent=2) + "\n")
-    users = [*args.agents, *INFRA_USERS, *(f"gateway-{b}" for b in args.robots), *(["estop"] if args.robots else [])]
+    users = [*args.agents, *INFRA_USERS, *(topics.gateway(b) for b in args.robots), *(["estop"] if args.robots else [])]
     pws = {u: secrets.token_urlsafe(18) for u in users}
     (out / "credentials.txt").write_text(credentials_text(pws))
     (out / "credentials.env").write_text("".join(f"{u.upper()}_PASSWORD={p}\n" for u, p in pws.items()))

@@ -153,7 +153,3 @@ class PycozmoRobot:
             self.cli.disconnect()
         finally:
             self.cli.stop()
-
-
-def heading_deg(p: Pose2D) -> float:
-    return math.degrees(p.theta)

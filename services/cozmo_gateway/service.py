@@ -20,14 +20,10 @@ from ..bus import Bus
 from .gateway import Gateway
 
 
-def service_name(body: str) -> str:
-    return f"gateway-{topics.check_id(body)}"
-
-
 class GatewayService(Service):
     def __init__(self, bus: Bus, run_id: str, body: str, gateway: Gateway, pose_hz: float = 10.0,
                  until_world_done: bool = True):
-        super().__init__(bus, run_id, service_name(body))
+        super().__init__(bus, run_id, topics.gateway(body))
         self.body = body
         self.gateway = gateway
         self.pose_hz = pose_hz
@@ -51,11 +47,11 @@ class GatewayService(Service):
     def _on_heartbeat(self, key: str, msg: Heartbeat) -> None:
         self.gateway.heartbeat(msg.stop_after_s)
 
-    def _on_stop(self, key: str, msg: Stop) -> None:
+    def _on_stop(self, key: str, msg: Stop, reason: str | None = None) -> None:
         if msg.release:
             self.gateway.release()
         else:
-            self.gateway.latch_stop(msg.reason or "stop")
+            self.gateway.latch_stop(reason or msg.reason or "stop")
 
     def _on_estop(self, key: str, payload: bytes) -> None:
         # any run's emergency stop applies: no run-id check here
@@ -64,10 +60,7 @@ class GatewayService(Service):
         except MessageError as exc:
             self.reject(Stop.SCHEMA, str(exc))
             return
-        if msg.release:
-            self.gateway.release()
-        else:
-            self.gateway.latch_stop("estop")
+        self._on_stop(key, msg, reason="estop")
         self.log.warning("emergency stop%s from %s: %s", " released" if msg.release else "", msg.sender, msg.reason)
 
     def _on_valence(self, key: str, msg: ValenceMsg) -> None:

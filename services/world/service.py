@@ -24,7 +24,7 @@ import numpy as np
 
 from pcm_lib import topics
 from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Stop, WorldState
-from pcm_lib.moves import MoveSet, resolve_moves
+from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
 
@@ -67,14 +67,14 @@ class WorldService(Service):
 
     # -- physical bodies ----------------------------------------------------------------------
     def _on_robot_pose(self, key: str, msg: RobotPose) -> None:
-        if msg.body in self.physical and msg.sender == f"gateway-{msg.body}":
+        if msg.body in self.physical and msg.sender == topics.gateway(msg.body):
             self.robot_poses[msg.body] = msg
             self._arrived.set()
         else:
             self.reject(RobotPose.SCHEMA, f"pose of {msg.body!r} from {msg.sender!r}")
 
     def _on_robot_outcome(self, key: str, msg: RobotOutcome) -> None:
-        if msg.body not in self.physical or msg.sender != f"gateway-{msg.body}":
+        if msg.body not in self.physical or msg.sender != topics.gateway(msg.body):
             self.reject(RobotOutcome.SCHEMA, f"outcome of {msg.body!r} from {msg.sender!r}")
             return
         if self._sent.get(msg.body) == msg.move_id:
@@ -99,17 +99,14 @@ class WorldService(Service):
     async def _move_robots(self, moves: dict[str, str]) -> tuple[list[str], list[str]]:
         """Send the physical agents' moves, wait for their outcomes: (acted, blocked)."""
         acted, blocked, waiting = [], [], []
-        sc = self.setup.scene
         for b in self.physical:
             if b not in moves:
                 continue
             acted.append(b)
             i, m = self.agents.index(b), self.moves.index(moves[b])
             fwd, turn = float(self.moves.forward_m[m]), float(self.moves.turn_rad[m])
-            others = [k for k in range(sc.n_entities) if k != i]
-            cand = resolve_moves(self.world.poses[i], self.moves.forward_m[m: m + 1], self.moves.turn_rad[m: m + 1],
-                                 sc.radii[i], self.world.poses[others, :2], sc.radii[others])[0]
-            if fwd != 0 and np.array_equal(cand[:2], self.world.poses[i, :2]):
+            model = self.world.resolve_move(i, m)
+            if model.blocked:
                 blocked.append(b)  # the model stops it: turn only
                 fwd = 0.0
             if fwd == 0.0 and turn == 0.0:
@@ -119,7 +116,7 @@ class WorldService(Service):
             self.outcomes.pop(b, None)
             self.publish(topics.robot_command(self.run_id, b), RobotCommand.make(
                 run_id=self.run_id, tick=self.tick - 1, sender=self.name, body=b, move_id=self._move_ids,
-                forward_m=fwd, turn_rad=turn, target=tuple(map(float, cand))))
+                forward_m=fwd, turn_rad=turn, target=tuple(map(float, model.pose))))
             waiting.append(b)
         if waiting and not await self._wait_for(lambda: all(b in self.outcomes for b in waiting), self.move_timeout_s):
             self.log.warning("no outcome from %s", sorted(b for b in waiting if b not in self.outcomes))
@@ -165,7 +162,7 @@ class WorldService(Service):
     async def run(self) -> int:
         """Play every iteration; returns the number of ticks completed."""
         self.watch()
-        needed = set(self.agents) | {"perception"} | {f"gateway-{b}" for b in self.physical}
+        needed = set(self.agents) | {"perception"} | {topics.gateway(b) for b in self.physical}
         if not await self._wait_for(lambda: needed <= self.live, self.start_timeout_s):
             self.log.warning("starting without %s", sorted(needed - self.live))
         if self.physical:
