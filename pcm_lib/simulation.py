@@ -41,11 +41,17 @@ def make_minds(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fas
     ]
 
 
-def run(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast", on_tick=None) -> list[TickRecord]:
-    """Run every iteration of one condition from the given initial poses."""
+def run(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast", on_tick=None,
+        minds: list[Mind] | None = None) -> list[TickRecord]:
+    """Run every iteration of one condition from the given initial poses.
+
+    ``minds`` (default: ``make_minds``) lets a caller keep the minds to look
+    into their state from ``on_tick``, which is called after every tick (a
+    mind's state stays that of its decision until its next step).
+    """
     sc = setup.scene
     world = World(sc, initial, setup.events)
-    minds = make_minds(setup, initial, seed, planner)
+    minds = make_minds(setup, initial, seed, planner) if minds is None else minds
     tracks = [Tracks.new(sc.n_entities) for _ in minds]
     valence = {i: 0.0 for i in range(sc.n_agents)}  # Table 2: v^0 = 0
     records = []

@@ -5,7 +5,9 @@ the ordered conditions of a situation, the paper's t-tests come from the
 general linear model with the condition's rank as regressor (a linear trend:
 df = 3 x 100 - 2 = 298 for three conditions of 100 trials; with two
 conditions it is the two-sample t-test, df = 198).  The slope's t and p come
-from scipy's ordinary least squares (``scipy.stats.linregress``).
+from scipy's ordinary least squares (``scipy.stats.linregress``).  Adjacent
+conditions are also compared pairwise (two-sample t and Cohen's d), and our t
+is set against the paper's as the ratio of magnitudes.
 """
 
 from __future__ import annotations
@@ -58,3 +60,39 @@ def mean_and_se(samples: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndar
     n = samples.shape[axis]
     sd = samples.std(axis=axis, ddof=1) if n > 1 else np.zeros_like(samples.mean(axis=axis))
     return samples.mean(axis=axis), sd / np.sqrt(max(n, 1))
+
+
+@dataclass(frozen=True)
+class Contrast:
+    """Two conditions compared: Student's two-sample t (pooled variance, as the GLM) and Cohen's d."""
+
+    t: float
+    df: int
+    p: float
+    d: float  # (mean_b - mean_a) / pooled standard deviation
+    mean_a: float
+    mean_b: float
+
+
+def pairwise_contrast(a: np.ndarray, b: np.ndarray) -> Contrast:
+    """Two-sample t-test of b against a (scipy.stats.ttest_ind) and Cohen's d with the pooled SD.
+
+    The sign follows b - a, so an ordered pair (earlier, later condition) has
+    the sign of the paper's linear trend when the effect runs the same way.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError("a contrast needs at least two trials per condition")
+    res = sps.ttest_ind(b, a)
+    pooled = np.sqrt(((len(a) - 1) * a.var(ddof=1) + (len(b) - 1) * b.var(ddof=1)) / (len(a) + len(b) - 2))
+    diff = float(b.mean() - a.mean())
+    d = diff / pooled if pooled > 0 else (0.0 if diff == 0 else float(np.sign(diff)) * np.inf)
+    t, p = float(res.statistic), float(res.pvalue)
+    if not np.isfinite(t):  # both conditions constant
+        t, p = (0.0, 1.0) if diff == 0 else (float(np.sign(diff)) * np.inf, 0.0)
+    return Contrast(t=t, df=len(a) + len(b) - 2, p=p, d=float(d), mean_a=float(a.mean()), mean_b=float(b.mean()))
+
+
+def t_ratio(ours: float, paper: float) -> float:
+    """ours / paper |t|: 1 when the magnitudes agree (the sign is judged separately)."""
+    return float(abs(ours) / abs(paper)) if paper else float("nan")

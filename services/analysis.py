@@ -1,4 +1,4 @@
-"""From metrics.csv to stats.json, figures and report.md — nothing else is read.
+"""From metrics.csv (and mechanisms.csv) to stats.json, figures and report.md — nothing else is read.
 
 ``pcm report DIR`` calls this on an existing experiment, so a user can restyle
 or re-analyse without re-running.  The paper's reported effects come from the
@@ -14,8 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pcm_lib.scenario import BUILTIN, condition_order, load_scenario
-from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se
+from pcm_lib.beliefs import in_field
+from pcm_lib.mechanisms import DESCRIPTIONS, MECHANISMS
+from pcm_lib.params import ModelParams
+from pcm_lib.scenario import BUILTIN, build, condition_order, load_scenario
+from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se, pairwise_contrast, t_ratio
 
 GO = 3
 METRICS = ("fe", "valence", "aa_move", "aa_look", "ja")
@@ -71,18 +74,34 @@ def agrees(paper_t: float, ours: dict) -> bool:
 
 
 def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | None = None,
-                      scenario: str | None = None) -> dict:
+                      scenario: str | None = None, params: dict | None = None, mech: dict | None = None) -> dict:
+    """stats.json, figures and report.md of one situation.
+
+    ``params``: the ModelParams overrides the experiment ran with (for the
+    field of view of the stories); ``mech``: its mechanisms.csv, if probed.
+    """
     sc = _scenario_for(situation, scenario)
     order = [c for c in condition_order(sc) if c in sit_data["conditions"]]
     targets = list(sc.targets)
     trials = min(len(v) for v in sit_data["conditions"].values())
-    stats = {"situation": situation, "trials": trials, "seed": seed, "effects": effects(sit_data, order, targets)}
+    stats = {"situation": situation, "trials": trials, "seed": seed, "params": dict(params or {}),
+             "effects": effects(sit_data, order, targets)}
     compared = []
     for pe in sc.paper_effects:
         ours = next(e for e in stats["effects"] if e["metric"] == pe.metric and e["target"] == pe.target)
         compared.append({"metric": pe.metric, "target": pe.target, "paper": {"t": pe.t, "df": pe.df, "p": pe.p},
-                         "ours": {k: ours[k] for k in ("t", "df", "p")}, "agree": agrees(pe.t, ours)})
+                         "ours": {k: ours[k] for k in ("t", "df", "p")}, "agree": agrees(pe.t, ours),
+                         "ratio": t_ratio(ours["t"], pe.t)})
     stats["paper_comparison"] = compared
+    if len(order) >= 2 and trials >= 2:
+        stats["pairwise"] = pairwise(sit_data, order, targets, sc.paper_effects)
+    setup = build(sc, order[0], dict(params or {}))
+    names = list(setup.scene.names)
+    if "agent1_x" in sit_data["columns"] and "agent2_x" in sit_data["columns"]:
+        liked = {t: float(setup.specs[1].prefs[1][names.index(t)]) for t in targets}
+        stats["stories"] = stories(sit_data, order, targets, setup.scene.params, liked, mech)
+    if mech is not None:
+        stats["mechanisms"] = mechanism_summary(mech, order, names, names[: setup.scene.n_agents])
     out.mkdir(parents=True, exist_ok=True)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
     figures(sit_data, situation, order, targets, out / "figures", sc.paths)
@@ -90,22 +109,101 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
     return stats
 
 
+def _name(metric: str, target: str | None) -> str:
+    return metric + (f" {target}" if target else "")
+
+
 def report_section(stats: dict, description: str = "") -> str:
     lines = [f"## {stats['situation']}: {description}", "",
              f"{stats['trials']} trials per condition, seed {stats['seed']}; conditions in order "
              f"{', '.join(stats['effects'][0]['conditions'])}; end state = mean over iterations "
-             f"{END_WINDOW[0]}-{END_WINDOW[1]}; t of the linear trend (GLM).", "",
-             "| effect | paper t (df), p | ours t (df), p | end means (ours) | agree |", "| --- | --- | --- | --- | --- |"]
+             f"{END_WINDOW[0]}-{END_WINDOW[1]}; t of the linear trend (GLM)."
+             + (f" Parameters changed: {', '.join(f'{k} = {v}' for k, v in stats['params'].items())}."
+                if stats.get("params") else ""), "",
+             "| effect | paper t (df), p | ours t (df), p | ours / paper \\|t\\| | end means (ours) | agree |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for c in stats["paper_comparison"]:
         ours = next(e for e in stats["effects"] if e["metric"] == c["metric"] and e["target"] == c["target"])
-        name = c["metric"] + (f" {c['target']}" if c["target"] else "")
         means = ", ".join(f"{k} {v:.4g}" for k, v in ours["end_means"].items())
-        lines.append(f"| {name} | {c['paper']['t']:+.2f} ({c['paper']['df']}), {c['paper']['p']:.3g} | "
-                     f"{c['ours']['t']:+.2f} ({c['ours']['df']}), {c['ours']['p']:.3g} | {means} | "
-                     f"{'yes' if c['agree'] else '**no**'} |")
+        lines.append(f"| {_name(c['metric'], c['target'])} | {c['paper']['t']:+.2f} ({c['paper']['df']}), "
+                     f"{c['paper']['p']:.3g} | {c['ours']['t']:+.2f} ({c['ours']['df']}), {c['ours']['p']:.3g} | "
+                     f"{c.get('ratio', float('nan')):.2f} | {means} | {'yes' if c['agree'] else '**no**'} |")
     n_ok = sum(c["agree"] for c in stats["paper_comparison"])
-    lines += ["", f"{n_ok} of {len(stats['paper_comparison'])} reported effects agree.", "",
-              f"![panel b](figures/{stats['situation']}_paths.png)", "",
+    lines += ["", f"{n_ok} of {len(stats['paper_comparison'])} reported effects agree.", ""]
+    if stats.get("pairwise"):
+        lines += [f"Adjacent conditions (end states; t and p of the two-sample test, Cohen's d; 'expected' is the "
+                  f"sign of the paper's trend for the metric, agreement at p < {PAIR_ALPHA}):", "",
+                  "| pair | metric | means | t (df) | p | d | expected | agree |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for c in stats["pairwise"]:
+            exp = "" if c["paper_sign"] is None else ("+" if c["paper_sign"] > 0 else "-")
+            ok = "" if c["agree"] is None else ("yes" if c["agree"] else "**no**")
+            lines.append(f"| {c['pair'][0]} -> {c['pair'][1]} | {_name(c['metric'], c['target'])} | "
+                         f"{c['means'][0]:.4g} -> {c['means'][1]:.4g} | {c['t']:+.2f} ({c['df']}) | {c['p']:.3g} | "
+                         f"{c['d']:+.2f} | {exp} | {ok} |")
+        lines.append("")
+    if stats.get("mechanisms"):
+        mech = stats["mechanisms"]
+        lines += [f"Mechanisms ({mech[0]['trials']} probed trials per condition): the share of the subject's free "
+                  f"decisions whose first move is no longer a best first move when the mechanism alone is "
+                  f"removed and the recorded decision re-planned (iterations {EARLY[0]}-{EARLY[1]} / "
+                  f"{LATE[0]}-{LATE[1]}; number of decisions).", "",
+                  "| condition | mechanism removed | share 4-30 | share 31-70 |", "| --- | --- | --- | --- |"]
+        for m in mech:
+            for r in m["shares"]:
+                cells = []
+                for w in ("early", "late"):
+                    x = r[w]
+                    cells.append("-" if x["share"] is None else f"{x['share']:.2f} ({x['decisions']})")
+                lines.append(f"| {m['condition']} | {r['description']} | {cells[0]} | {cells[1]} |")
+        lines += ["", "Expressed valence (all iterations; min / median / max) and certainty c_{s,o,e} of the "
+                  "subject about the other while the two see each other (median / 95th percentile / max):", "",
+                  "| condition | valence " + " | valence ".join(mech[0]["valence"]) + " | mutual sight | "
+                  + " | ".join(f"c {n}" for n, q in mech[0]["certainty_mutual"].items() if n != "agent2") + " |",
+                  "| --- " * (2 + len(mech[0]["valence"]) + sum(n != "agent2" for n in mech[0]["certainty_mutual"]))
+                  + "|"]
+        for m in mech:
+            v = " | ".join(f"{q['min']:+.3f} / {q['median']:+.3f} / {q['max']:+.3f}" for q in m["valence"].values())
+            cs = " | ".join("-" if not q["n"] else f"{q['median']:.3f} / {q['q95']:.3f} / {q['max']:.3f}"
+                            for n, q in m["certainty_mutual"].items() if n != "agent2")
+            lines.append(f"| {m['condition']} | {v} | {m['mutual_share']:.2f} | {cs} |")
+        lines += ["", "Preferences over the run (mean over probed trials at iterations 1 / 15 / 30 / 50 / 70): "
+                  "the subject's own p_{s,s,e} and the one it attributes to the other p_{s,o,e}:", "",
+                  "| condition | preference | " + " | ".join(n for n in mech[0]["preferences"]["own_pref"]
+                                                          if not n.startswith("agent")) + " |",
+                  "| --- | --- |" + " --- |" * sum(not n.startswith("agent") for n in mech[0]["preferences"]["own_pref"])]
+        for m in mech:
+            for prefix, label in (("own_pref", "own"), ("other_pref", "attributed to the other")):
+                cells = [" / ".join(f"{x:.3f}" for x in q["mean_at"].values())
+                         for n, q in m["preferences"][prefix].items() if not n.startswith("agent")]
+                lines.append(f"| {m['condition']} | {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if stats.get("stories"):
+        st = stats["stories"]
+        tg = list(st[0]["targets"])
+        lines += ["The paper's stories as numbers (means over trials; 'go' is iteration 3):", "",
+                  "| condition | no target in view at the end | path length (m) | iterations in the other's field "
+                  "| agents' distance go -> end (m) | "
+                  + " | ".join(f"closest to {t} / straight line (m), detours" for t in tg) + " | "
+                  + " | ".join(f"other to {t} (its pref) go -> end (m)" for t in tg)
+                  + " | FE peak above go (iteration; share of trials with a rise) "
+                  "| valence dip below go (iteration; share of trials with a dip) |",
+                  "| --- " * (7 + 2 * len(tg)) + "|"]
+        for s_ in st:
+            lines.append(
+                f"| {s_['condition']} | {s_['away_from_all']:.2f} | {s_['path_length_m']:.3f} | "
+                f"{s_['iterations_in_other_field']:.1f} | {s_['agents_distance_m']['go']:.3f} -> "
+                f"{s_['agents_distance_m']['end']:.3f} | "
+                + " | ".join(f"{x['closest_m']:.3f} / {x['straight_line_m']:.3f}, {x['detour_share']:.2f}"
+                             for x in s_["targets"].values()) + " | "
+                + " | ".join(f"({x['other_pref']:.2g}) {x['go_m']:.3f} -> {x['end_m']:.3f}"
+                             for x in s_["other_targets"].values()) + " | "
+                + f"{s_['fe_transient']['size']:+.4f} ({s_['fe_transient']['iteration']}; "
+                  f"{s_['fe_transient']['trials_with_one']:.2f} of trials) | "
+                + f"{s_['valence_transient']['size']:+.4f} ({s_['valence_transient']['iteration']}; "
+                  f"{s_['valence_transient']['trials_with_one']:.2f} of trials) |")
+        lines.append("")
+    lines += [f"![panel b](figures/{stats['situation']}_paths.png)", "",
               f"![panel c](figures/{stats['situation']}_timecourses.png)", ""]
     return "\n".join(lines)
 
@@ -204,7 +302,186 @@ def rebuild(directory: Path) -> list[dict]:
         meta_path = path.parent / "experiment.json"
         meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"runs": []}
         data = load_metrics(path)
+        mech_path = path.parent / "mechanisms.csv"
+        mech = load_table(mech_path) if mech_path.exists() else {}
         for sit, sit_data in data.items():
             run = next((r for r in meta["runs"] if r["situation"] == sit), {})
-            all_stats.append(analyse_situation(sit_data, sit, path.parent, run.get("seed"), run.get("scenario")))
+            all_stats.append(analyse_situation(sit_data, sit, path.parent, run.get("seed"), run.get("scenario"),
+                                               run.get("params"), mech.get(sit)))
     return all_stats
+
+
+# --- pairwise contrasts, magnitudes, mechanisms and the paper's stories --------------------
+
+PAIR_METRICS = ("aa_move", "aa_look", "valence", "fe")
+PAIR_ALPHA = 0.01
+EARLY, LATE = (4, 30), (31, 70)  # iteration windows of the mechanism shares
+
+
+def _ends(sit_data: dict, cond: str, col: str) -> np.ndarray:
+    vals = []
+    for tr in sit_data["conditions"].get(cond, {}).values():
+        it = tr["iteration"]
+        vals.append(float(np.mean(tr[col][(it >= END_WINDOW[0]) & (it <= END_WINDOW[1])])))
+    return np.array(vals)
+
+
+def pairwise(sit_data: dict, order: list[str], targets: list[str], paper: list) -> list[dict]:
+    """Every adjacent pair of conditions: t, p, Cohen's d of the end states, and the sign the paper implies.
+
+    The implied sign of a metric is the sign of the paper's linear trend over the
+    same order (None where the paper reports no effect for it).
+    """
+    out = []
+    for a, b in zip(order, order[1:]):
+        for metric in PAIR_METRICS:
+            for target in ([None] if metric in ("fe", "valence") else targets):
+                col = metric if target is None else f"{metric}_{target}"
+                c = pairwise_contrast(_ends(sit_data, a, col), _ends(sit_data, b, col))
+                pe = next((e for e in paper if e.metric == metric and e.target == target), None)
+                sign = None if pe is None else int(np.sign(pe.t))
+                out.append({"pair": [a, b], "metric": metric, "target": target, "t": c.t, "df": c.df, "p": c.p,
+                            "d": c.d, "means": [c.mean_a, c.mean_b], "paper_sign": sign,
+                            "agree": None if sign is None else bool(np.sign(c.t) == sign and c.p < PAIR_ALPHA)})
+    return out
+
+
+def load_table(path: Path) -> dict[str, dict]:
+    """A per-iteration CSV (metrics.csv, mechanisms.csv) as load_metrics reads it; empty cells are NaN."""
+    data: dict[str, dict] = {}
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        cols = [c for c in reader.fieldnames if c not in ("situation", "condition", "trial")]
+        rows: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+        for r in reader:
+            rows[r["situation"]][r["condition"]][int(r["trial"])].append(
+                [float(r[c]) if r[c] != "" else np.nan for c in cols])
+    for sit, conds in rows.items():
+        data[sit] = {"columns": cols, "conditions": {
+            cond: {t: dict(zip(cols, np.array(sorted(v, key=lambda x: x[0])).T)) for t, v in sorted(trials.items())}
+            for cond, trials in conds.items()}}
+    return data
+
+
+def _quantiles(x: np.ndarray) -> dict:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return {"n": 0}
+    q = np.quantile(x, [0.0, 0.05, 0.5, 0.95, 1.0])
+    return {"n": int(len(x)), "min": float(q[0]), "q05": float(q[1]), "median": float(q[2]), "q95": float(q[3]),
+            "max": float(q[4]), "mean": float(x.mean())}
+
+
+def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: list[str]) -> list[dict]:
+    """Per condition: the share of the subject's free decisions each mechanism changes (two windows),
+    the expressed valences, certainty c_{s,o,e} while the two agents see each other, and the
+    preferences over the run."""
+    out = []
+    for cond in order:
+        trials = list(mech["conditions"].get(cond, {}).values())
+        if not trials:
+            continue
+        entry = {"condition": cond, "trials": len(trials), "shares": [], "valence": {}, "certainty_mutual": {},
+                 "preferences": {}}
+        for m in MECHANISMS:
+            col = f"mech_{m}"
+            row = {"mechanism": m, "description": DESCRIPTIONS[m]}
+            for label, (lo, hi) in (("early", EARLY), ("late", LATE)):
+                vals = np.concatenate([tr[col][(tr["iteration"] >= lo) & (tr["iteration"] <= hi)
+                                               & (tr["held"] == 0)] for tr in trials])
+                vals = vals[np.isfinite(vals)]
+                row[label] = {"window": [lo, hi], "decisions": int(len(vals)),
+                              "share": float(vals.mean()) if len(vals) else None}
+            if row["early"]["decisions"] or row["late"]["decisions"]:
+                entry["shares"].append(row)
+        for a in agents:
+            entry["valence"][a] = _quantiles(np.concatenate([tr[f"valence_{a}"] for tr in trials]))
+        for n in names:
+            c = np.concatenate([tr[f"c_{n}"][tr["mutual"] == 1] for tr in trials])
+            entry["certainty_mutual"][n] = _quantiles(c)
+        entry["mutual_share"] = float(np.mean(np.concatenate([tr["mutual"] for tr in trials])))
+        marks = [1, 15, 30, 50, 70]
+        for prefix in ("own_pref", "other_pref"):
+            entry["preferences"][prefix] = {}
+            for n in names:
+                stack = np.stack([tr[f"{prefix}_{n}"] for tr in trials])
+                it = trials[0]["iteration"]
+                at = {str(k): float(stack[:, it == k].mean()) for k in marks if (it == k).any()}
+                entry["preferences"][prefix][n] = {"mean_at": at, "min": float(stack.min()), "max": float(stack.max())}
+        out.append(entry)
+    return out
+
+
+def _segment_distance(p0: np.ndarray, p1: np.ndarray, c: np.ndarray) -> float:
+    ab = p1 - p0
+    t = float(np.clip(np.dot(c - p0, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
+    return float(np.linalg.norm(p0 + t * ab - c))
+
+
+def stories(sit_data: dict, order: list[str], targets: list[str], params: ModelParams,
+            other_prefs: dict[str, float], mech: dict | None = None) -> list[dict]:
+    """The paper's narrative, measured the same way in every condition (subject = agent1, other = agent2).
+
+    - away_from_all: share of trials whose last pose has no target in the subject's horizontal field;
+    - per target: the path's closest approach vs the straight line from start to end, and the share of
+      trials whose path keeps more than 1 cm further away than that line (a detour);
+    - path length; iterations the subject spends in the other's field (4-70);
+    - distance between the agents at iteration 3 and at the end; the other's distance to each target
+      (with the preference the other has for it) at iteration 3 and at the end;
+    - transients of the mean time course after the go (iteration 3): FE's peak above its iteration-3
+      value, valence's trough below it, each with its iteration.
+    """
+    out = []
+    for cond in order:
+        trials = list(sit_data["conditions"].get(cond, {}).values())
+        if not trials:
+            continue
+        it = trials[0]["iteration"]
+        go = it == GO
+        after = it > GO
+        s = {"condition": cond, "trials": len(trials), "targets": {}, "other_targets": {}}
+        away, lengths, in_view, dist0, dist1 = [], [], [], [], []
+        for tr in trials:
+            pose = np.stack([tr["agent1_x"], tr["agent1_y"], tr["agent1_theta"]], axis=1)
+            other = np.stack([tr["agent2_x"], tr["agent2_y"], tr["agent2_theta"]], axis=1)
+            seen = [bool(in_field(pose[-1], np.array([tr[f"{t}_x"][-1], tr[f"{t}_y"][-1]]), params)) for t in targets]
+            away.append(not any(seen))
+            lengths.append(float(np.sum(np.hypot(np.diff(pose[:, 0]), np.diff(pose[:, 1])))))
+            in_view.append(int(np.sum(in_field(other[after], pose[after, :2], params))))
+            dist0.append(float(np.hypot(*(pose[go, :2] - other[go, :2])[0])))
+            dist1.append(float(np.hypot(*(pose[-1, :2] - other[-1, :2]))))
+        s["away_from_all"] = float(np.mean(away))
+        s["path_length_m"] = float(np.mean(lengths))
+        s["iterations_in_other_field"] = float(np.mean(in_view))
+        s["agents_distance_m"] = {"go": float(np.mean(dist0)), "end": float(np.mean(dist1))}
+        for t in targets:
+            closest, line, detour, o0, o1 = [], [], [], [], []
+            for tr in trials:
+                xy = np.stack([tr["agent1_x"], tr["agent1_y"]], axis=1)
+                c = np.array([tr[f"{t}_x"][0], tr[f"{t}_y"][0]])
+                d = np.hypot(*(xy - c).T)
+                closest.append(float(d.min()))
+                line.append(_segment_distance(xy[0], xy[-1], c))
+                detour.append(closest[-1] > line[-1] + 0.01)
+                oc = np.array([tr[f"{t}_x"], tr[f"{t}_y"]]).T
+                od = np.hypot(tr["agent2_x"] - oc[:, 0], tr["agent2_y"] - oc[:, 1])
+                o0.append(float(od[go][0]))
+                o1.append(float(od[-1]))
+            s["targets"][t] = {"closest_m": float(np.mean(closest)), "straight_line_m": float(np.mean(line)),
+                               "detour_share": float(np.mean(detour))}
+            s["other_targets"][t] = {"other_pref": other_prefs.get(t), "go_m": float(np.mean(o0)),
+                                     "end_m": float(np.mean(o1))}
+        for col, sign in (("fe", 1), ("valence", -1)):
+            mean = np.mean(np.stack([tr[col] for tr in trials]), axis=0)
+            base = float(mean[go][0])
+            k = int(np.argmax(sign * mean[after]))
+            rise = sign * (float(mean[after][k]) - base)
+            per_trial = [bool(np.max(sign * (tr[col][after] - tr[col][go][0])) > 1e-9) for tr in trials]
+            s[f"{col}_transient"] = {"at_go": base, "extreme": float(mean[after][k]), "iteration": int(it[after][k]),
+                                     "size": rise, "trials_with_one": float(np.mean(per_trial))}
+        if mech is not None and cond in mech["conditions"]:
+            fe_o = np.mean(np.stack([tr["fe_other"] for tr in mech["conditions"][cond].values()]), axis=0)
+            s["other_fe_mean"] = {"go": float(fe_o[GO - 1]), "end": float(fe_o[-1])}
+        out.append(s)
+    return out

@@ -6,6 +6,11 @@ the agents' random streams (the paper: 'all conditions within a given
 situation and for a given trial shared the same initial positions').  Each
 trial is a run of the services, on the in-process bus (default) or with every
 service in its own process over Zenoh; both give the same metrics.
+
+The first trials are also run once more in the pure loop with the subject's
+decisions probed (``pcm_lib.mechanisms``: each mechanism removed alone, the
+decision re-planned), into ``mechanisms.csv``; the pure loop gives the same
+trajectory as the services.
 """
 
 from __future__ import annotations
@@ -22,12 +27,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from pcm_lib.mechanisms import MECHANISMS, probe_run
 from pcm_lib.metrics import aa_look, aa_move, joint_attention
-from pcm_lib.scenario import condition_order, load_scenario
+from pcm_lib.scenario import build, condition_order, load_scenario
 
-from .node import RunSpec
+from .node import RunSpec, resolve
 
 SUBJECT, OTHER = "agent1", "agent2"
+MECHANISM_TRIALS = 30  # trials per condition probed by default: enough for shares to a few percent
 
 
 def trial_seed(seed: int, trial: int) -> int:
@@ -78,8 +85,13 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
 
 
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
-                   transport: str = "inproc", quiet: bool = False, params: tuple = ()) -> Path:
-    """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path."""
+                   transport: str = "inproc", quiet: bool = False, params: tuple = (),
+                   mechanism_trials: int | None = MECHANISM_TRIALS) -> Path:
+    """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path.
+
+    The first ``mechanism_trials`` trials of each condition (all when None, none
+    when 0) are also probed (``run_mechanisms``) into ``out/mechanisms.csv``.
+    """
     sc = load_scenario(scenario)
     targets = list(sc.targets)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,4 +132,74 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     meta["runs"].append({"scenario": scenario, "situation": sc.name, "trials": trials, "seed": seed, "jobs": jobs,
                          "transport": transport, "params": dict(params), "wall_time_s": round(time.perf_counter() - started, 2)})
     meta_path.write_text(json.dumps(meta, indent=1))
+    n_probe = trials if mechanism_trials is None else min(trials, mechanism_trials)
+    if n_probe > 0:
+        run_mechanisms(scenario, out, n_probe, seed, jobs, quiet, params)
+    return path
+
+
+# --- mechanism probes (pcm_lib.mechanisms) ----------------------------------------------
+
+def mechanism_columns(names: list[str], agents: list[str]) -> list[str]:
+    cols = ["situation", "condition", "trial", "iteration", "held", "move", "mutual", "fe_other"]
+    cols += [f"valence_{a}" for a in agents]
+    cols += [f"mech_{m}" for m in MECHANISMS]
+    for prefix in ("c", "own_pref", "other_pref"):
+        cols += [f"{prefix}_{n}" for n in names]
+    return cols
+
+
+def probe_trial(scenario: str, situation: str, condition: str, seed: int, trial: int,
+                params: tuple = ()) -> list[list]:
+    """One trial of the pure loop with the subject's decisions probed: one row per iteration (1-based)."""
+    spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"m{seed}t{trial}{condition}"[:64],
+                   Path(tempfile.gettempdir()) / "pcm-mechanisms", params=params)
+    setup, initial = resolve(spec)
+    _, probes = probe_run(setup, initial, spec.seed)
+    rows = []
+    for p in probes:
+        row = [situation, condition, trial, p.tick + 1, int(p.held), p.move, int(p.mutual), p.fe_other]
+        row += [float(v) for v in p.valences]
+        row += [int(p.changes[m]) if m in p.changes else "" for m in MECHANISMS]
+        row += [*map(float, p.certainty), *map(float, p.own_prefs), *map(float, p.other_prefs)]
+        rows.append(row)
+    return rows
+
+
+def run_mechanisms(scenario: str, out: Path, trials: int, seed: int = 0, jobs: int = 1, quiet: bool = False,
+                   params: tuple = ()) -> Path:
+    """Probe ``trials`` trials of every condition (the same trial seeds as the experiment) into mechanisms.csv."""
+    sc = load_scenario(scenario)
+    setup = build(sc, condition_order(sc)[0], dict(params))
+    names = list(setup.scene.names)
+    cols = mechanism_columns(names, names[: setup.scene.n_agents])
+    path = out / "mechanisms.csv"
+    tasks = [(cond, i) for i in range(trials) for cond in condition_order(sc)]
+    results: dict[tuple[str, int], list[list]] = {}
+    bar = tqdm(total=len(tasks), desc=f"{sc.name} probes", unit="run", disable=quiet, dynamic_ncols=True)
+    try:
+        if jobs <= 1:
+            for cond, i in tasks:
+                results[(cond, i)] = probe_trial(scenario, sc.name, cond, seed, i, params)
+                bar.update()
+        else:
+            with ProcessPoolExecutor(jobs) as pool:
+                futs = {pool.submit(probe_trial, scenario, sc.name, cond, seed, i, params): (cond, i)
+                        for cond, i in tasks}
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    bar.update()
+    finally:
+        bar.close()
+    new = not path.exists()
+    if not new:
+        with open(path) as f:
+            if next(csv.reader(f), None) != cols:
+                raise ValueError(f"{path} holds other columns; use another --out")
+    with open(path, "a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(cols)
+        for key in tasks:
+            w.writerows(results[key])
     return path
