@@ -1,0 +1,132 @@
+"""Mechanism probes and a small-trial regression check of the paper's main effects.
+
+The regression check runs the pure loop (the same trajectory as the services)
+for a few fixed trial seeds per situation and asserts the direction of each
+situation's main effect and that the mechanisms the paper manipulates decide
+the subject's moves.  It fails when an effect or a mechanism disappears.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from pcm_lib.mechanisms import counterfactuals, first_move_changes, probe_run
+from pcm_lib.simulation import make_minds, run, tick_metrics
+from pcm_lib.stats import pairwise_contrast, t_ratio
+from services.experiment import trial_seed
+from services.node import RunSpec, resolve
+
+SEED = 20261215
+
+
+def _setup(situation: str, condition: str, trial: int, iterations: int | None = None):
+    spec = RunSpec(situation, condition, trial_seed(SEED, trial), "t", Path("."))
+    setup, initial = resolve(spec)
+    if iterations is not None:
+        setup = setup.model_copy(update={"iterations": iterations})
+    return setup, initial, spec.seed
+
+
+def _end(setup, records, col: str) -> float:
+    rows = [tick_metrics(setup, r) for r in records[59:70]]
+    return float(np.mean([r[col] for r in rows]))
+
+
+def test_counterfactuals_exist_only_for_the_mechanisms_a_decision_uses():
+    setup, initial, seed = _setup("situation3", "no_def", 0)
+    minds = make_minds(setup, initial, seed)
+    assert set(counterfactuals(minds[0].problem(), minds[0].spec.prefs)) == {"dp_minus_one", "pred_off"}
+    assert counterfactuals(minds[1].problem(), minds[1].spec.prefs) == {}  # dp 1, no Pred, own perspective
+    setup, initial, seed = _setup("situation3", "sad", 0)
+    prob = make_minds(setup, initial, seed)[0].problem()
+    cfs = counterfactuals(prob)
+    assert set(cfs) == {"dp_minus_one", "pred_off", "other_perspective_off", "scb_off"}
+    assert cfs["dp_minus_one"].dp == prob.dp - 1 and not cfs["scb_off"].scb and cfs["scb_off"].dp == prob.dp
+    off = cfs["other_perspective_off"].im[0]
+    assert off[1] == 0.0 and off.sum() == pytest.approx(1.0)
+    # a false belief: the world attributed to the other differs from the subject's; the counterfactual is the truth
+    att = prob.attributed.copy()
+    att[1, 2:, :2] = att[1, 2:, :2][::-1]
+    from dataclasses import replace
+
+    fb = replace(prob, attributed=att)
+    tb = counterfactuals(fb)["true_belief"]
+    np.testing.assert_array_equal(tb.attributed[1], prob.poses)
+
+
+def test_a_move_the_counterfactual_still_prefers_is_no_change():
+    setup, initial, seed = _setup("situation3", "sad", 1)
+    mind = make_minds(setup, initial, seed)[0]
+    prob = mind.problem()
+    from pcm_lib.mechanisms import best_first_moves
+
+    for name, cf in counterfactuals(prob).items():
+        best = best_first_moves(cf)
+        kept = int(np.flatnonzero(best)[0])
+        assert first_move_changes(prob, kept)[name] is False
+        if not best.all():
+            assert first_move_changes(prob, int(np.flatnonzero(~best)[0]))[name] is True
+
+
+def test_probe_follows_the_run_it_probes():
+    setup, initial, seed = _setup("situation4", "fb", 2, iterations=8)
+    plain = run(setup, initial, seed)
+    probed, probes = probe_run(setup, initial, seed)
+    assert [p.tick for p in probes] == list(range(8))
+    for a, b in zip(plain, probed):
+        np.testing.assert_array_equal(a.poses, b.poses)
+        assert [d.move for d in a.decisions] == [d.move for d in b.decisions]
+    assert all(p.held for p in probes[:3]) and not any(p.changes for p in probes[:3])
+    assert all(set(p.changes) >= {"dp_minus_one", "pred_off", "other_perspective_off"} for p in probes[3:])
+
+
+def test_pairwise_contrast_is_the_two_sample_t_with_pooled_d():
+    a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([3.0, 4.0, 5.0, 6.5])
+    c = pairwise_contrast(a, b)
+    ref = sps.ttest_ind(b, a)
+    assert c.t == pytest.approx(ref.statistic) and c.p == pytest.approx(ref.pvalue) and c.df == 6
+    pooled = np.sqrt((a.var(ddof=1) * 3 + b.var(ddof=1) * 3) / 6)
+    assert c.d == pytest.approx((b.mean() - a.mean()) / pooled)
+    assert pairwise_contrast(b, a).d == pytest.approx(-c.d)
+    assert t_ratio(-5.0, 10.0) == 0.5
+    with pytest.raises(ValueError):
+        pairwise_contrast(a[:1], b)
+
+
+# --- regression: the main effects and mechanisms, fixed seeds --------------------------
+
+TRIALS = 3
+
+
+def _ends(situation: str, condition: str, col: str) -> np.ndarray:
+    out = []
+    for i in range(TRIALS):
+        setup, initial, seed = _setup(situation, condition, i)
+        out.append(_end(setup, run(setup, initial, seed), col))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("situation, low, high, col", [
+    ("situation1", "dp3", "dp1", "aa_move_cube1"),  # deeper processing gets closer to the liked cube
+    ("situation2", "tom", "no_tom", "aa_move_cube1"),  # ToM: the subject joins the other's cube
+    ("situation3", "def", "sad", "aa_move_cube1"),  # social anxiety: kept away from the liked cube
+    ("situation4", "fb", "tb", "aa_move_cube2"),  # only with the other's false belief does the subject take cube 2
+])
+def test_main_effect_holds_on_fixed_seeds(situation, low, high, col):
+    lo, hi = _ends(situation, low, col), _ends(situation, high, col)
+    assert hi.mean() > lo.mean() + 0.05, (lo, hi)
+
+
+def test_social_mechanisms_decide_the_subjects_moves():
+    shares: dict[str, list[bool]] = {}
+    for i in range(2):
+        setup, initial, seed = _setup("situation3", "sad", i, iterations=30)
+        for p in probe_run(setup, initial, seed)[1]:
+            for k, v in p.changes.items():
+                shares.setdefault(k, []).append(v)
+    assert np.mean(shares["scb_off"]) >= 0.2 and np.mean(shares["other_perspective_off"]) >= 0.2, {
+        k: np.mean(v) for k, v in shares.items()}
