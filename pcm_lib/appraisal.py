@@ -45,9 +45,11 @@ def perceived_value(preference: np.ndarray, gamma: np.ndarray, v_p: np.ndarray, 
 
     Model > 'Perceived value' (and its Appendix): the preference weighted by the
     attended quartic root of the entity's share of the field, the rest of the
-    field being neutral.
+    field being neutral.  The share v_p / v_tot is kept in [0, 1]: with a
+    reference volume smaller than the field (``reference_volume_units3``) a
+    near body could exceed it, and mu must stay between q_n and p.
     """
-    w = gamma * np.power(np.maximum(v_p, 0.0) / v_tot, 0.25)
+    w = gamma * np.power(np.clip(v_p / v_tot, 0.0, 1.0), 0.25)
     return preference * w + q_n * (1.0 - w)
 
 

@@ -114,6 +114,7 @@ class Probe:
     own_prefs: np.ndarray  # (E,) p_{s,s,.} after this tick's inference
     other_prefs: np.ndarray  # (E,) p_{s,o,.} after this tick's inference
     fe_other: float  # the other's own C_o of this tick
+    blocked: bool = False  # the subject's move was blocked in the world
 
 
 def probe_tick(minds: list[Mind], poses: np.ndarray, decisions, held: set[int], subject: int = 0,
@@ -151,8 +152,8 @@ def probe_run(setup, initial: np.ndarray, seed: int, subject: int = 0, other: in
 
     def on_tick(rec) -> None:
         lo, hi = counterfactual_ticks
-        probes.append(probe_tick(minds, rec.poses, rec.decisions, events.held(rec.tick), subject, other,
-                                 lo <= rec.tick <= hi))
+        p = probe_tick(minds, rec.poses, rec.decisions, events.held(rec.tick), subject, other, lo <= rec.tick <= hi)
+        probes.append(replace(p, blocked=bool(rec.blocked[subject])))
 
     records = run(setup, initial, seed, on_tick=on_tick, minds=minds)
     return records, probes

@@ -28,6 +28,9 @@ class ModelParams(BaseModel):
     fov_h_deg: float = Field(90.0, gt=0, lt=180, description="horizontal field of view")
     fov_v_deg: float = Field(60.0, gt=0, lt=180, description="vertical field of view")
     far_units: float = Field(100.0, gt=0, description="far bound of the represented field, in units")
+    reference_volume_units3: float | None = Field(
+        None, gt=0, description="v_tot of mu, in units^3; None: the chart volume of the bounded field"
+    )
 
     # --- appraisal (Model > Uncertainty; Appendix 'Attentional focalisation') -----
     q_n: float = Field(0.5, gt=0, lt=1, description="neutral preference (Table 2)")
@@ -35,6 +38,9 @@ class ModelParams(BaseModel):
     kappa: float = Field(20.0, ge=0, description="acuity constant of zeta (Table 2)")
     eccentricity_scale: float = Field(
         1.0 / math.pi, gt=0, description="eps = (floor-plane bearing in radians) * scale"
+    )
+    omega_unit_m: float | None = Field(
+        None, gt=0, description="unit of the distance omega in rho = 2 zeta / omega, in metres; None: unit_m"
     )
     mu0: float = Field(1.0, ge=0, le=1, description="mean of the ideal state P")
     sigma0: float = Field(0.01, gt=0, le=1, description="variance of the ideal state P")
@@ -62,6 +68,11 @@ class ModelParams(BaseModel):
     def c(self) -> float:
         """c of the chart matrix, per model unit."""
         return 1.0 / self.depth_of_field
+
+    @property
+    def omega_unit(self) -> float:
+        """Metres per unit of omega."""
+        return self.unit_m if self.omega_unit_m is None else self.omega_unit_m
 
     @property
     def half_fov_h(self) -> float:

@@ -16,7 +16,7 @@ from .appraisal import attention, ideal_log_normaliser, perceived_value, uncerta
 from .bodies import Body
 from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local, wrap_angle
 from .params import ModelParams
-from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
+from .volume import classify_placements, reference_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,7 +45,7 @@ class Scene:
             raise ValueError("entity names must be unique")
         if len(self.names) < 2:
             raise ValueError("a scene needs at least two entities")
-        object.__setattr__(self, "v_tot", float(field_volume(self.params)))
+        object.__setattr__(self, "v_tot", float(reference_volume(self.params)))
         object.__setattr__(self, "radii", np.array([b.footprint_radius_m for b in self.bodies]))
         object.__setattr__(self, "centroids", np.array([b.centroid for b in self.bodies]))
         groups: dict[int, list[int]] = {}
@@ -148,7 +148,7 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
     in_chart = w > 0.0
     chart = projective_chart(np.where(in_chart[..., None], local, 0.0), p.c)
     gamma = np.where(in_chart, attention(chart[..., 0], chart[..., 1], p.attention_width_units), 0.0)
-    dist = floor_distance(viewer_poses, centres) / p.unit_m
+    dist = floor_distance(viewer_poses, centres) / p.omega_unit
     ecc = np.abs(bearing(viewer_poses, centres)) * p.eccentricity_scale
     return gamma, uncertainty(dist, ecc, p.kappa)
 
@@ -211,7 +211,7 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     in_chart = w > 0.0
     w = np.where(in_chart, w, 1.0)
     gamma = np.where(in_chart, attention(up / w, right / w, p.attention_width_units), 0.0)
-    dist = np.hypot(dx[0], dy[0]) / p.unit_m
+    dist = np.hypot(dx[0], dy[0]) / p.omega_unit
     ecc = np.abs(wrap_angle(np.arctan2(dy[0], dx[0]) - theta)) * p.eccentricity_scale  # as geometry.bearing
     sigma = uncertainty(dist, ecc, p.kappa)
     faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[table.entity.take(at)]

@@ -70,6 +70,14 @@ def field_volume(params: ModelParams) -> float:
     return 4.0 / 3.0 * np.tan(params.half_fov_h) * np.tan(params.half_fov_v) * zf**3 / (c * zf + 1.0) ** 3
 
 
+def reference_volume(params: ModelParams) -> float:
+    """v_tot of mu (Appendix 'Perceived value': 'a reference volume, e.g. the total volume
+    encompassed by the FoC'): ``reference_volume_units3`` when set, else ``field_volume``."""
+    if params.reference_volume_units3 is not None:
+        return float(params.reference_volume_units3)
+    return float(field_volume(params))
+
+
 def _det3(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """det[a, b, c] = a . (b x c), over the last axis."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]

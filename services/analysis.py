@@ -16,6 +16,7 @@ import numpy as np
 
 from pcm_lib.beliefs import in_field
 from pcm_lib.mechanisms import DESCRIPTIONS, MECHANISMS
+from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
 from pcm_lib.scenario import BUILTIN, build, condition_order, load_scenario
 from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se, pairwise_contrast, t_ratio
@@ -101,7 +102,8 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
         liked = {t: float(setup.specs[1].prefs[1][names.index(t)]) for t in targets}
         stats["stories"] = stories(sit_data, order, targets, setup.scene.params, liked, mech)
     if mech is not None:
-        stats["mechanisms"] = mechanism_summary(mech, order, names, names[: setup.scene.n_agents])
+        stats["mechanisms"] = mechanism_summary(mech, order, names, names[: setup.scene.n_agents],
+                                                MoveSet.from_params(setup.scene.params).names)
     out.mkdir(parents=True, exist_ok=True)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
     figures(sit_data, situation, order, targets, out / "figures", sc.paths)
@@ -167,6 +169,13 @@ def report_section(stats: dict, description: str = "") -> str:
             cs = " | ".join("-" if not q["n"] else f"{q['median']:.3f} / {q['q95']:.3f} / {q['max']:.3f}"
                             for n, q in m["certainty_mutual"].items() if n != "agent2")
             lines.append(f"| {m['condition']} | {v} | {m['mutual_share']:.2f} | {cs} |")
+        lines += ["", f"Moves of the subject's free decisions in iterations {LATE[0]}-{LATE[1]} (shares) and the share "
+                  "of them the world blocked:", "",
+                  "| condition | " + " | ".join(mech[0]["late_moves"]) + " | blocked |",
+                  "| --- " * (2 + len(mech[0]["late_moves"])) + "|"]
+        for m in mech:
+            lines.append(f"| {m['condition']} | " + " | ".join(f"{x:.2f}" for x in m["late_moves"].values())
+                         + f" | {m['late_blocked']:.2f} |")
         lines += ["", "Preferences over the run (mean over probed trials at iterations 1 / 15 / 30 / 50 / 70): "
                   "the subject's own p_{s,s,e} and the one it attributes to the other p_{s,o,e}:", "",
                   "| condition | preference | " + " | ".join(n for n in mech[0]["preferences"]["own_pref"]
@@ -182,16 +191,18 @@ def report_section(stats: dict, description: str = "") -> str:
         st = stats["stories"]
         tg = list(st[0]["targets"])
         lines += ["The paper's stories as numbers (means over trials; 'go' is iteration 3):", "",
-                  "| condition | no target in view at the end | path length (m) | iterations in the other's field "
+                  "| condition | no target in view at the end | last step: subject / other (iteration) "
+                  "| path length (m) | iterations in the other's field "
                   "| agents' distance go -> end (m) | "
                   + " | ".join(f"closest to {t} / straight line (m), detours" for t in tg) + " | "
                   + " | ".join(f"other to {t} (its pref) go -> end (m)" for t in tg)
                   + " | FE peak above go (iteration; share of trials with a rise) "
                   "| valence dip below go (iteration; share of trials with a dip) |",
-                  "| --- " * (7 + 2 * len(tg)) + "|"]
+                  "| --- " * (8 + 2 * len(tg)) + "|"]
         for s_ in st:
             lines.append(
-                f"| {s_['condition']} | {s_['away_from_all']:.2f} | {s_['path_length_m']:.3f} | "
+                f"| {s_['condition']} | {s_['away_from_all']:.2f} | {s_['last_step_iteration']['agent1']:.1f} / "
+                f"{s_['last_step_iteration']['agent2']:.1f} | {s_['path_length_m']:.3f} | "
                 f"{s_['iterations_in_other_field']:.1f} | {s_['agents_distance_m']['go']:.3f} -> "
                 f"{s_['agents_distance_m']['end']:.3f} | "
                 + " | ".join(f"{x['closest_m']:.3f} / {x['straight_line_m']:.3f}, {x['detour_share']:.2f}"
@@ -373,7 +384,8 @@ def _quantiles(x: np.ndarray) -> dict:
             "max": float(q[4]), "mean": float(x.mean())}
 
 
-def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: list[str]) -> list[dict]:
+def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: list[str],
+                      move_names: tuple[str, ...] = ()) -> list[dict]:
     """Per condition: the share of the subject's free decisions each mechanism changes (two windows),
     the expressed valences, certainty c_{s,o,e} while the two agents see each other, and the
     preferences over the run."""
@@ -401,6 +413,10 @@ def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: li
             c = np.concatenate([tr[f"c_{n}"][tr["mutual"] == 1] for tr in trials])
             entry["certainty_mutual"][n] = _quantiles(c)
         entry["mutual_share"] = float(np.mean(np.concatenate([tr["mutual"] for tr in trials])))
+        late = [(tr["iteration"] >= LATE[0]) & (tr["held"] == 0) for tr in trials]
+        moves = np.concatenate([tr["move"][m] for tr, m in zip(trials, late)]).astype(int)
+        entry["late_moves"] = {name: float(np.mean(moves == i)) for i, name in enumerate(move_names)}
+        entry["late_blocked"] = float(np.mean(np.concatenate([tr["blocked"][m] for tr, m in zip(trials, late)])))
         marks = [1, 15, 30, 50, 70]
         for prefix in ("own_pref", "other_pref"):
             entry["preferences"][prefix] = {}
@@ -427,6 +443,7 @@ def stories(sit_data: dict, order: list[str], targets: list[str], params: ModelP
     - per target: the path's closest approach vs the straight line from start to end, and the share of
       trials whose path keeps more than 1 cm further away than that line (a detour);
     - path length; iterations the subject spends in the other's field (4-70);
+    - the last iteration at which each agent's position changed (when motion ends);
     - distance between the agents at iteration 3 and at the end; the other's distance to each target
       (with the preference the other has for it) at iteration 3 and at the end;
     - transients of the mean time course after the go (iteration 3): FE's peak above its iteration-3
@@ -442,7 +459,11 @@ def stories(sit_data: dict, order: list[str], targets: list[str], params: ModelP
         after = it > GO
         s = {"condition": cond, "trials": len(trials), "targets": {}, "other_targets": {}}
         away, lengths, in_view, dist0, dist1 = [], [], [], [], []
+        last_moved = {"agent1": [], "agent2": []}
         for tr in trials:
+            for ag, lst in last_moved.items():
+                moved = np.flatnonzero(np.hypot(np.diff(tr[f"{ag}_x"]), np.diff(tr[f"{ag}_y"])) > 1e-9)
+                lst.append(int(it[moved[-1]]) if len(moved) else GO)
             pose = np.stack([tr["agent1_x"], tr["agent1_y"], tr["agent1_theta"]], axis=1)
             other = np.stack([tr["agent2_x"], tr["agent2_y"], tr["agent2_theta"]], axis=1)
             seen = [bool(in_field(pose[-1], np.array([tr[f"{t}_x"][-1], tr[f"{t}_y"][-1]]), params)) for t in targets]
@@ -452,6 +473,7 @@ def stories(sit_data: dict, order: list[str], targets: list[str], params: ModelP
             dist0.append(float(np.hypot(*(pose[go, :2] - other[go, :2])[0])))
             dist1.append(float(np.hypot(*(pose[-1, :2] - other[-1, :2]))))
         s["away_from_all"] = float(np.mean(away))
+        s["last_step_iteration"] = {ag: float(np.mean(v)) for ag, v in last_moved.items()}
         s["path_length_m"] = float(np.mean(lengths))
         s["iterations_in_other_field"] = float(np.mean(in_view))
         s["agents_distance_m"] = {"go": float(np.mean(dist0)), "end": float(np.mean(dist1))}

@@ -141,7 +141,7 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
 # --- mechanism probes (pcm_lib.mechanisms) ----------------------------------------------
 
 def mechanism_columns(names: list[str], agents: list[str]) -> list[str]:
-    cols = ["situation", "condition", "trial", "iteration", "held", "move", "mutual", "fe_other"]
+    cols = ["situation", "condition", "trial", "iteration", "held", "move", "blocked", "mutual", "fe_other"]
     cols += [f"valence_{a}" for a in agents]
     cols += [f"mech_{m}" for m in MECHANISMS]
     for prefix in ("c", "own_pref", "other_pref"):
@@ -158,7 +158,7 @@ def probe_trial(scenario: str, situation: str, condition: str, seed: int, trial:
     _, probes = probe_run(setup, initial, spec.seed)
     rows = []
     for p in probes:
-        row = [situation, condition, trial, p.tick + 1, int(p.held), p.move, int(p.mutual), p.fe_other]
+        row = [situation, condition, trial, p.tick + 1, int(p.held), p.move, int(p.blocked), int(p.mutual), p.fe_other]
         row += [float(v) for v in p.valences]
         row += [int(p.changes[m]) if m in p.changes else "" for m in MECHANISMS]
         row += [*map(float, p.certainty), *map(float, p.own_prefs), *map(float, p.other_prefs)]
