@@ -27,7 +27,7 @@ class ModelParams(BaseModel):
     # --- bounded field of view (Appendix 'Perceived value': v_tot) ----------------
     fov_h_deg: float = Field(90.0, gt=0, lt=180, description="horizontal field of view")
     fov_v_deg: float = Field(60.0, gt=0, lt=180, description="vertical field of view")
-    far_units: float = Field(100.0, gt=0, description="far bound of the represented field, in units")
+    far_units: float = Field(23.0, gt=0, description="far bound of the represented field, in units (the arena: docs/model.md)")
     reference_volume_units3: float | None = Field(
         None, gt=0, description="v_tot of mu, in units^3; None: the chart volume of the bounded field"
     )

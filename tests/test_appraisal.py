@@ -102,6 +102,7 @@ def test_attended_share_falls_with_eccentricity_and_distance():
 
     (v_p alone does not fall with bearing at a fixed Euclidean distance: the chart's depth is the
     front coordinate, which shrinks off-axis; the attention gamma more than makes up for it.)
+    Within the represented field: beyond its far plane (front > far_units) nothing is seen.
     """
     from pcm_lib.bodies import cozmo_body, cube_body
     from pcm_lib.perspective import Scene, view_fields
@@ -113,9 +114,10 @@ def test_attended_share_falls_with_eccentricity_and_distance():
         v = view_fields(sc, np.zeros(1, int), ents[:, 0], ents)
         return float(v.gamma[0, 1] * (v.v_p[0, 1] / sc.v_tot) ** 0.25)
 
-    for d in (0.12, 0.3, 0.6, 1.2):
+    far_m = P.far_units * P.unit_m
+    for d in (0.12, 0.3, 0.6, 0.9 * far_m):
         w = [share(d, b) for b in np.radians(np.arange(0, 60, 3))]
         assert all(x >= y - 1e-12 for x, y in zip(w, w[1:]))
         assert w[0] > 0 and w[-1] < w[0]
-    dist = [share(d, 0.2) for d in np.linspace(0.12, 2.0, 30)]
+    dist = [share(d, 0.2) for d in np.linspace(0.12, 0.95 * far_m, 30)]
     assert all(x > y for x, y in zip(dist, dist[1:]))
