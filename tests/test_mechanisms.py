@@ -130,3 +130,16 @@ def test_social_mechanisms_decide_the_subjects_moves():
                 shares.setdefault(k, []).append(v)
     assert np.mean(shares["scb_off"]) >= 0.2 and np.mean(shares["other_perspective_off"]) >= 0.2, {
         k: np.mean(v) for k, v in shares.items()}
+
+
+@pytest.mark.parametrize("situation, condition, mechanism, window", [
+    ("situation2", "tom", "initial_prefs", (30, 69)),  # preferences taken on through I^p decide the late moves
+    ("situation4", "tb", "pred_off", (3, 29)),  # the predicted other decides phase 1
+])
+def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism, window):
+    changed = []
+    for i in range(2):
+        setup, initial, seed = _setup(situation, condition, i, iterations=window[1] + 1)
+        changed += [p.changes[mechanism] for p in probe_run(setup, initial, seed, counterfactual_ticks=window)[1]
+                    if mechanism in p.changes]
+    assert len(changed) > 20 and np.mean(changed) >= 0.2, np.mean(changed)
