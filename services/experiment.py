@@ -167,10 +167,15 @@ def probe_trial(scenario: str, situation: str, condition: str, seed: int, trial:
 
 
 def run_mechanisms(scenario: str, out: Path, trials: int, seed: int = 0, jobs: int = 1, quiet: bool = False,
-                   params: tuple = ()) -> Path:
-    """Probe ``trials`` trials of every condition (the same trial seeds as the experiment) into mechanisms.csv."""
+                   params: tuple = ()) -> Path | None:
+    """Probe ``trials`` trials of every condition (the same trial seeds as the experiment) into mechanisms.csv.
+
+    Nothing is probed (None) in a scenario with a single agent.
+    """
     sc = load_scenario(scenario)
     setup = build(sc, condition_order(sc)[0], dict(params))
+    if setup.scene.n_agents < 2:
+        return None  # the probe follows the subject and the other agent
     names = list(setup.scene.names)
     cols = mechanism_columns(names, names[: setup.scene.n_agents])
     path = out / "mechanisms.csv"
