@@ -27,11 +27,11 @@ from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
 from .agent.human import HumanService
-from .agent.service import AgentService
+from .agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
 from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
-from .recorder import McapLog
+from .recorder import McapLog, recording_files, recording_info
 from .world.service import WorldService
 
 
@@ -162,6 +162,7 @@ class Launcher:
         self.iterations = setup.iterations
         self.procs: dict[str, Proc] = {}
         self.statuses: dict[str, Status] = {}
+        self.recording_errors: list[str] = []  # each failed Status of a recorder: why its file stopped
         self.interrupted = False
 
     def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
@@ -209,6 +210,8 @@ class Launcher:
         s.out.mkdir(parents=True, exist_ok=True)
         for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
             stale.unlink()
+        for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
+            stale.unlink()
         router = None
         endpoint = self.connect
         if endpoint is None:
@@ -253,8 +256,11 @@ class Launcher:
             if router is not None:
                 router.close()
         ticks = self._ticks(table)
-        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations
-        self._write_summary(started, ticks, completed, endpoint, table)
+        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations and not self.recording_errors
+        for why in self.recording_errors:
+            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+        if not self._write_summary(started, ticks, completed, endpoint, table):
+            completed = False
         if self.interrupted:
             return 130
         return 0 if completed else 1
@@ -265,6 +271,8 @@ class Launcher:
         except MessageError:
             return
         self.statuses[st.service] = st
+        if st.service == "recorder" and st.state == "failed" and st.detail not in self.recording_errors:
+            self.recording_errors.append(st.detail)
 
     def _ticks(self, table: TickTable) -> int:
         world = self.statuses.get("world")
@@ -319,7 +327,8 @@ class Launcher:
             if len(p.exits) < len(p.pids):
                 p.exits.append(p.process.returncode)
 
-    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> None:
+    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> bool:
+        """summary.json and trajectory.json, each whole or not at all; False (and one line) if not written."""
         s = self.spec
         rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
         summary = {
@@ -330,10 +339,26 @@ class Launcher:
             "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
             "interrupted": self.interrupted, "messages_rejected": rejected, "human_pages": self.pages,
             "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
+            "recordings": recordings_of(s.out), "recording_errors": self.recording_errors,
             "wall_time_s": round(time.time() - started, 3),
         }
-        (s.out / "summary.json").write_text(json.dumps(summary, indent=1))
-        (s.out / "trajectory.json").write_text(json.dumps(table.rows))
+        return write_outputs(s.out, summary, table.rows)
+
+
+def recordings_of(out) -> list[dict]:
+    """The run's MCAP files present now, in order, as the standard reader reads them back."""
+    return [recording_info(f) for f in recording_files(out / "run.mcap")]
+
+
+def write_outputs(out, summary: dict, rows: list[dict]) -> bool:
+    """summary.json and trajectory.json atomically; False, with one line, if the disk refuses them."""
+    try:
+        write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+        write_atomic(out / "trajectory.json", json.dumps(rows))
+    except OSError as exc:
+        print(f"error: cannot write the run's summary in {out}: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        return False
+    return True
 
 
 async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
@@ -353,6 +378,8 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     mcap = None
     if record:
         spec.out.mkdir(parents=True, exist_ok=True)
+        for stale in recording_files(spec.out / "run.mcap"):  # a new run records from nothing
+            stale.unlink()
         mcap = McapLog(spec.out / "run.mcap")
         hub.taps.append(mcap.write)
     scripts = scripts or {}
@@ -385,14 +412,19 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     table.finish()
     if not record:
         return (0 if ticks == setup.iterations else 1), table.rows
+    errors = [mcap.error] if mcap.error else []
+    for why in errors:
+        print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+    completed = ticks == setup.iterations and not errors
     summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
                "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
-               "ticks_completed": ticks, "iterations": setup.iterations, "completed": ticks == setup.iterations,
+               "ticks_completed": ticks, "iterations": setup.iterations, "completed": completed,
                "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
+               "recordings": recordings_of(spec.out), "recording_errors": errors,
                "wall_time_s": round(time.time() - started, 3)}
-    (spec.out / "summary.json").write_text(json.dumps(summary, indent=1))
-    (spec.out / "trajectory.json").write_text(json.dumps(table.rows))
-    return (0 if ticks == setup.iterations else 1), table.rows
+    if not write_outputs(spec.out, summary, table.rows):
+        completed = False
+    return (0 if completed else 1), table.rows
 
 
 def new_run_id() -> str:

@@ -94,8 +94,27 @@ def physical_robots(spec: RunSpec, setup: Setup) -> dict[str, "RobotDef"]:
 
 
 def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
-    """``KEY=VALUE`` pairs (VALUE read as JSON when it parses, else as a string)."""
+    """``KEY=VALUE`` pairs (VALUE read as JSON when it parses, else as a string).
+
+    A number must be finite: ``NaN``, ``Infinity`` (JSON's extensions) and
+    strings such as ``inf`` or ``nan`` that a float field would take are refused.
+    """
     import json
+    import math
+
+    def finite(x: object) -> bool:
+        if isinstance(x, float):
+            return math.isfinite(x)
+        if isinstance(x, str):
+            try:
+                return math.isfinite(float(x))
+            except ValueError:
+                return True  # not a number at all: the field's own validation decides
+        if isinstance(x, list):
+            return all(finite(v) for v in x)
+        if isinstance(x, dict):
+            return all(finite(v) for v in x.values())
+        return True
 
     out = []
     for item in items or []:
@@ -103,9 +122,12 @@ def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
         if not sep or not key:
             raise ValueError(f"--param {item!r}: expected KEY=VALUE")
         try:
-            out.append((key, json.loads(value)))
+            parsed = json.loads(value)
         except json.JSONDecodeError:
-            out.append((key, value))
+            parsed = value
+        if not finite(parsed):
+            raise ValueError(f"--param {key}: {value!r} is not a finite number")
+        out.append((key, parsed))
     return tuple(out)
 
 
@@ -154,7 +176,7 @@ async def serve(kind: str, spec: RunSpec, connect: str, agent: str | None = None
         except asyncio.CancelledError:
             logging.getLogger("pcm").info("%s stopped", kind)
             return 143
-        return 0
+        return getattr(service, "exit_code", 0)
     finally:
         if kind == "recorder" and "service" in locals():
             service.log_file.close()

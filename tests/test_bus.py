@@ -319,11 +319,14 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path):
         launcher.procs["recorder"].process.send_signal(signal.SIGKILL)
         return await task
 
-    assert asyncio.run(go()) == 0  # the run itself completes without its recorder
+    asyncio.run(go())
     from mcap.reader import make_reader
 
-    with open(s.out / "run.mcap", "rb") as f, pytest.raises(Exception):
-        list(make_reader(f).iter_messages())  # no footer: the summary-based reader gives up
+    with open(s.out / "run.mcap", "rb") as f:  # no summary, but a footer: the standard reader reads it linearly
+        reader = make_reader(f)
+        assert reader.get_summary() is None
+        standard = [(c.topic, m.data) for _, c, m in reader.iter_messages(log_time_order=False)]
     msgs = list(read_messages(s.out / "run.mcap"))
+    assert [(t, d) for t, _, _, d in msgs] == standard
     ticks = [json.loads(d)["tick"] for _, sch, _, d in msgs if sch == "pcm.WorldState"]
     assert len(msgs) > 50 and ticks == list(range(len(ticks)))

@@ -27,12 +27,20 @@ from .port import AgentPort
 
 
 def write_atomic(path: Path, text: str) -> None:
+    """``path`` holds ``text`` whole, or keeps what it held (a temp file, fsync, then os.replace)."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
 
 
 class AgentService(AgentPort):
@@ -101,8 +109,11 @@ class AgentService(AgentPort):
             heard={self.names[j]: float(v) for j, v in heard.items()}))
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
-            write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
-                                                      "heard": latest}))
+            try:
+                write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
+                                                          "heard": latest}))
+            except OSError as exc:  # the move is out; a restart would resume from the last checkpoint written
+                self.log.error("tick %d: checkpoint %s not written: %s", t, self.checkpoint, exc.strerror or exc)
         self.decisions += 1
 
     async def run(self) -> None:
