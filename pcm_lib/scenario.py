@@ -16,7 +16,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, ValidationError, field_validator, model_validator
 
 from .bodies import Body, cozmo_body, cube_body
 from .mind import AgentSpec
@@ -33,7 +35,17 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-Range = tuple[float, float]
+Range = tuple[FiniteFloat, FiniteFloat]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Distance = tuple[NonNegative, NonNegative]
+
+
+def _finite_params(params: dict) -> dict:
+    """ModelParams overrides must be finite numbers (ModelParams' own bounds come after)."""
+    for key, value in params.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{key}: {value} is not a finite number")
+    return params
 
 
 class EntityDef(_Strict):
@@ -71,7 +83,7 @@ class PlacementDef(_Strict):
     relative_to: str | None = None
     x_m: Range | None = None
     y_m: Range | None = None
-    distance_m: Range | None = None
+    distance_m: Distance | None = None
     bearing_deg: Range | None = Field(None, description="from the reference's heading, counter-clockwise")
     facing: str | None = Field(None, description="turn to face this entity, then add heading_deg")
     heading_deg: Range = (0.0, 0.0)
@@ -94,7 +106,7 @@ class EventDef(_Strict):
     at: int = Field(ge=0)
     action: Literal["swap", "reset", "turn", "hold"]
     entities: list[str] = Field(min_length=1)
-    angle_deg: float = 0.0
+    angle_deg: FiniteFloat = 0.0
     duration: int = Field(0, ge=0, description="ticks a 'hold' lasts")
 
 
@@ -103,13 +115,18 @@ class ConditionDef(_Strict):
     events: list[EventDef] = Field(default_factory=list, description="events added in this condition")
     params: dict = Field(default_factory=dict)
 
+    @field_validator("params")
+    @classmethod
+    def _finite(cls, v: dict) -> dict:
+        return _finite_params(v)
+
 
 class EffectDef(_Strict):
     """An end-state effect the paper reports: t of the linear trend over ``order``."""
 
     metric: Literal["fe", "valence", "aa_move", "aa_look", "ja"]
     target: str | None = None
-    t: float
+    t: FiniteFloat
     df: int = Field(gt=0)
     p: float = Field(ge=0, le=1)
 
@@ -123,13 +140,18 @@ class ScenarioDef(_Strict):
     entities: list[EntityDef] = Field(min_length=2)
     agents: list[AgentDef] = Field(min_length=1)
     layout: list[PlacementDef]
-    min_clearance_m: float = Field(0.01, ge=0)
+    min_clearance_m: NonNegative = 0.01
     events: list[EventDef] = Field(default_factory=list)
     conditions: dict[str, ConditionDef] = Field(default_factory=lambda: {"default": ConditionDef()})
     targets: list[str] = Field(default_factory=list, description="entities the metrics are reported for")
     order: list[str] | None = Field(None, description="conditions in the order of the paper's trend tests")
     paths: list[str] | None = Field(None, description="the two conditions whose paths the paper shows (panel b)")
     paper_effects: list[EffectDef] = Field(default_factory=list)
+
+    @field_validator("params")
+    @classmethod
+    def _finite(cls, v: dict) -> dict:
+        return _finite_params(v)
 
     @model_validator(mode="after")
     def _cross_check(self) -> "ScenarioDef":
@@ -178,6 +200,12 @@ class ScenarioDef(_Strict):
                 bad = set(over) - set(AgentDef.model_fields) - {"name"}
                 if bad:
                     raise ValueError(f"conditions.{cname}.agents.{aname}: unknown fields {sorted(bad)}")
+                for key, cols in (("prefs", n_e), ("ip", n_a), ("im", n_a)):
+                    m = over.get(key)
+                    if isinstance(m, list) and all(isinstance(r, list) and all(
+                            isinstance(v, (int, float)) for v in r) for r in m):  # wrong types: build() names them
+                        _check_matrix(f"conditions.{cname}.agents.{aname}.{key}", over[key], n_a, cols, lo=0.0,
+                                      hi=1.0 if key == "prefs" else None, row_positive=key != "prefs")
         for ev_list, where in [(self.events, "events")] + [
             (c.events, f"conditions.{n}.events") for n, c in self.conditions.items()
         ]:
@@ -217,11 +245,13 @@ def builtin_path(name: str) -> Path:
 
 
 def _format_error(source: str, err: ValidationError) -> str:
-    lines = [f"{source}: invalid scenario"]
+    """One line: the source, then each field and its problem."""
+    problems = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
-        lines.append(f"  {loc}: {e['msg']}")
-    return "\n".join(lines)
+        loc = ".".join(str(x) for x in e["loc"])
+        msg = e["msg"].removeprefix("Value error, ")
+        problems.append(f"{loc}: {msg}" if loc else msg)
+    return f"{source}: invalid scenario: " + "; ".join(problems)
 
 
 def load_scenario(ref: str | Path) -> ScenarioDef:

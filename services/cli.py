@@ -1,10 +1,15 @@
-"""The ``pcm`` command: run, a single service, inspect."""
+"""The ``pcm`` command: run, a single service, inspect.
+
+Bad input is refused before any work, with one line ``error: ...`` naming the
+argument or field, and exit code 2.
+"""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import json
+import math
 import os
 import logging
 import sys
@@ -16,6 +21,78 @@ from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
 from .node import SERVICES, RunSpec, parse_params, resolve, serve
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line: ``error: ...``, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message}\n")
+
+
+def _number(kind: type, low: float, strict: bool = False, high: float | None = None):
+    """An argparse type: a finite ``kind`` >= low (> low if ``strict``), <= high."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
+        if not math.isfinite(value) or value < low or (strict and value == low) or (high is not None and value > high):
+            bound = f"> {low}" if strict else f">= {low}"
+            raise argparse.ArgumentTypeError(
+                f"{text!r} must be a finite number {bound}" + (f" and <= {high}" if high is not None else ""))
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+NATURAL = _number(int, 0)  # a seed, a tick
+COUNT = _number(int, 1)
+PORT = _number(int, 0, high=65535)
+SECONDS = _number(float, 0.0, strict=True)
+PROBE_BYTES = 64 * 1024  # room an output directory needs to be worth starting a run in
+
+
+class OutputError(ValueError):
+    """An output directory that cannot be written (one line, naming it)."""
+
+
+def check_out(out: Path) -> None:
+    """Create ``out`` and write, fsync and remove a probe file of PROBE_BYTES; OutputError if any step fails.
+
+    A directory this check created is removed again when it fails.
+    """
+    out = Path(out)
+    first_new = None
+    for p in [out, *out.parents]:
+        if p.exists():
+            break
+        first_new = p
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a directory")
+    probe = out / f".pcm-probe-{os.getpid()}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(probe, "wb") as f:
+            f.write(b"\0" * PROBE_BYTES)
+            f.flush()
+            os.fsync(f.fileno())
+        probe.unlink()
+    except OSError as exc:
+        why = "a parent is not a directory" if isinstance(exc, (NotADirectoryError, FileExistsError)) else (
+            exc.strerror or str(exc))
+        try:
+            probe.unlink(missing_ok=True)
+            if first_new is not None:
+                for p in [out, *out.parents]:
+                    p.rmdir()
+                    if p == first_new:
+                        break
+        except OSError:
+            pass
+        raise OutputError(f"--out {out}: cannot write there: {why}") from None
 
 
 def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
@@ -36,7 +113,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         spec = _spec(args, args.run_id or new_run_id())
         setup, initial = resolve(spec)
-    except ScenarioError as exc:
+        if not args.service:
+            check_out(spec.out)
+    except ValueError as exc:  # ScenarioError, a bad --param, an unwritable --out
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.service:
@@ -184,12 +263,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     try:
         load_scenario(args.scenario)
-    except ScenarioError as exc:
+        params = parse_params(args.param)
+        check_out(Path(args.out))
+    except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
     start = time.perf_counter()
-    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport, params=parse_params(args.param))
+    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport, params=params)
     stats = rebuild(out)
     _print_summary(stats)
     print(f"# {time.perf_counter() - start:.1f} s; metrics.csv, stats.json, figures/ and report.md in {out}")
@@ -202,10 +283,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from pcm_lib.scenario import BUILTIN
 
     out = Path(args.out)
+    try:
+        params = parse_params(args.param)
+        check_out(out)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     start = time.perf_counter()
     for sit in BUILTIN:
-        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport,
-                       params=parse_params(args.param))
+        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport, params=params)
     stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
     _print_summary(stats)
     print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
@@ -250,29 +336,29 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def _experiment_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trials", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--trials", type=COUNT, default=100)
+    p.add_argument("--seed", type=NATURAL, default=0)
+    p.add_argument("--jobs", type=COUNT, default=os.cpu_count() or 1)
     p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
     p.add_argument("--out", required=True)
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pcm", description="Projective Consciousness Model agents")
+    parser = Parser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a scenario (every service, or one with --service)")
     p.add_argument("scenario", help="situation1..situation4 or a scenario TOML file")
     p.add_argument("--condition", help="condition name (default: the scenario's first)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=NATURAL, default=0)
     p.add_argument("--out", help="directory for run.mcap, summary.json, trajectory.json")
     p.add_argument("--connect", help="join this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of an embedded one")
     p.add_argument("--transport", choices=["zenoh", "inproc", "direct"], default="zenoh",
                    help="zenoh: a process per service; inproc: the same services in one process; "
                         "direct: the pure pcm_lib loop")
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
-    p.add_argument("--deadline", type=float, default=10.0, help="lockstep: seconds to wait for the agents' moves")
-    p.add_argument("--period", type=float, default=0.5, help="realtime: seconds per tick")
+    p.add_argument("--deadline", type=SECONDS, default=10.0, help="lockstep: seconds to wait for the agents' moves")
+    p.add_argument("--period", type=SECONDS, default=0.5, help="realtime: seconds per tick")
     p.add_argument("--planner", choices=["fast", "reference"], default="fast")
     p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
     p.add_argument("--agent", help="the agent id, with --service agent")
@@ -281,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--password", help="Zenoh password")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
-    p.add_argument("--http-port", type=int, default=0, help="port of a human's page (loopback)")
+    p.add_argument("--http-port", type=PORT, default=0, help="port of a human's page (loopback)")
     p.add_argument("--robots", help="robots.toml: bodies played by (physical or simulated) Cozmo robots")
     p.add_argument("--robot-address", help="with --service gateway: the robot's HOST:PORT instead of the file's")
     p.set_defaults(func=cmd_run)
@@ -298,10 +384,10 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--connect", required=True, help="the run's Zenoh router")
     h.add_argument("--run-id", required=True)
     h.add_argument("--condition")
-    h.add_argument("--seed", type=int, default=0)
+    h.add_argument("--seed", type=NATURAL, default=0)
     h.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
-    h.add_argument("--deadline", type=float, default=10.0)
-    h.add_argument("--http-port", type=int, default=0)
+    h.add_argument("--deadline", type=SECONDS, default=10.0)
+    h.add_argument("--http-port", type=PORT, default=0)
     h.add_argument("--user")
     h.add_argument("--password")
     h.set_defaults(func=cmd_human)
@@ -321,8 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--run-id", help="the run to watch (default: any)")
     v.add_argument("--replay", help="a run.mcap to play back")
     v.add_argument("--condition")
-    v.add_argument("--seed", type=int, default=0)
-    v.add_argument("--http-port", type=int, default=0)
+    v.add_argument("--seed", type=NATURAL, default=0)
+    v.add_argument("--http-port", type=PORT, default=0)
     v.add_argument("--user")
     v.add_argument("--password")
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
@@ -330,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")
     mk.add_argument("map", help="a marker map TOML (see services/cozmo_gateway/marker_map.example.toml)")
     mk.add_argument("--out", required=True)
-    mk.add_argument("--dpi", type=int, default=300)
+    mk.add_argument("--dpi", type=COUNT, default=300)
     mk.set_defaults(func=cmd_markers)
     from .cozmo_gateway import calibration
 
@@ -338,16 +424,16 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("replay", help="drive robots through a recorded run (the paper's offline mode)")
     rep.add_argument("recording", help="DIR/run.mcap")
     rep.add_argument("--robots", required=True, help="robots.toml: which bodies the robots re-enact")
-    rep.add_argument("--speed", type=float, default=1.0, help="speed factor on the recording's timing")
-    rep.add_argument("--pause", type=float, default=0.0, help="seconds to wait after each tick")
+    rep.add_argument("--speed", type=SECONDS, default=1.0, help="speed factor on the recording's timing")
+    rep.add_argument("--pause", type=_number(float, 0.0), default=0.0, help="seconds to wait after each tick")
     rep.add_argument("--step", action="store_true", help="wait for Enter before each tick")
-    rep.add_argument("--from", dest="from_tick", type=int, default=0, help="first tick")
-    rep.add_argument("--to", dest="to_tick", type=int, help="last tick")
+    rep.add_argument("--from", dest="from_tick", type=NATURAL, default=0, help="first tick")
+    rep.add_argument("--to", dest="to_tick", type=NATURAL, help="last tick")
     rep.add_argument("--connect", help="a Zenoh router to use instead of an embedded one")
     rep.add_argument("--out", help="where replay.json goes (default: DIR/replay)")
     rep.set_defaults(func=lambda a: __import__("services.replay", fromlist=["main"]).main(a))
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
-    q.add_argument("recording", help="a run.mcap")
+    q.add_argument("recording", help="a run.mcap (its continuations run.1.mcap, ... follow) or a run directory")
     q.set_defaults(func=cmd_inspect)
     return parser
 

@@ -29,6 +29,7 @@ What reaches the disk, and when (docs/bus.md, "Recording"):
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import re
@@ -156,6 +157,8 @@ class McapLog:
             self._sink.flush()
         except OSError as exc:
             self._fail(exc)
+            with contextlib.suppress(OSError):  # not even its header: no file rather than an empty one
+                self.path.unlink()
 
     @classmethod
     def next_in_set(cls, main: Path, **kw) -> "McapLog":
