@@ -113,7 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         spec = _spec(args, args.run_id or new_run_id())
         setup, initial = resolve(spec)
-        if not args.service:
+        if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
     except ValueError as exc:  # ScenarioError, a bad --param, an unwritable --out
         print(f"error: {exc}", file=sys.stderr)

@@ -274,7 +274,8 @@ class RecorderService(Service):
 
     def _report(self, log: McapLog) -> None:
         if log.error:
-            self.status("failed", detail=f"{log.error}; {log.flushed} messages readable in {log.path.name}")
+            self.status("failed", detail=f"{log.error}; " + (f"{log.flushed} messages readable in {log.path.name}"
+                                                            if log.path.exists() else "no file written"))
         elif log.closed:
             self.status("done", detail=f"{log.path.name}: {log.count} messages, complete")
         else:
@@ -286,7 +287,7 @@ class RecorderService(Service):
             self.bus.subscribe(topics.everything(self.run_id), self._on_any)
             self.announce()
             self._report(log)
-        while not self.stop.is_set():
+        while not self.stop.is_set() and log.error is None:
             try:
                 await asyncio.wait_for(self.stop.wait(), log.flush_s)
             except asyncio.TimeoutError:
@@ -294,7 +295,8 @@ class RecorderService(Service):
         log.close()
         self._report(log)
         if log.error:
-            self.log.error("recording stopped: %s; %d messages readable in %s", log.error, log.flushed, log.path)
+            self.log.error("recording stopped: %s; %s", log.error, f"{log.flushed} messages readable in {log.path}"
+                           if log.path.exists() else "no file written")
             self.exit_code = 1
 
 
