@@ -181,8 +181,14 @@ def _run_direct(setup, initial, spec: RunSpec) -> int:
                             "move": rec.decisions[i].move_name} for i, a in enumerate(agents)}})
 
     run_direct(setup, initial, spec.seed, spec.planner, on_tick=show)
+    from .agent.service import write_atomic
+
     spec.out.mkdir(parents=True, exist_ok=True)
-    (spec.out / "trajectory.json").write_text(json.dumps(rows))
+    try:
+        write_atomic(spec.out / "trajectory.json", json.dumps(rows))
+    except OSError as exc:
+        print(f"error: cannot write {spec.out / 'trajectory.json'}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -171,7 +171,7 @@ def test_a_sigkilled_recorder_process_loses_at_most_the_open_chunk(tmp_path):
             # stream until the recorder has written its third chunk, then kill it as soon as it says so
             while sum(st.state == "recording" for st in probe.statuses) < 4:
                 probe.send()
-                await asyncio.sleep(0.002)
+                await asyncio.sleep(0.005)  # slow enough that what is in flight at the kill is well under a chunk
             proc.send_signal(signal.SIGKILL)
             proc.wait(10)
             return probe, proc.returncode
@@ -250,14 +250,14 @@ def test_a_restarted_recorder_continues_into_a_new_file_and_readers_take_the_set
 
 
 def test_a_run_whose_recorder_is_restarted_lists_both_files_and_inspect_reads_them(tmp_path):
-    scenario = short_scenario(tmp_path, "situation1", 40)
-    spec = RunSpec(scenario, "dp1", 3, "restart1", tmp_path / "run", clock="realtime", period_s=0.1)
+    scenario = short_scenario(tmp_path, "situation1", 50)  # 7.5 s: time for a new recorder process to start
+    spec = RunSpec(scenario, "dp1", 3, "restart1", tmp_path / "run", clock="realtime", period_s=0.15)
 
     async def go():
         launcher = Launcher(spec, quiet=True)
         task = asyncio.ensure_future(launcher.run())
         ckpt = spec.out / "checkpoints" / "agent1.json"
-        await wait_for(lambda: ckpt.exists() and json.loads(ckpt.read_text())["mind"]["tick"] >= 8, 120)
+        await wait_for(lambda: ckpt.exists() and json.loads(ckpt.read_text())["mind"]["tick"] >= 5, 120)
         rec = launcher.procs["recorder"]
         rec.process.send_signal(signal.SIGKILL)
         await rec.process.wait()
@@ -273,12 +273,12 @@ def test_a_run_whose_recorder_is_restarted_lists_both_files_and_inspect_reads_th
     for r in summary["recordings"]:
         assert r["messages"] == len(standard_messages(spec.out / r["file"])) > 0
     ticks = [json.loads(d)["tick"] for _, sch, _, d in read_messages(spec.out / "run.mcap") if sch == "pcm.WorldState"]
-    assert ticks == sorted(ticks) and ticks[0] == 0 and ticks[-1] == 40  # both files, in order, to the end
+    assert ticks == sorted(ticks) and ticks[0] == 0 and ticks[-1] == 50  # both files, in order, to the end
     r = subprocess.run([sys.executable, "-m", "services.cli", "inspect", str(spec.out / "run.mcap")],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
     rows = [int(line.split()[0]) for line in r.stdout.splitlines() if line.split()[0].isdigit()]
-    assert rows == sorted(rows) and rows[0] == 0 and rows[-1] == 39 and {t for t in ticks if t < 40} <= set(rows)
+    assert rows == sorted(rows) and rows[0] == 0 and rows[-1] == 49 and {t for t in ticks if t < 50} <= set(rows)
 
 
 # --- a full disk --------------------------------------------------------------------------------------
@@ -325,7 +325,7 @@ def test_atomic_summary_writes_keep_the_old_file_on_a_full_disk(tmp_path):
 
 def test_a_disk_that_fills_mid_run_fails_the_run_and_keeps_the_recording_to_the_failure(tmp_path, capfd):
     with tiny_disk(tmp_path / "disk", "8m") as disk:
-        scenario = short_scenario(tmp_path, "situation1", 40)
+        scenario = short_scenario(tmp_path, "situation1", 70)  # 7 s: the disk is full, then has room again
         spec = RunSpec(scenario, "dp1", 4, "full1", disk / "run", clock="realtime", period_s=0.1)
 
         async def go():
@@ -355,9 +355,9 @@ def test_a_disk_that_fills_mid_run_fails_the_run_and_keeps_the_recording_to_the_
         assert "checkpoint" in err and "not written" in err  # the agents said so, and went on:
         for a in ("agent:agent1", "agent:agent2"):
             assert summary["processes"][a]["exit_codes"] == [0] and summary["processes"][a]["restarts"] == 0
-        assert summary["ticks_completed"] == 40
+        assert summary["ticks_completed"] == 70
         msgs = standard_messages(spec.out / "run.mcap")  # readable to the failure, by the standard reader
         ticks = [json.loads(d)["tick"] for t, d in msgs if t.endswith("/world/state")]
-        assert ticks and ticks == list(range(len(ticks))) and ticks[-1] < 40
+        assert ticks and ticks == list(range(len(ticks))) and ticks[-1] < 70
         assert summary["recordings"][0] == recording_info(spec.out / "run.mcap")
         assert summary["recordings"][0]["messages"] == len(msgs) and not summary["recordings"][0]["summary"]
