@@ -352,7 +352,10 @@ def test_a_disk_that_fills_mid_run_fails_the_run_and_keeps_the_recording_to_the_
         assert summary["processes"]["recorder"]["exit_codes"][0] == 1
         assert errors and "No space left on device" in errors[0] and summary["recording_errors"] == errors
         assert "error: recording failed:" in err and "No space left on device" in err
-        assert "checkpoint" in err and "not written" in err  # the agents said so, and went on:
+        for a in ("agent1", "agent2"):  # each agent said so once, and again when it could write:
+            said = [line for line in err.splitlines() if f"checkpoint {spec.out}/checkpoints/{a}.json" in line]
+            assert ["not written" in line for line in said] == [True, False], said
+            assert "No space left on device" in said[0] and "written again" in said[1]
         for a in ("agent:agent1", "agent:agent2"):
             assert summary["processes"][a]["exit_codes"] == [0] and summary["processes"][a]["restarts"] == 0
         assert summary["ticks_completed"] == 70

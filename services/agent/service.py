@@ -51,6 +51,7 @@ class AgentService(AgentPort):
         seeds = agent_seeds(seed, sc.n_agents)
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
+        self.checkpoint_failing = False
         self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
@@ -112,8 +113,14 @@ class AgentService(AgentPort):
             try:
                 write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
                                                           "heard": latest}))
+                if self.checkpoint_failing:
+                    self.checkpoint_failing = False
+                    self.log.warning("tick %d: checkpoint %s written again", t, self.checkpoint)
             except OSError as exc:  # the move is out; a restart would resume from the last checkpoint written
-                self.log.error("tick %d: checkpoint %s not written: %s", t, self.checkpoint, exc.strerror or exc)
+                if not self.checkpoint_failing:
+                    self.checkpoint_failing = True
+                    self.log.error("tick %d: checkpoint %s not written: %s (the agent goes on; said once until it "
+                                   "is written again)", t, self.checkpoint, exc.strerror or exc)
         self.decisions += 1
 
     async def run(self) -> None:
