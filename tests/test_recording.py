@@ -278,6 +278,9 @@ def test_a_run_whose_recorder_is_restarted_lists_both_files_and_inspect_reads_th
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
     rows = [int(line.split()[0]) for line in r.stdout.splitlines() if line.split()[0].isdigit()]
+    by_dir = subprocess.run([sys.executable, "-m", "services.cli", "inspect", str(spec.out)],
+                            capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert by_dir.returncode == 0 and by_dir.stdout == r.stdout  # the run directory names the same set
     assert rows == sorted(rows) and rows[0] == 0 and rows[-1] == 49 and {t for t in ticks if t < 50} <= set(rows)
 
 
