@@ -313,12 +313,6 @@ def _corner_volumes(corners: np.ndarray, params: ModelParams) -> np.ndarray:
     return vol
 
 
-def mesh_cone_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
-    """v_p of placements (P, V, 3) by clipping every triangle: exact in every case."""
-    tris = verts[:, faces].reshape(-1, 3, 3)
-    return triangle_cone_volumes(tris, params).reshape(verts.shape[0], len(faces)).sum(axis=1)
-
-
 def apparent_volume(body: Body, body_poses: np.ndarray, viewer_poses: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of ``body`` placed at each of ``body_poses`` as seen from ``viewer_poses``.
 

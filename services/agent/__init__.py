@@ -1,1 +1,1 @@
-"""The agent service: not built yet (see docs/architecture.md); the pure rules it will wrap live in pcm_lib."""
+"""Agent services: one mind per process (``service``), its side of the bus (``port``), and a person in an agent's place (``human``)."""

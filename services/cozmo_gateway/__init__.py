@@ -1,1 +1,1 @@
-"""The Cozmo gateway (issue 6, in progress): ArUco localisation in a common frame (markers, simcamera, localisation); the pycozmo driver, fake robot and mixed runs are not built yet."""
+"""Physical Cozmo robots: ArUco localisation in the arena's frame, fusion with odometry, closed-loop moves, the pycozmo driver and its gateway on the bus, and a simulated Cozmo speaking pycozmo's protocol on loopback (docs/robots.md)."""

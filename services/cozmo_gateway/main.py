@@ -1,4 +1,4 @@
-"""The gateway process (``pcm gateway``) and the emergency stop (``pcm estop``)."""
+"""The gateway process (``python -m services.cozmo_gateway``, or ``pcm run --service gateway``) and the emergency stop (``pcm estop``)."""
 
 from __future__ import annotations
 

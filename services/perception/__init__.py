@@ -1,1 +1,1 @@
-"""The perception service: not built yet (see docs/architecture.md); the pure rules it will wrap live in pcm_lib."""
+"""The perception service: ground truth to each agent's observation, by the visibility rule of ``pcm_lib.visibility``."""

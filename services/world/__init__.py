@@ -1,1 +1,1 @@
-"""The world service: not built yet (see docs/architecture.md); the pure rules it will wrap live in pcm_lib."""
+"""The world service: the authority on the scene and the clock, around ``pcm_lib.world``."""
