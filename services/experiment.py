@@ -78,8 +78,11 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
 
 
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
-                   transport: str = "inproc", quiet: bool = False, params: tuple = ()) -> Path:
-    """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path."""
+                   transport: str = "inproc", quiet: bool = False, params: tuple = (), frame: bool = False):
+    """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path.
+
+    ``frame=True`` returns this call's rows of metrics.csv as a pandas DataFrame instead.
+    """
     sc = load_scenario(scenario)
     targets = list(sc.targets)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,4 +123,8 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     meta["runs"].append({"scenario": scenario, "situation": sc.name, "trials": trials, "seed": seed, "jobs": jobs,
                          "transport": transport, "params": dict(params), "wall_time_s": round(time.perf_counter() - started, 2)})
     meta_path.write_text(json.dumps(meta, indent=1))
+    if frame:
+        from pcm_lib.trajectory import pandas
+
+        return pandas().DataFrame([row for key in tasks for row in results[key]], columns=cols)
     return path

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout, load_scenario
+from pcm_lib.trajectory import layout_rng
 
 from .agent.human import HumanService
 from .agent.service import AgentService
@@ -48,11 +49,6 @@ class RunSpec:
     humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario's kind = "human"
     http_port: int = 0  # a human's page (0: any free port)
     robots: str | None = None  # robots.toml: the physical bodies and how to reach them
-
-
-def layout_rng(seed: int) -> np.random.Generator:
-    """The initial layout's own stream, independent of the agents' tie-breaking."""
-    return np.random.default_rng(np.random.SeedSequence([seed, 0x1A70]))
 
 
 def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
