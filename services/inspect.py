@@ -14,7 +14,7 @@ def load_ticks(path: Path) -> tuple[list[str], dict[int, dict]]:
     ticks: dict[int, dict] = defaultdict(lambda: {"poses": {}, "agents": defaultdict(dict)})
     agents: list[str] = []
     for topic, schema, _, data in read_messages(path):
-        if schema is None:
+        if schema is None or schema.startswith("foxglove."):  # Foxglove's channels have no tick
             continue
         msg = json.loads(data)
         t = msg["tick"]

@@ -29,6 +29,7 @@ from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, Valence
 from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
 from .recorder import McapLog
@@ -354,6 +355,7 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     if record:
         spec.out.mkdir(parents=True, exist_ok=True)
         mcap = McapLog(spec.out / "run.mcap")
+        mcap.derived = foxglove_tap(setup)
         hub.taps.append(mcap.write)
     scripts = scripts or {}
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet, tuple(scripts))

@@ -22,6 +22,7 @@ from pcm_lib.trajectory import layout_rng
 from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Bus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .perception.service import PerceptionService
 from .recorder import RecorderService
 from .world.service import WorldService
@@ -124,7 +125,9 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
         return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
-        return RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+        recorder = RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+        recorder.log_file.derived = foxglove_tap(setup)
+        return recorder
     raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
 
 

@@ -44,6 +44,7 @@ class McapLog:
         self._seq = 0
         self.count = 0
         self.closed = False
+        self.derived = None  # (writer, key, payload, log time ns) -> None: derived channels (services.foxglove)
 
     def _schema_id(self, name: str | None) -> int:
         if name is None:
@@ -69,6 +70,8 @@ class McapLog:
         self._seq += 1
         self.writer.add_message(self._channels[chan_key], t, payload, t, self._seq)
         self.count += 1
+        if self.derived is not None:
+            self.derived(self.writer, key, payload, t)
 
     def close(self) -> None:
         if not self.closed:
