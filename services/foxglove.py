@@ -3,7 +3,9 @@
 A recording carries, beside our own channels, channels that Foxglove renders
 and plots without configuration (docs/foxglove.md):
 
-    /pcm/scene            foxglove.SceneUpdate      the floor, every body's mesh in its true pose,
+    /pcm/scene            foxglove.SceneUpdate      the floor, every body in its true pose (a box
+                                                    body as a cube primitive, another mesh as its
+                                                    triangle list),
                                                     each agent's field of view as a frustum
                                                     (line list) coloured by its valence
     /pcm/tf               foxglove.FrameTransforms  world -> each entity's frame
@@ -60,6 +62,8 @@ def schemas_archive() -> Path:
     """The @foxglove/schemas tarball: $PCM_FOXGLOVE_SCHEMAS, else the one in the environment."""
     env = os.environ.get("PCM_FOXGLOVE_SCHEMAS")
     if env:
+        if not Path(env).is_file():
+            raise SchemasMissing(f"PCM_FOXGLOVE_SCHEMAS: no such file {env!r}")
         return Path(env)
     found = sorted((Path(sys.prefix) / "share" / "foxglove-schemas").glob("foxglove-schemas-*.tgz"))
     if not found:
@@ -150,13 +154,25 @@ def entity(ident: str, ns: int, tick: int | None = None, frame: str = WORLD_FRAM
     return e
 
 
+#: the frustum's LINE_LIST over its 5 points (apex, then the far corners): 4 edges, the far rectangle
+FRUSTUM_INDICES = [0, 1, 0, 2, 0, 3, 0, 4, 1, 2, 2, 3, 3, 4, 4, 1]
+
+
 def frustum_points(half_h: float, half_v: float, depth: float, eye: float) -> list[dict]:
-    """A LINE_LIST of a view frustum in the viewer's frame (x ahead, z up): 4 edges, the far rectangle."""
-    a = (0.0, 0.0, eye)
+    """The apex (the eye) and the 4 far corners of a view frustum in the viewer's frame (x ahead, z up)."""
     w, h = depth * math.tan(half_h), depth * math.tan(half_v)
-    corners = [(depth, w, eye + h), (depth, -w, eye + h), (depth, -w, eye - h), (depth, w, eye - h)]
-    segs = [(a, c) for c in corners] + [(corners[i], corners[(i + 1) % 4]) for i in range(4)]
-    return [{"x": p[0], "y": p[1], "z": p[2]} for s in segs for p in s]
+    pts = [(0.0, 0.0, eye), (depth, w, eye + h), (depth, -w, eye + h), (depth, -w, eye - h), (depth, w, eye - h)]
+    return [{"x": p[0], "y": p[1], "z": p[2]} for p in pts]
+
+
+def box_extents(body) -> np.ndarray | None:
+    """The box's (length, width, height) if the body's mesh is its own bounding box, else None."""
+    v = body.vertices
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    corner = np.isclose(v, lo, atol=1e-12) | np.isclose(v, hi, atol=1e-12)
+    if len(np.unique(v.round(12), axis=0)) != 8 or not corner.all() or body.volume_m3 < 0.999 * np.prod(hi - lo):
+        return None
+    return hi - lo
 
 
 class FoxgloveScene:
@@ -170,8 +186,11 @@ class FoxgloveScene:
         p = sc.params
         # the frustum is drawn to the depth of field 1/c (the represented field reaches far_units)
         self.frustum = frustum_points(p.half_fov_h, p.half_fov_v, p.depth_of_field * p.unit_m, p.eye_height_m)
+        # a box body is a cube primitive; any other mesh its triangle list
+        self.boxes = [box_extents(b) for b in sc.bodies]
+        self.centres = [(b.vertices.min(axis=0) + b.vertices.max(axis=0)) / 2 for b in sc.bodies]
         self.triangles = [[{"x": float(v[0]), "y": float(v[1]), "z": float(v[2])} for v in b.triangles.reshape(-1, 3)]
-                          for b in sc.bodies]
+                          if box is None else None for b, box in zip(sc.bodies, self.boxes)]
         self.valence = {a: 0.0 for a in self.agents}  # Table 2: v^0 = 0
         self.states: dict[int, dict[str, tuple]] = {}
         self.pending: dict[int, list[Diagnostics]] = {}
@@ -194,15 +213,25 @@ class FoxgloveScene:
             if name not in st.poses:
                 continue
             x, y, th = st.poses[name]
-            tri = {"pose": planar_pose(x, y, th), "points": self.triangles[i],
-                   "color": colour(*PALETTE[i % len(PALETTE)]), "colors": [], "indices": []}
-            ents.append(entity(f"body/{name}", ns, st.tick, triangles=[tri]))
+            rgba = colour(*PALETTE[i % len(PALETTE)])
+            if self.boxes[i] is not None:  # the box's centre, carried by the pose
+                cx, cy, cz = self.centres[i]
+                c, s_ = math.cos(th), math.sin(th)
+                size = {"x": float(self.boxes[i][0]), "y": float(self.boxes[i][1]), "z": float(self.boxes[i][2])}
+                cube = {"pose": planar_pose(x + c * cx - s_ * cy, y + s_ * cx + c * cy, th, cz), "size": size,
+                        "color": rgba}
+                ents.append(entity(f"body/{name}", ns, st.tick, cubes=[cube]))
+            else:
+                tri = {"pose": planar_pose(x, y, th), "points": self.triangles[i], "color": rgba, "colors": [],
+                       "indices": []}
+                ents.append(entity(f"body/{name}", ns, st.tick, triangles=[tri]))
         for a in self.agents:
             if a not in st.poses:
                 continue
             x, y, th = st.poses[a]
             line = {"type": 2, "pose": planar_pose(x, y, th), "thickness": 0.004, "scale_invariant": False,
-                    "points": self.frustum, "color": valence_colour(self.valence[a]), "colors": [], "indices": []}
+                    "points": self.frustum, "color": valence_colour(self.valence[a]), "colors": [],
+                    "indices": FRUSTUM_INDICES}
             ents.append(entity(f"fov/{a}", ns, st.tick, lines=[line]))
         return {"deletions": [], "entities": ents}
 
@@ -289,7 +318,8 @@ class FoxgloveTap:
                     self._schema_ids[name] = writer.register_schema(name, "jsonschema", data)
                 self._channels[topic] = writer.register_channel(topic, "json", self._schema_ids[name])
             self._seq += 1
-            writer.add_message(self._channels[topic], log_time_ns, json.dumps(msg).encode(), log_time_ns, self._seq)
+            data = json.dumps(msg, separators=(",", ":")).encode()
+            writer.add_message(self._channels[topic], log_time_ns, data, log_time_ns, self._seq)
 
 
 def foxglove_tap(setup: Setup) -> Callable | None:

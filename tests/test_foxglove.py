@@ -105,16 +105,22 @@ def check_recording(out: Path, n_ticks: int) -> dict:
         assert len(body) == len(row["entities"])
         for e in body:
             name = e["id"].split("/", 1)[1]
-            pose = e["triangles"][0]["pose"]
+            cube = e["cubes"][0]  # the built-in bodies are boxes: a cube primitive centred on the pose
+            pose = cube["pose"]
             x, y, th = row["entities"][name]
             assert pose["position"]["x"] == pytest.approx(x, abs=1e-12)
             assert pose["position"]["y"] == pytest.approx(y, abs=1e-12)
+            assert pose["position"]["z"] == pytest.approx(cube["size"]["z"] / 2)  # resting on the floor
             assert same_angle(yaw(pose["orientation"]), th)
-            assert len(e["triangles"][0]["points"]) % 3 == 0
+            size = sorted(cube["size"].values())
+            assert size == pytest.approx([0.06, 0.07, 0.10] if name.startswith("agent") else [0.044] * 3)
         for a in ("agent1", "agent2"):
             fov = ents[f"fov/{a}"]["lines"][0]
-            assert fov["type"] == 2 and len(fov["points"]) == 16  # LINE_LIST: 4 edges and the far rectangle
-            assert fov["pose"] == ents[f"body/{a}"]["triangles"][0]["pose"]
+            assert fov["type"] == 2 and len(fov["points"]) == 5  # LINE_LIST: 4 edges and the far rectangle
+            assert len(fov["indices"]) == 16
+            got = fov["pose"]["position"]
+            assert (got["x"], got["y"]) == pytest.approx((row["entities"][a][0], row["entities"][a][1]), abs=1e-12)
+            assert same_angle(yaw(fov["pose"]["orientation"]), row["entities"][a][2])
             # coloured by the valence the agent expressed last (0 before it first spoke)
             v = rows[tick - 1][a]["valence"] if tick > 0 else 0.0
             assert fov["color"] == pytest.approx(valence_colour(v))
@@ -180,3 +186,43 @@ def test_layout_names_the_recording_channels_and_fields(tmp_path):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
 
     assert sorted(leaves(layout["layout"])) == sorted(panels)
+
+
+def test_without_foxglove_schemas_the_recording_is_made_all_the_same(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("PCM_FOXGLOVE_SCHEMAS", str(tmp_path / "missing.tgz"))
+    scenario = short_scenario(tmp_path, "situation1", 3)
+    spec = RunSpec(scenario, "dp1", 0, "nofox", tmp_path / "run")
+    rc, rows = asyncio.run(run_inproc(spec, quiet=True))
+    assert rc == 0 and "PCM_FOXGLOVE_SCHEMAS: no such file" in caplog.text
+    _, msgs = read_mcap(spec.out / "run.mcap")
+    assert not [m for m in msgs if not m[0].startswith("pcm/")]
+    agents, ticks = load_ticks(spec.out / "run.mcap")
+    assert len(ticks) == 3 and [ticks[t]["poses"] for t in range(3)] == [r["entities"] for r in rows]
+
+
+def test_a_mesh_body_is_drawn_as_its_triangles(tmp_path):
+    import trimesh
+
+    from pcm_lib.messages import WorldState
+    from pcm_lib.scenario import build, load_scenario
+    from services.foxglove import FoxgloveScene
+
+    mesh = tmp_path / "ball.stl"
+    trimesh.creation.icosphere(subdivisions=1, radius=0.03).export(mesh)
+    text = builtin_path("situation1").read_text().replace(
+        '{ name = "cube2", kind = "object", body = "cube" }', f'{{ name = "cube2", kind = "object", mesh = "{mesh}" }}')
+    assert str(mesh) in text
+    path = tmp_path / "ball.toml"
+    path.write_text(text)
+    setup = build(load_scenario(path), "dp1")
+    scene = FoxgloveScene(setup)
+    poses = {"agent1": (0.0, 0.0, 0.3), "agent2": (0.5, 0.5, 0.0), "cube1": (0.3, 0.0, 0.0), "cube2": (0.1, 0.2, 1.0)}
+    st = WorldState.make(run_id="r", tick=0, sender="world", poses=poses)
+    out = scene.derive("pcm/r/world/state", st.encode(), 1_500_000_000)
+    (topic, name, update), (_, _, tf) = out
+    jsonschema.validate(update, published_schemas()[name])
+    ents = {e["id"]: e for e in update["entities"]}
+    ball = ents["body/cube2"]
+    assert not ball["cubes"] and len(ball["triangles"][0]["points"]) == 3 * len(setup.scene.bodies[3].faces)
+    assert ball["timestamp"] == {"sec": 1, "nsec": 500_000_000}
+    assert ents["body/cube1"]["cubes"] and not ents["body/cube1"]["triangles"]
