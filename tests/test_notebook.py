@@ -104,4 +104,4 @@ def test_the_notebook_doc_runs(tmp_path, monkeypatch):
     assert (tmp_path / "fe.png").stat().st_size > 1000
     assert len(ns["df"]) == 70 * 2
     assert sorted(set(ns["end"].condition)) == ["no_def", "sad"] and len(ns["end"]) == 2 * 5 * 11
-    assert (tmp_path / "results" / "s1" / "metrics.csv").exists() and len(ns["m"]) == 3 * 2 * 70
+    assert (tmp_path / "results" / "s1" / "metrics.csv").exists() and len(ns["m"]) == 3 * 70
