@@ -29,6 +29,7 @@ from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, Valence
 from .agent.human import HumanService
 from .agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
 from .recorder import McapLog, recording_files, recording_info
@@ -381,6 +382,7 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
         for stale in recording_files(spec.out / "run.mcap"):  # a new run records from nothing
             stale.unlink()
         mcap = McapLog(spec.out / "run.mcap")
+        mcap.derived = foxglove_tap(setup)
         hub.taps.append(mcap.write)
     scripts = scripts or {}
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet, tuple(scripts))

@@ -144,6 +144,7 @@ class McapLog:
         self.error: str | None = None
         self.closed = False
         self.taken = False  # the file existed: nothing was written
+        self.derived = None  # (writer, key, payload, log time ns) -> None: derived channels (services.foxglove)
         try:
             self._sink = _Sink(self.path, fsync)
         except OSError as exc:
@@ -207,6 +208,8 @@ class McapLog:
             self._seq += 1
             self.writer.add_message(self._channels[chan_key], t, payload, t, self._seq)
             self.count += 1
+            if self.derived is not None:  # its messages go into the same open chunk
+                self.derived(self.writer, key, payload, t)
             if self._open_since is None:
                 self._open_since = time.monotonic()
             if self._sink.pending:  # the writer closed a full chunk
