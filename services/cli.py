@@ -15,6 +15,7 @@ from pathlib import Path
 from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
+from .agent.human import HttpPortError
 from .node import SERVICES, RunSpec, parse_params, resolve, serve
 
 
@@ -45,7 +46,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             return 2
         if args.service == "gateway":
             return _serve_gateway(args, spec, setup)
-        return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+        try:
+            return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+        except HttpPortError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
           f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
     start = time.perf_counter()
@@ -54,7 +59,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     elif args.transport == "inproc":
         rc, _ = asyncio.run(run_inproc(spec))
     else:
-        rc = asyncio.run(Launcher(spec, args.connect).run())
+        try:
+            rc = asyncio.run(Launcher(spec, args.connect).run())
+        except HttpPortError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
           f"recording and summary in {spec.out}", flush=True)
     return rc

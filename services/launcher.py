@@ -26,7 +26,7 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from .agent.human import HumanService
+from .agent.human import HumanService, http_port_error
 from .agent.service import AgentService
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
 from .node import RunSpec, physical_robots, resolve
@@ -39,6 +39,18 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def check_http_port(port: int) -> None:
+    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+    if not port:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the page's server binds it
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise http_port_error(port, exc) from None
 
 
 def open_router(port: int) -> zenoh.Session:
@@ -206,6 +218,8 @@ class Launcher:
 
     async def run(self) -> int:
         s = self.spec
+        if self.humans and len(self.humans) == 1:
+            check_http_port(s.http_port)
         s.out.mkdir(parents=True, exist_ok=True)
         for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
             stale.unlink()
@@ -215,6 +229,9 @@ class Launcher:
             port = free_port()
             router = open_router(port)
             endpoint = f"tcp/127.0.0.1:{port}"
+        if not self.quiet:
+            print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id {s.run_id}",
+                  flush=True)
         loop = asyncio.get_running_loop()
         bus = ZenohBus(zenoh_config(connect=endpoint), loop)
         alive: set[str] = set()

@@ -125,7 +125,7 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
     if kind == "human":
         if agent is None:
             raise ValueError("--service human needs --agent ID")
-        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s)
+        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s, out=spec.out)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
         return RecorderService(bus, spec.run_id, spec.out / "run.mcap")

@@ -1,7 +1,8 @@
 """A small web front for services: one page, one websocket that pushes JSON state.
 
 aiohttp serves the page and the socket on the service's own event loop, on
-loopback by default.  Commands from the page arrive as JSON on the same socket.
+loopback by default.  Commands from the page arrive as JSON on the same socket;
+every state pushed is the service's own, so every open tab shows the same.
 """
 
 from __future__ import annotations
@@ -24,10 +25,11 @@ class WebFront:
     """Serves ``page_name`` at / and a websocket at /ws; ``broadcast`` pushes to every client."""
 
     def __init__(self, page_name: str, on_command: Callable[[dict], Awaitable[None] | None] | None = None,
-                 snapshot: Callable[[], dict] | None = None):
+                 snapshot: Callable[[], dict] | None = None, on_connect: Callable[[], None] | None = None):
         self.page_name = page_name
         self.on_command = on_command
         self.snapshot = snapshot
+        self.on_connect = on_connect
         self.clients: set[web.WebSocketResponse] = set()
         self.app = web.Application()
         self.app.router.add_get("/", self._index)
@@ -46,9 +48,10 @@ class WebFront:
         self.url = f"http://{bound[0]}:{bound[1]}/"
         return self.url
 
-    async def stop(self) -> None:
+    async def stop(self, message: str = "") -> None:
+        """Close every socket normally (code 1000, ``message`` as its reason), then the server."""
         for ws in list(self.clients):
-            await ws.close()
+            await ws.close(code=1000, message=message.encode())
         if self.runner is not None:
             await self.runner.cleanup()
 
@@ -63,6 +66,8 @@ class WebFront:
         await ws.prepare(request)
         self.clients.add(ws)
         try:
+            if self.on_connect is not None:
+                self.on_connect()
             if self.snapshot is not None:
                 await ws.send_str(json.dumps(self.snapshot()))
             async for msg in ws:

@@ -58,10 +58,19 @@ class BusWatch:
         self.session.close()
 
 
-def start_run(tmp_path, endpoint, run_id, *extra):
-    return subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation1", "--condition", "dp1",
+def start_run(tmp_path, endpoint, run_id, *extra, scenario="situation1", stdout=subprocess.DEVNULL):
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "run", str(scenario), "--condition", "dp1",
                              "--seed", "0", "--connect", endpoint, "--run-id", run_id, "--out", str(tmp_path / "run"),
-                             *extra], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             *extra], cwd=ROOT, stdout=stdout, stderr=subprocess.DEVNULL, text=True)
+
+
+def short_situation1(tmp_path, iterations):
+    """Situation 1 with fewer iterations, as a scenario file."""
+    text = (ROOT / "pcm_lib" / "scenarios" / "situation1.toml").read_text()
+    assert "iterations = 70" in text
+    path = tmp_path / "short.toml"
+    path.write_text(text.replace("iterations = 70", f"iterations = {iterations}", 1))
+    return path
 
 
 def keep_screenshot(path: Path) -> None:
@@ -232,3 +241,165 @@ def test_a_scripted_human_is_indistinguishable_from_an_agent_making_the_same_mov
 
     assert heard_by_others(a) == heard_by_others(b)
     assert any(k == topics.diagnostics("same", "agent2") for k, _ in b)
+
+
+# --- the human page: what a person sees is clear and true ------------------------------------------
+
+
+class StatusWatch(BusWatch):
+    """BusWatch, plus every service's status."""
+
+    def __init__(self, endpoint: str, run_id: str):
+        super().__init__(endpoint, run_id)
+        from pcm_lib.messages import Status
+
+        self.statuses: list = []
+        self.subs.append(self.session.declare_subscriber(
+            f"{topics.root(run_id)}/status/*", lambda s: self.statuses.append(Status.decode(s.payload.to_bytes()))))
+
+
+RECORD_JS = """(() => { window.pcmHistory = []; window.pcmSockets = 0; const W = window.WebSocket;
+  window.WebSocket = function (...a) { window.pcmSockets++; const ws = new W(...a);
+    ws.addEventListener("message", (ev) => { const s = JSON.parse(ev.data);
+      if (!s.error) window.pcmHistory.push({tick: s.tick, queued: s.queued, awaiting: s.awaiting}); });
+    return ws; };
+  window.WebSocket.prototype = W.prototype; Object.assign(window.WebSocket, {OPEN: 1, CONNECTING: 0, CLOSING: 2, CLOSED: 3});
+})();"""
+
+
+def state_of(page):
+    return page.evaluate("window.pcmHuman.state")
+
+
+def wait_tick(page, watch, tick):
+    """The page asks for the move of ``tick``."""
+    wait_js(page, f"window.pcmHuman.state && window.pcmHuman.state.tick === {tick} && window.pcmHuman.state.awaiting")
+
+
+def test_a_busy_http_port_fails_the_run_at_start_with_one_line(tmp_path):
+    import socket
+
+    port = free_port()
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", port))
+        busy.listen()
+        r = subprocess.run([sys.executable, "-m", "services.cli", "run", "situation1", "--human", "agent1",
+                            "--http-port", str(port), "--out", str(tmp_path / "run")], cwd=ROOT, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.strip() == f"error: --http-port {port}: 127.0.0.1:{port} is already in use"
+        assert not (tmp_path / "run" / "summary.json").exists()  # nothing was started
+        # the human service alone: the same line, and it never announced itself alive
+        rport = free_port()
+        router = open_router(rport)
+        try:
+            watch = StatusWatch(f"tcp/127.0.0.1:{rport}", "busy")
+            alive = []
+            watch.subs.append(watch.session.liveliness().declare_subscriber(
+                topics.all_alive("busy"), lambda s: alive.append(str(s.key_expr))))
+            r = subprocess.run([sys.executable, "-m", "services.cli", "human", "situation1", "--agent", "agent1",
+                                "--connect", f"tcp/127.0.0.1:{rport}", "--run-id", "busy", "--http-port", str(port)],
+                               cwd=ROOT, capture_output=True, text=True, timeout=120)
+            assert r.returncode == 2, r.stderr
+            assert r.stderr.strip().splitlines()[-1] == f"error: --http-port {port}: 127.0.0.1:{port} is already in use"
+            assert len(r.stderr.strip().splitlines()) == 1
+            assert alive == []
+            watch.close()
+        finally:
+            router.close()
+
+
+def test_the_first_deadline_starts_when_the_person_opens_the_page_and_a_late_move_times_out(tmp_path):
+    port, http = free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = StatusWatch(endpoint, "late")
+    run = start_run(tmp_path, endpoint, "late", "--human", "agent1", "--http-port", str(http), "--deadline", "1.5")
+    pw = b = None
+    try:
+        watch.wait(lambda: any(st.service == "agent1" and st.state == "waiting" for st in watch.statuses), 60)
+        time.sleep(4.5)  # three deadlines pass with nobody at the page: the world must still be at tick 3
+        assert max(watch.states) == 3
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1200, "height": 900})
+        open_page(page, f"http://127.0.0.1:{http}/")
+        wait_tick(page, watch, 3)
+        st = state_of(page)
+        assert st["seconds_left"] is not None and st["seconds_left"] > 0.5
+        assert "Your move for tick 3" in page.inner_text("#banner")
+        # nothing pressed: the deadline passes, the world goes on without the person, and the page says so
+        watch.wait(lambda: 4 in watch.states)
+        assert "agent1" not in watch.states[4].acted
+        wait_js(page, "window.pcmHuman.state.outcomes.some(o => o.tick === 3 && o.result === 'timed out')")
+        assert "tick 3: timed out" in page.inner_text("#outcomes")
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        run.terminate()
+        run.wait(30)
+        watch.close()
+        router.close()
+
+
+def test_two_tabs_show_the_services_valence_slider_keys_move_the_slider_one_move_per_tick(tmp_path):
+    port, http = free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "tabs")
+    run = start_run(tmp_path, endpoint, "tabs", "--human", "agent1", "--http-port", str(http), "--deadline", "60")
+    pw = b = None
+    try:
+        pw, b = browser()
+        a, bb = (b.new_page(viewport={"width": 1200, "height": 900}) for _ in range(2))
+        for page in (a, bb):
+            page.add_init_script(RECORD_JS)
+            open_page(page, f"http://127.0.0.1:{http}/")
+        wait_tick(a, watch, 3)
+        wait_tick(bb, watch, 3)
+        # one truth: tab A sets 0.3, tab B shows it and its '+' goes on from there; both sliders agree
+        for _ in range(3):
+            a.keyboard.press("+")
+        for page in (a, bb):
+            wait_js(page, "Math.abs(window.pcmHuman.state.valence - 0.3) < 1e-9")
+        bb.keyboard.press("+")
+        for page in (a, bb):
+            wait_js(page, "Math.abs(window.pcmHuman.state.valence - 0.4) < 1e-9")
+            assert float(page.input_value("#valence")) == pytest.approx(0.4)
+            assert page.inner_text("#valence-value") == "0.40"
+        # arrow keys on the focused slider move the slider, not the agent
+        a.focus("#valence")
+        a.keyboard.press("ArrowRight")
+        for page in (a, bb):
+            wait_js(page, "Math.abs(window.pcmHuman.state.valence - 0.45) < 1e-9")
+        assert not any("move" in c for c in a.evaluate("window.pcmHuman.sent"))
+        assert state_of(a)["tick"] == 3 and state_of(a)["awaiting"] and 4 not in watch.states
+        a.evaluate("document.activeElement.blur()")
+        # key auto-repeat is one move: holding the key down sends one
+        for _ in range(15):
+            a.keyboard.down("ArrowLeft")
+        a.keyboard.up("ArrowLeft")
+        wait_tick(a, watch, 4)
+        assert [c for c in a.evaluate("window.pcmHuman.sent") if "move" in c] == [{"move": "left"}]
+        p3, p4 = watch.states[3].poses["agent1"], watch.states[4].poses["agent1"]
+        assert p4[2] - p3[2] == pytest.approx(math.radians(ModelParams().turn_deg))
+        # two deliberate moves at once: this tick takes the first, the second waits, shown as queued, for the next
+        a.evaluate("() => { document.getElementById('move-right').click(); document.getElementById('move-right').click(); }")
+        wait_tick(a, watch, 6)
+        hist = a.evaluate("window.pcmHistory")
+        assert any(h["queued"] == "right" and h["tick"] == 4 for h in hist), hist
+        assert state_of(a)["queued"] is None
+        p5, p6 = watch.states[5].poses["agent1"], watch.states[6].poses["agent1"]
+        assert p5[2] == pytest.approx(p4[2] - math.radians(40)) and p6[2] == pytest.approx(p4[2] - math.radians(80))
+        outcomes = {o["tick"]: o for o in state_of(a)["outcomes"]}
+        assert outcomes[4]["result"] == "turned" and outcomes[5]["result"] == "turned"
+        assert outcomes[2]["result"] == "held"
+        assert "tick 5: right: turned 40° right" in a.inner_text("#outcomes")
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        run.terminate()
+        run.wait(30)
+        watch.close()
+        router.close()

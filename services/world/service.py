@@ -3,7 +3,8 @@
 Each tick it applies the scripted events, publishes the ground truth, gathers
 the agents' moves and applies them (a blocked move leaves the mover in place,
 and the next state says so).  Lockstep: a tick ends when every live agent has
-moved or the deadline passes.  Real time: a tick lasts a fixed period.  A
+moved or the deadline passes; while a person's page is not yet open (its
+service's status is 'waiting') the deadline does not run.  Real time: a tick lasts a fixed period.  A
 missing or late agent stays where it is.
 
 Physical bodies (robots behind a gateway): their pose is the gateway's
@@ -23,7 +24,7 @@ import time
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Stop, WorldState
+from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Status, Stop, WorldState
 from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
@@ -48,6 +49,7 @@ class WorldService(Service):
         self.live: set[str] = set()
         self._tokens: dict[str, int] = {}
         self.pending: dict[str, str] = {}
+        self.waiting_person: set[str] = set()  # agents whose person has not opened their page yet
         self.tick = -1
         self.ticks_done = 0
         self.late = 0
@@ -156,6 +158,22 @@ class WorldService(Service):
         self.pending[who] = msg.move
         self._arrived.set()
 
+    def _on_status(self, key: str, msg: Status) -> None:
+        # a person's page not yet opened: 'waiting' until its service says otherwise
+        if msg.service in self.agents and msg.sender == msg.service == key.rsplit("/", 1)[-1]:
+            (self.waiting_person.add if msg.state == "waiting" else self.waiting_person.discard)(msg.service)
+            self._arrived.set()
+
+    async def _lockstep_wait(self) -> None:
+        """Every live agent's move, up to the deadline; the deadline starts once no live agent waits for its person."""
+        moved = lambda: {a for a in self.agents if a in self.live} <= set(self.pending)
+        held = lambda: not moved() and bool(self.waiting_person & self.live)
+        if await self._wait_for(lambda: moved() or held(), self.deadline_s) and held():
+            while held():
+                self._arrived.clear()
+                await self._arrived.wait()
+            await self._wait_for(moved, self.deadline_s)
+
     async def _wait_for(self, predicate, timeout: float) -> bool:
         return await wait_until(predicate, self._arrived, timeout)
 
@@ -203,8 +221,7 @@ class WorldService(Service):
             self.publish(topics.world_state(self.run_id), state)
             start = time.monotonic()
             if self.clock == "lockstep":
-                await self._wait_for(lambda: {a for a in self.agents if a in self.live} <= set(self.pending),
-                                     self.deadline_s)
+                await self._lockstep_wait()
             else:
                 await asyncio.sleep(self.period_s)
             moves = dict(self.pending)
@@ -233,6 +250,7 @@ class WorldService(Service):
 
     def watch(self) -> None:
         self.on(topics.all_moves(self.run_id), MoveMsg, self._on_move)
+        self.on(f"{topics.root(self.run_id)}/status/*", Status, self._on_status)
         for b in self.physical:
             self.on(topics.robot_pose(self.run_id, b), RobotPose, self._on_robot_pose)
             self.on(topics.robot_outcome(self.run_id, b), RobotOutcome, self._on_robot_outcome)
