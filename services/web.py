@@ -35,6 +35,7 @@ class WebFront:
         self.app.router.add_get("/", self._index)
         self.app.router.add_get("/ws", self._socket)
         self.app.router.add_get("/state", self._state)
+        self.app.router.add_get("/favicon.ico", self._no_icon)
         self.runner: web.AppRunner | None = None
         self.url = ""
         self.rejected = 0
@@ -57,6 +58,9 @@ class WebFront:
 
     async def _index(self, request: web.Request) -> web.Response:
         return web.Response(text=page(self.page_name), content_type="text/html")
+
+    async def _no_icon(self, request: web.Request) -> web.Response:
+        return web.Response(status=204)  # no icon, and no 404 in the browser's console
 
     async def _state(self, request: web.Request) -> web.Response:
         return web.json_response(self.snapshot() if self.snapshot else {})

@@ -117,7 +117,7 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
     pw = b = None
     try:
         pw, b = browser()
-        page = b.new_page(viewport={"width": 1200, "height": 640})
+        page = b.new_page(viewport={"width": 1200, "height": 860})
         open_page(page, f"http://127.0.0.1:{http}/")
         # the first 3 iterations hold the agents; then the person is asked
         try:
@@ -145,6 +145,39 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
         # the valence set on the page is what the other agent hears at the next tick
         watch.wait(lambda: ("agent2", t0 + 2) in watch.diag)
         assert watch.diag[("agent2", t0 + 2)].heard["agent1"] == pytest.approx(0.3)
+        # what each move did: turned, moved, and, walking into the cube ahead, blocked by it
+        wait_js(page, f"window.pcmHuman.state.outcomes.some(o => o.tick === {t0 + 1})")
+        outcomes = {o["tick"]: o for o in state_of(page)["outcomes"]}
+        assert outcomes[t0]["result"] == "turned" and outcomes[t0 + 1]["result"] == "moved"
+        page.keyboard.press("ArrowRight")
+        tick = t0 + 3
+        for _ in range(25):
+            wait_tick(page, watch, tick)
+            last = state_of(page)["outcomes"][-1]
+            if last["result"] == "blocked":
+                break
+            page.keyboard.press("ArrowUp")
+            tick += 1
+        assert last["result"] == "blocked" and last["by"] == ["cube2"], state_of(page)["outcomes"]
+        before, after = watch.states[last["tick"]].poses["agent1"], watch.states[last["tick"] + 1].poses["agent1"]
+        assert after == pytest.approx(before)  # the world did block it
+        assert "agent1" in watch.states[last["tick"] + 1].blocked
+        assert f"tick {last['tick']}: forward: blocked by cube2" in page.inner_text("#outcomes")
+        # what the agent likes, from its scenario, and the bodies coloured by it
+        prefs = page.inner_text("#prefs")
+        assert "cube1\t0.75\tlike" in prefs and "cube2\t0.10\tdislike a lot" in prefs, prefs
+        assert page.evaluate("window.pcmHuman.fovColours")["cube2"] == "#d03a2a"  # disliked: red
+        fov = page.evaluate("""() => { const c = document.getElementById('fov'), s = window.pcmHuman.state;
+            return {left: 3, horizon: 0.4 * c.height}; }""")
+        sky = pixel(page, "fov", fov["left"], fov["horizon"] - 8)
+        floor = pixel(page, "fov", fov["left"], fov["horizon"] + 8)
+        assert sky[:3] == [238, 244, 251] and floor[:3] == [239, 233, 223], (sky, floor)
+        # the belief map has a scale, and no label leaves the canvas
+        scale = page.evaluate("window.pcmHuman.scale")
+        assert scale["metres"] > 0 and scale["px"] > 20
+        width = page.evaluate("document.getElementById('map').width")
+        for name, (x0, y0, x1, y1) in page.evaluate("window.pcmHuman.mapLabels").items():
+            assert 0 <= x0 and x1 <= width and 0 <= y0, name
         page.screenshot(path=str(tmp_path / "human.png"))
         keep_screenshot(tmp_path / "human.png")
     finally:
@@ -401,5 +434,54 @@ def test_two_tabs_show_the_services_valence_slider_keys_move_the_slider_one_move
             pw.stop()
         run.terminate()
         run.wait(30)
+        watch.close()
+        router.close()
+
+
+def test_after_the_run_the_page_says_finished_with_its_outputs_and_stops_quietly(tmp_path):
+    port, http = free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "fin")
+    run = start_run(tmp_path, endpoint, "fin", "--human", "agent1", "--http-port", str(http), "--deadline", "60",
+                    scenario=short_situation1(tmp_path, 6), stdout=subprocess.PIPE)
+    pw = b = None
+    errors: list[str] = []
+    try:
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1200, "height": 900})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.add_init_script(RECORD_JS)
+        open_page(page, f"http://127.0.0.1:{http}/")
+        for t in (3, 4, 5):
+            wait_tick(page, watch, t)
+            page.keyboard.press("ArrowUp")
+        wait_js(page, "window.pcmHuman.state.finished !== null")
+        assert run.wait(60) == 0
+        out = run.stdout.read()
+        assert f"# router {endpoint}; watch live: pcm view" in out and "--run-id fin" in out
+        assert "Run finished" in page.inner_text("#banner")
+        box = page.inner_text("#finished-box")
+        assert "finished after 6 ticks" in box and str(tmp_path / "run") in box and "pcm view --replay" in box
+        assert (tmp_path / "run" / "run.mcap").exists()
+        outcomes = state_of(page)["outcomes"]
+        assert [o["tick"] for o in outcomes] == [0, 1, 2, 3, 4, 5]  # the last move's outcome is told too
+        # the service is gone: no reconnect loop, and a click or key sends nothing on a dead socket
+        page.keyboard.press("ArrowUp")
+        page.evaluate("document.getElementById('move-forward').disabled = false")
+        page.click("#move-forward")
+        page.wait_for_timeout(2500)
+        assert page.evaluate("window.pcmSockets") == 1
+        assert page.evaluate("window.pcmHuman.dropped") >= 2
+        assert "Run finished" in page.inner_text("#banner")
+        assert errors == []
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        if run.poll() is None:
+            run.terminate()
+            run.wait(30)
         watch.close()
         router.close()
