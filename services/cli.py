@@ -123,22 +123,18 @@ def cmd_human(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from .bus import ZenohBus, zenoh_config
-    from .view import ViewService, replay_setup
+    from .view import ViewError, ViewService, live_bus, recording_path, replay_setup
 
     async def go() -> None:
         if args.replay:
-            rec = Path(args.replay)
-            if not rec.exists():
-                raise FileNotFoundError(rec)
+            rec = recording_path(args.replay)
             setup = resolve(_spec(args, "replay"))[0] if args.scenario else replay_setup(rec)
             await ViewService(None, "replay", setup, rec).run(args.http_port)
             return
         if not args.connect:
-            raise SystemExit("error: a live view needs --connect ENDPOINT (or --replay FILE)")
+            raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
         setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
-        bus = ZenohBus(zenoh_config(connect=args.connect, user=args.user, password=args.password),
-                       asyncio.get_running_loop())
+        bus = live_bus(args.connect, args.user, args.password, asyncio.get_running_loop())
         try:
             await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
         finally:
@@ -148,8 +144,11 @@ def cmd_view(args: argparse.Namespace) -> int:
         asyncio.run(go())
     except KeyboardInterrupt:
         return 130
-    except FileNotFoundError as exc:
-        print(f"error: {exc}: no such recording", file=sys.stderr)
+    except (ViewError, ScenarioError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the page's port
+        print(f"error: --http-port {args.http_port}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     return 0
 

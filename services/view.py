@@ -4,7 +4,7 @@ It reads the same topics as the recorder (world states, valences, diagnostics)
 and draws the arena from above: every body at its true pose, each agent's field
 of view, its expressed valence as a colour, its trail, and running plots of FE
 and valence per agent.  A time slider scrubs through the ticks seen so far (or
-the whole recording).
+the whole recording).  Live, it follows one run at a time.
 """
 
 from __future__ import annotations
@@ -79,25 +79,97 @@ def scene_info(setup: Setup | None) -> dict:
             "view_range_m": min(1.0, sc.params.far_units * sc.params.unit_m)}
 
 
+class ViewError(Exception):
+    """What ``pcm view`` cannot do, in one line naming the option."""
+
+
+def recording_path(arg: str) -> Path:
+    """--replay's argument: a run.mcap, or a run's directory holding one."""
+    path = Path(arg)
+    if path.is_dir():
+        if not (path / "run.mcap").is_file():
+            raise ViewError(f"--replay {arg}: a directory without a run.mcap")
+        path = path / "run.mcap"
+    elif not path.exists():
+        raise ViewError(f"--replay {arg}: no such file or directory")
+    return path
+
+
+def load_recording(path: Path) -> Timeline:
+    """Every tick of a recording; a file that is not a pcm recording is refused."""
+    timeline = Timeline()
+    try:
+        for key, _, _, data in read_messages(path):
+            timeline.feed(key, data)
+    except Exception as exc:  # whatever the mcap reader makes of a file that is no mcap
+        raise ViewError(f"--replay {path}: not a pcm recording (not MCAP: {exc})") from None
+    if not timeline.frames():
+        raise ViewError(f"--replay {path}: not a pcm recording (no world state in it)")
+    return timeline
+
+
+def live_bus(connect: str, user: str | None, password: str | None, loop: asyncio.AbstractEventLoop) -> Bus:
+    """A client session on the run's router; a router that does not answer is one line."""
+    import zenoh
+
+    from .bus import ZenohBus, zenoh_config
+
+    try:
+        return ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
+    except zenoh.ZError as exc:
+        raise ViewError(f"--connect {connect}: no Zenoh router answers there ({str(exc).split('!')[0]})") from None
+
+
+def run_of(key: str) -> str:
+    """The run id in a key ``pcm/<run>/...``."""
+    return key.split("/", 2)[1]
+
+
 class ViewService:
-    """Not a participant: it only listens (live) or reads a file (replay)."""
+    """Not a participant: it only listens (live) or reads a file (replay).
+
+    Live, it follows one run: the one named (``run_id``) or, with ``run_id``
+    '*', the first whose world state it sees; it says which, and that it is
+    waiting until that run's first state arrives.  Other runs on the same
+    router are ignored.
+    """
 
     def __init__(self, bus: Bus | None, run_id: str, setup: Setup | None, replay: Path | None = None):
         self.bus = bus
         self.run_id = run_id
-        self.timeline = Timeline()
+        self.following = None if run_id == "*" else run_id
+        self.others: set[str] = set()
+        self.timeline = load_recording(replay) if replay is not None else Timeline()
         self.info = scene_info(setup)
         self.replay = replay
         self.web = WebFront("view.html", None, self.snapshot)
-        if replay is not None:
-            for key, _, _, data in read_messages(replay):
-                self.timeline.feed(key, data)
+
+    def _label(self) -> str:
+        """What the page shows as the run: its id, how it was chosen, or that it is awaited."""
+        if self.replay is not None:
+            return self.timeline.run_id or self.run_id
+        if self.following is None:
+            return "waiting for a run to start (the first one seen will be followed)"
+        how = "named by --run-id" if self.run_id != "*" else "the first run seen"
+        if not self.timeline.frames():
+            return f"{self.following} ({how}; waiting for it to start)"
+        return f"{self.following} ({how})"
 
     def snapshot(self) -> dict:
         return {"info": self.info, "frames": self.timeline.frames(), "live": self.replay is None,
-                "done": self.timeline.done, "run_id": self.timeline.run_id or self.run_id}
+                "done": self.timeline.done, "run_id": self._label(), "following": self.following,
+                "waiting": self.replay is None and not self.timeline.frames(), "other_runs": sorted(self.others)}
 
     def _on_any(self, key: str, payload: bytes) -> None:
+        run = run_of(key)
+        if self.following is None:
+            if not key.endswith("/world/state"):
+                return  # a run is followed from its world's state on
+            self.following = run
+            print(f"# view: following run {run} (the first seen)", flush=True)
+        if run != self.following:
+            self.others.add(run)
+            return
         if self.timeline.feed(key, payload) and key.endswith("/world/state"):
             asyncio.get_running_loop().create_task(self.web.broadcast(self.snapshot()))
 
@@ -129,4 +201,4 @@ def replay_setup(recording: Path):
         return None
 
 
-__all__ = ["ViewService", "Timeline", "replay_setup"]
+__all__ = ["ViewService", "ViewError", "Timeline", "replay_setup", "recording_path", "load_recording", "live_bus"]

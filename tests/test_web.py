@@ -485,3 +485,76 @@ def test_after_the_run_the_page_says_finished_with_its_outputs_and_stops_quietly
             run.wait(30)
         watch.close()
         router.close()
+
+
+# --- pcm view: one clear line for each wrong argument, and one run followed at a time ---------------
+
+
+@pytest.mark.parametrize("case", ["empty dir", "not mcap", "mcap of no run", "dead port", "missing"])
+def test_view_refuses_a_bad_replay_or_a_dead_router_in_one_line(tmp_path, case):
+    from services.recorder import McapLog
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "notes.mcap").write_text("not a recording\n")
+    log = McapLog(tmp_path / "other.mcap")
+    log.write("something/else", b'{"a": 1}')
+    log.close()
+    dead = free_port()
+    args, expected = {
+        "empty dir": (["--replay", str(tmp_path / "empty")], f"error: --replay {tmp_path / 'empty'}: a directory without a run.mcap"),
+        "not mcap": (["--replay", str(tmp_path / "notes.mcap")], f"error: --replay {tmp_path / 'notes.mcap'}: not a pcm recording"),
+        "mcap of no run": (["--replay", str(tmp_path / "other.mcap")],
+                           f"error: --replay {tmp_path / 'other.mcap'}: not a pcm recording (no world state in it)"),
+        "dead port": (["--connect", f"tcp/127.0.0.1:{dead}"], f"error: --connect tcp/127.0.0.1:{dead}: no Zenoh router answers there"),
+        "missing": (["--replay", str(tmp_path / "nothing")], f"error: --replay {tmp_path / 'nothing'}: no such file or directory"),
+    }[case]
+    r = subprocess.run([sys.executable, "-m", "services.cli", "view", *args], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith(expected), r.stderr
+
+
+def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_directory(tmp_path):
+    port, http, http2 = free_port(), free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "first")
+    short = short_situation1(tmp_path, 8)
+    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--connect", endpoint, "--http-port",
+                             str(http)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs, replay = [], None
+    pw = b = None
+    try:
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1280, "height": 700})
+        open_page(page, f"http://127.0.0.1:{http}/")
+        wait_js(page, "document.getElementById('run').textContent.startsWith('waiting for a run')")
+        runs.append(start_run(tmp_path, endpoint, "first", "--clock", "realtime", "--period", "0.05", scenario=short))
+        assert runs[0].wait(60) == 0
+        runs.append(subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation2", "--seed", "3",
+                                      "--connect", endpoint, "--run-id", "second", "--clock", "realtime", "--period",
+                                      "0.05", "--out", str(tmp_path / "second")], cwd=ROOT,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        assert runs[1].wait(90) == 0
+        wait_js(page, "window.pcmView.frames === 8")
+        assert page.inner_text("#run") == "first (the first run seen)"
+        page.evaluate("""() => { const s = document.getElementById('slider'); s.value = 5;
+                                 s.dispatchEvent(new Event('input')); }""")
+        check_drawn(page, watch.states[5].poses)  # situation 1's bodies, none of situation 2's
+        # a run's directory replays its run.mcap
+        replay = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay", str(tmp_path / "run"),
+                                   "--http-port", str(http2)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        open_page(page, f"http://127.0.0.1:{http2}/")
+        wait_js(page, "window.pcmView.frames === 8")
+        assert page.inner_text("#run") == "first"
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        for p in (*runs, view, replay):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(30)
+        watch.close()
+        router.close()
