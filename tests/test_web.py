@@ -476,6 +476,8 @@ def test_after_the_run_the_page_says_finished_with_its_outputs_and_stops_quietly
         assert page.evaluate("window.pcmHuman.dropped") >= 2
         assert "Run finished" in page.inner_text("#banner")
         assert errors == []
+        page.screenshot(path=str(tmp_path / "human-finished.png"))
+        keep_screenshot(tmp_path / "human-finished.png")
     finally:
         if b is not None:
             b.close()
