@@ -296,7 +296,8 @@ RECORD_JS = """(() => { window.pcmHistory = []; window.pcmSockets = 0; const W =
     ws.addEventListener("message", (ev) => { const s = JSON.parse(ev.data);
       if (!s.error) window.pcmHistory.push({tick: s.tick, queued: s.queued, awaiting: s.awaiting}); });
     return ws; };
-  window.WebSocket.prototype = W.prototype; Object.assign(window.WebSocket, {OPEN: 1, CONNECTING: 0, CLOSING: 2, CLOSED: 3});
+  window.WebSocket.prototype = W.prototype;
+  Object.assign(window.WebSocket, {OPEN: 1, CONNECTING: 0, CLOSING: 2, CLOSED: 3});
 })();"""
 
 
@@ -417,7 +418,7 @@ def test_two_tabs_show_the_services_valence_slider_keys_move_the_slider_one_move
         p3, p4 = watch.states[3].poses["agent1"], watch.states[4].poses["agent1"]
         assert p4[2] - p3[2] == pytest.approx(math.radians(ModelParams().turn_deg))
         # two deliberate moves at once: this tick takes the first, the second waits, shown as queued, for the next
-        a.evaluate("() => { document.getElementById('move-right').click(); document.getElementById('move-right').click(); }")
+        a.evaluate("() => { const b = document.getElementById('move-right'); b.click(); b.click(); }")
         wait_tick(a, watch, 6)
         hist = a.evaluate("window.pcmHistory")
         assert any(h["queued"] == "right" and h["tick"] == 4 for h in hist), hist
@@ -502,13 +503,14 @@ def test_view_refuses_a_bad_replay_or_a_dead_router_in_one_line(tmp_path, case):
     log.write("something/else", b'{"a": 1}')
     log.close()
     dead = free_port()
+    empty, notes, other, nothing = (tmp_path / n for n in ("empty", "notes.mcap", "other.mcap", "nothing"))
     args, expected = {
-        "empty dir": (["--replay", str(tmp_path / "empty")], f"error: --replay {tmp_path / 'empty'}: a directory without a run.mcap"),
-        "not mcap": (["--replay", str(tmp_path / "notes.mcap")], f"error: --replay {tmp_path / 'notes.mcap'}: not a pcm recording"),
-        "mcap of no run": (["--replay", str(tmp_path / "other.mcap")],
-                           f"error: --replay {tmp_path / 'other.mcap'}: not a pcm recording (no world state in it)"),
-        "dead port": (["--connect", f"tcp/127.0.0.1:{dead}"], f"error: --connect tcp/127.0.0.1:{dead}: no Zenoh router answers there"),
-        "missing": (["--replay", str(tmp_path / "nothing")], f"error: --replay {tmp_path / 'nothing'}: no such file or directory"),
+        "empty dir": (["--replay", str(empty)], f"error: --replay {empty}: a directory without a run.mcap"),
+        "not mcap": (["--replay", str(notes)], f"error: --replay {notes}: not a pcm recording"),
+        "mcap of no run": (["--replay", str(other)], f"error: --replay {other}: not a pcm recording (no world state"),
+        "dead port": (["--connect", f"tcp/127.0.0.1:{dead}"],
+                      f"error: --connect tcp/127.0.0.1:{dead}: no Zenoh router answers there"),
+        "missing": (["--replay", str(nothing)], f"error: --replay {nothing}: no such file or directory"),
     }[case]
     r = subprocess.run([sys.executable, "-m", "services.cli", "view", *args], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
@@ -560,3 +562,25 @@ def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_direc
                 p.wait(30)
         watch.close()
         router.close()
+
+
+def test_move_outcome_names_what_a_move_did_from_the_poses_alone():
+    from pcm_lib.moves import MoveSet
+    from services.agent.human import move_outcome
+
+    p = ModelParams()
+    moves = MoveSet.from_params(p)
+    start = [0.0, 0.0, 0.0]
+    cube = ([[0.08, 0.0], [1.0, 1.0]], [0.03, 0.03], ["cube1", "cube2"])  # cube1 right ahead
+
+    def outcome(move, after):
+        return move_outcome(move, start, after, moves, 0.05, *cube)
+
+    assert outcome("forward", [p.step_m, 0.0, 0.0])["result"] == "moved"
+    turned = outcome("left", [0.0, 0.0, math.radians(p.turn_deg)])
+    assert turned["result"] == "turned" and turned["text"] == f"left: turned {p.turn_deg:.0f}° left"
+    hit = outcome("forward", start)
+    assert hit["result"] == "blocked" and hit["by"] == ["cube1"]
+    assert outcome(None, start)["result"] == "timed out"
+    assert outcome("forward", [0.5, 0.5, 1.0])["result"] == "moved by the scene"
+    assert outcome("stay", start)["result"] == "stayed"

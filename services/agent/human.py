@@ -128,7 +128,7 @@ class HumanService(AgentPort):
         q = self.setup.specs[self.index].prefs[self.index]
         prefs = {n: float(q[i]) for i, n in enumerate(self.names) if i != self.index}
         floor = []
-        for d_m in (0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0):  # lines on the floor at these distances ahead, through the chart
+        for d_m in (0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0):  # floor lines this far ahead, through the chart
             half = d_m * math.tan(p.half_fov_h) * 1.5
             pts = np.array([[0.0, -half, d_m], [0.0, half, d_m]])  # (z, right, front) in metres, z = floor
             local = np.stack([pts[:, 0] - p.eye_height_m, pts[:, 1], pts[:, 2]], axis=-1) / p.unit_m
@@ -221,8 +221,9 @@ class HumanService(AgentPort):
                     "text": "held in place by the scene (the first ticks hold everyone)"}
         move = self.sent.get(prev.tick)
         others = [i for i in range(sc.n_entities) if i != self.index]
-        out = move_outcome(move, np.array(prev.own_pose), np.array(obs.own_pose), self.moves, float(sc.radii[self.index]),
-                           self.beliefs.own.poses[others, :2], sc.radii[others], [self.names[i] for i in others])
+        out = move_outcome(move, np.array(prev.own_pose), np.array(obs.own_pose), self.moves,
+                           float(sc.radii[self.index]), self.beliefs.own.poses[others, :2], sc.radii[others],
+                           [self.names[i] for i in others])
         return {"tick": prev.tick, **out}
 
     def snapshot(self) -> dict:
