@@ -4,8 +4,8 @@ Each tick it applies the scripted events, publishes the ground truth, gathers
 the agents' moves and applies them (a blocked move leaves the mover in place,
 and the next state says so).  Lockstep: a tick ends when every live agent has
 moved or the deadline passes; while a person's page is not yet open (its
-service's status is 'waiting') the deadline does not run.  Real time: a tick lasts a fixed period.  A
-missing or late agent stays where it is.
+service's status is 'waiting') the deadline does not run.  Real time: a tick
+lasts a fixed period.  A missing or late agent stays where it is.
 
 Physical bodies (robots behind a gateway): their pose is the gateway's
 measured one, taken at the start and before every tick; their move is sent to
