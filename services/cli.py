@@ -20,6 +20,7 @@ from pathlib import Path
 from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
+from .agent.human import HttpPortError
 from .node import SERVICES, RunSpec, parse_params, resolve, serve
 
 
@@ -124,7 +125,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             return 2
         if args.service == "gateway":
             return _serve_gateway(args, spec, setup)
-        return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+        try:
+            return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+        except HttpPortError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
           f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
     start = time.perf_counter()
@@ -133,7 +138,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     elif args.transport == "inproc":
         rc, _ = asyncio.run(run_inproc(spec))
     else:
-        rc = asyncio.run(Launcher(spec, args.connect).run())
+        try:
+            rc = asyncio.run(Launcher(spec, args.connect).run())
+        except HttpPortError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
           f"recording and summary in {spec.out}", flush=True)
     return rc
@@ -199,22 +208,18 @@ def cmd_human(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from .bus import ZenohBus, zenoh_config
-    from .view import ViewService, replay_setup
+    from .view import ViewError, ViewService, live_bus, recording_path, replay_setup
 
     async def go() -> None:
         if args.replay:
-            rec = Path(args.replay)
-            if not rec.exists():
-                raise FileNotFoundError(rec)
+            rec = recording_path(args.replay)
             setup = resolve(_spec(args, "replay"))[0] if args.scenario else replay_setup(rec)
             await ViewService(None, "replay", setup, rec).run(args.http_port)
             return
         if not args.connect:
-            raise SystemExit("error: a live view needs --connect ENDPOINT (or --replay FILE)")
+            raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
         setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
-        bus = ZenohBus(zenoh_config(connect=args.connect, user=args.user, password=args.password),
-                       asyncio.get_running_loop())
+        bus = live_bus(args.connect, args.user, args.password, asyncio.get_running_loop())
         try:
             await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
         finally:
@@ -224,8 +229,11 @@ def cmd_view(args: argparse.Namespace) -> int:
         asyncio.run(go())
     except KeyboardInterrupt:
         return 130
-    except FileNotFoundError as exc:
-        print(f"error: {exc}: no such recording", file=sys.stderr)
+    except (ViewError, ScenarioError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the page's port
+        print(f"error: --http-port {args.http_port}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     return 0
 

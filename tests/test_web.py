@@ -58,10 +58,19 @@ class BusWatch:
         self.session.close()
 
 
-def start_run(tmp_path, endpoint, run_id, *extra):
-    return subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation1", "--condition", "dp1",
+def start_run(tmp_path, endpoint, run_id, *extra, scenario="situation1", stdout=subprocess.DEVNULL):
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "run", str(scenario), "--condition", "dp1",
                              "--seed", "0", "--connect", endpoint, "--run-id", run_id, "--out", str(tmp_path / "run"),
-                             *extra], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             *extra], cwd=ROOT, stdout=stdout, stderr=subprocess.DEVNULL, text=True)
+
+
+def short_situation1(tmp_path, iterations):
+    """Situation 1 with fewer iterations, as a scenario file."""
+    text = (ROOT / "pcm_lib" / "scenarios" / "situation1.toml").read_text()
+    assert "iterations = 70" in text
+    path = tmp_path / "short.toml"
+    path.write_text(text.replace("iterations = 70", f"iterations = {iterations}", 1))
+    return path
 
 
 def keep_screenshot(path: Path) -> None:
@@ -108,7 +117,7 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
     pw = b = None
     try:
         pw, b = browser()
-        page = b.new_page(viewport={"width": 1200, "height": 640})
+        page = b.new_page(viewport={"width": 1200, "height": 860})
         open_page(page, f"http://127.0.0.1:{http}/")
         # the first 3 iterations hold the agents; then the person is asked
         try:
@@ -136,6 +145,39 @@ def test_human_page_moves_the_agent_and_its_valence_reaches_the_other(tmp_path):
         # the valence set on the page is what the other agent hears at the next tick
         watch.wait(lambda: ("agent2", t0 + 2) in watch.diag)
         assert watch.diag[("agent2", t0 + 2)].heard["agent1"] == pytest.approx(0.3)
+        # what each move did: turned, moved, and, walking into the cube ahead, blocked by it
+        wait_js(page, f"window.pcmHuman.state.outcomes.some(o => o.tick === {t0 + 1})")
+        outcomes = {o["tick"]: o for o in state_of(page)["outcomes"]}
+        assert outcomes[t0]["result"] == "turned" and outcomes[t0 + 1]["result"] == "moved"
+        page.keyboard.press("ArrowRight")
+        tick = t0 + 3
+        for _ in range(25):
+            wait_tick(page, watch, tick)
+            last = state_of(page)["outcomes"][-1]
+            if last["result"] == "blocked":
+                break
+            page.keyboard.press("ArrowUp")
+            tick += 1
+        assert last["result"] == "blocked" and last["by"] == ["cube2"], state_of(page)["outcomes"]
+        before, after = watch.states[last["tick"]].poses["agent1"], watch.states[last["tick"] + 1].poses["agent1"]
+        assert after == pytest.approx(before)  # the world did block it
+        assert "agent1" in watch.states[last["tick"] + 1].blocked
+        assert f"tick {last['tick']}: forward: blocked by cube2" in page.inner_text("#outcomes")
+        # what the agent likes, from its scenario, and the bodies coloured by it
+        prefs = page.inner_text("#prefs")
+        assert "cube1\t0.75\tlike" in prefs and "cube2\t0.10\tdislike a lot" in prefs, prefs
+        assert page.evaluate("window.pcmHuman.fovColours")["cube2"] == "#d03a2a"  # disliked: red
+        fov = page.evaluate("""() => { const c = document.getElementById('fov'), s = window.pcmHuman.state;
+            return {left: 3, horizon: 0.4 * c.height}; }""")
+        sky = pixel(page, "fov", fov["left"], fov["horizon"] - 8)
+        floor = pixel(page, "fov", fov["left"], fov["horizon"] + 8)
+        assert sky[:3] == [238, 244, 251] and floor[:3] == [239, 233, 223], (sky, floor)
+        # the belief map has a scale, and no label leaves the canvas
+        scale = page.evaluate("window.pcmHuman.scale")
+        assert scale["metres"] > 0 and scale["px"] > 20
+        width = page.evaluate("document.getElementById('map').width")
+        for name, (x0, y0, x1, y1) in page.evaluate("window.pcmHuman.mapLabels").items():
+            assert 0 <= x0 and x1 <= width and 0 <= y0, name
         page.screenshot(path=str(tmp_path / "human.png"))
         keep_screenshot(tmp_path / "human.png")
     finally:
@@ -232,3 +274,313 @@ def test_a_scripted_human_is_indistinguishable_from_an_agent_making_the_same_mov
 
     assert heard_by_others(a) == heard_by_others(b)
     assert any(k == topics.diagnostics("same", "agent2") for k, _ in b)
+
+
+# --- the human page: what a person sees is clear and true ------------------------------------------
+
+
+class StatusWatch(BusWatch):
+    """BusWatch, plus every service's status."""
+
+    def __init__(self, endpoint: str, run_id: str):
+        super().__init__(endpoint, run_id)
+        from pcm_lib.messages import Status
+
+        self.statuses: list = []
+        self.subs.append(self.session.declare_subscriber(
+            f"{topics.root(run_id)}/status/*", lambda s: self.statuses.append(Status.decode(s.payload.to_bytes()))))
+
+
+RECORD_JS = """(() => { window.pcmHistory = []; window.pcmSockets = 0; const W = window.WebSocket;
+  window.WebSocket = function (...a) { window.pcmSockets++; const ws = new W(...a);
+    ws.addEventListener("message", (ev) => { const s = JSON.parse(ev.data);
+      if (!s.error) window.pcmHistory.push({tick: s.tick, queued: s.queued, awaiting: s.awaiting}); });
+    return ws; };
+  window.WebSocket.prototype = W.prototype;
+  Object.assign(window.WebSocket, {OPEN: 1, CONNECTING: 0, CLOSING: 2, CLOSED: 3});
+})();"""
+
+
+def state_of(page):
+    return page.evaluate("window.pcmHuman.state")
+
+
+def wait_tick(page, watch, tick):
+    """The page asks for the move of ``tick``."""
+    wait_js(page, f"window.pcmHuman.state && window.pcmHuman.state.tick === {tick} && window.pcmHuman.state.awaiting")
+
+
+def test_a_busy_http_port_fails_the_run_at_start_with_one_line(tmp_path):
+    import socket
+
+    port = free_port()
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", port))
+        busy.listen()
+        r = subprocess.run([sys.executable, "-m", "services.cli", "run", "situation1", "--human", "agent1",
+                            "--http-port", str(port), "--out", str(tmp_path / "run")], cwd=ROOT, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.strip() == f"error: --http-port {port}: 127.0.0.1:{port} is already in use"
+        assert not (tmp_path / "run" / "summary.json").exists()  # nothing was started
+        # the human service alone: the same line, and it never announced itself alive
+        rport = free_port()
+        router = open_router(rport)
+        try:
+            watch = StatusWatch(f"tcp/127.0.0.1:{rport}", "busy")
+            alive = []
+            watch.subs.append(watch.session.liveliness().declare_subscriber(
+                topics.all_alive("busy"), lambda s: alive.append(str(s.key_expr))))
+            r = subprocess.run([sys.executable, "-m", "services.cli", "human", "situation1", "--agent", "agent1",
+                                "--connect", f"tcp/127.0.0.1:{rport}", "--run-id", "busy", "--http-port", str(port)],
+                               cwd=ROOT, capture_output=True, text=True, timeout=120)
+            assert r.returncode == 2, r.stderr
+            assert r.stderr.strip().splitlines()[-1] == f"error: --http-port {port}: 127.0.0.1:{port} is already in use"
+            assert len(r.stderr.strip().splitlines()) == 1
+            assert alive == []
+            watch.close()
+        finally:
+            router.close()
+
+
+def test_the_first_deadline_starts_when_the_person_opens_the_page_and_a_late_move_times_out(tmp_path):
+    port, http = free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = StatusWatch(endpoint, "late")
+    run = start_run(tmp_path, endpoint, "late", "--human", "agent1", "--http-port", str(http), "--deadline", "1.5")
+    pw = b = None
+    try:
+        watch.wait(lambda: any(st.service == "agent1" and st.state == "waiting" for st in watch.statuses), 60)
+        time.sleep(4.5)  # three deadlines pass with nobody at the page: the world must still be at tick 3
+        assert max(watch.states) == 3
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1200, "height": 900})
+        open_page(page, f"http://127.0.0.1:{http}/")
+        wait_tick(page, watch, 3)
+        st = state_of(page)
+        assert st["seconds_left"] is not None and st["seconds_left"] > 0.5
+        assert "Your move for tick 3" in page.inner_text("#banner")
+        # nothing pressed: the deadline passes, the world goes on without the person, and the page says so
+        watch.wait(lambda: 4 in watch.states)
+        assert "agent1" not in watch.states[4].acted
+        wait_js(page, "window.pcmHuman.state.outcomes.some(o => o.tick === 3 && o.result === 'timed out')")
+        assert "tick 3: timed out" in page.inner_text("#outcomes")
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        run.terminate()
+        run.wait(30)
+        watch.close()
+        router.close()
+
+
+def test_two_tabs_show_the_services_valence_slider_keys_move_the_slider_one_move_per_tick(tmp_path):
+    port, http = free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "tabs")
+    run = start_run(tmp_path, endpoint, "tabs", "--human", "agent1", "--http-port", str(http), "--deadline", "60")
+    pw = b = None
+    try:
+        pw, b = browser()
+        a, bb = (b.new_page(viewport={"width": 1200, "height": 900}) for _ in range(2))
+        for page in (a, bb):
+            page.add_init_script(RECORD_JS)
+            open_page(page, f"http://127.0.0.1:{http}/")
+        wait_tick(a, watch, 3)
+        wait_tick(bb, watch, 3)
+        # one truth: tab A sets 0.3, tab B shows it and its '+' goes on from there; both sliders agree
+        for _ in range(3):
+            a.keyboard.press("+")
+        for page in (a, bb):
+            wait_js(page, "Math.abs(window.pcmHuman.state.valence - 0.3) < 1e-9")
+        bb.keyboard.press("+")
+        for page in (a, bb):
+            wait_js(page, "Math.abs(window.pcmHuman.state.valence - 0.4) < 1e-9")
+            assert float(page.input_value("#valence")) == pytest.approx(0.4)
+            assert page.inner_text("#valence-value") == "0.40"
+        # arrow keys on the focused slider move the slider, not the agent
+        a.focus("#valence")
+        a.keyboard.press("ArrowRight")
+        for page in (a, bb):
+            wait_js(page, "Math.abs(window.pcmHuman.state.valence - 0.45) < 1e-9")
+        assert not any("move" in c for c in a.evaluate("window.pcmHuman.sent"))
+        assert state_of(a)["tick"] == 3 and state_of(a)["awaiting"] and 4 not in watch.states
+        a.evaluate("document.activeElement.blur()")
+        # key auto-repeat is one move: holding the key down sends one
+        for _ in range(15):
+            a.keyboard.down("ArrowLeft")
+        a.keyboard.up("ArrowLeft")
+        wait_tick(a, watch, 4)
+        assert [c for c in a.evaluate("window.pcmHuman.sent") if "move" in c] == [{"move": "left"}]
+        p3, p4 = watch.states[3].poses["agent1"], watch.states[4].poses["agent1"]
+        assert p4[2] - p3[2] == pytest.approx(math.radians(ModelParams().turn_deg))
+        # two deliberate moves at once: this tick takes the first, the second waits, shown as queued, for the next
+        a.evaluate("() => { const b = document.getElementById('move-right'); b.click(); b.click(); }")
+        wait_tick(a, watch, 6)
+        hist = a.evaluate("window.pcmHistory")
+        assert any(h["queued"] == "right" and h["tick"] == 4 for h in hist), hist
+        assert state_of(a)["queued"] is None
+        p5, p6 = watch.states[5].poses["agent1"], watch.states[6].poses["agent1"]
+        assert p5[2] == pytest.approx(p4[2] - math.radians(40)) and p6[2] == pytest.approx(p4[2] - math.radians(80))
+        outcomes = {o["tick"]: o for o in state_of(a)["outcomes"]}
+        assert outcomes[4]["result"] == "turned" and outcomes[5]["result"] == "turned"
+        assert outcomes[2]["result"] == "held"
+        assert "tick 5: right: turned 40° right" in a.inner_text("#outcomes")
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        run.terminate()
+        run.wait(30)
+        watch.close()
+        router.close()
+
+
+def test_after_the_run_the_page_says_finished_with_its_outputs_and_stops_quietly(tmp_path):
+    port, http = free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "fin")
+    run = start_run(tmp_path, endpoint, "fin", "--human", "agent1", "--http-port", str(http), "--deadline", "60",
+                    scenario=short_situation1(tmp_path, 6), stdout=subprocess.PIPE)
+    pw = b = None
+    errors: list[str] = []
+    try:
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1200, "height": 900})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.add_init_script(RECORD_JS)
+        open_page(page, f"http://127.0.0.1:{http}/")
+        for t in (3, 4, 5):
+            wait_tick(page, watch, t)
+            page.keyboard.press("ArrowUp")
+        wait_js(page, "window.pcmHuman.state.finished !== null")
+        assert run.wait(60) == 0
+        out = run.stdout.read()
+        assert f"# router {endpoint}; watch live: pcm view" in out and "--run-id fin" in out
+        assert "Run finished" in page.inner_text("#banner")
+        box = page.inner_text("#finished-box")
+        assert "finished after 6 ticks" in box and str(tmp_path / "run") in box and "pcm view --replay" in box
+        assert (tmp_path / "run" / "run.mcap").exists()
+        outcomes = state_of(page)["outcomes"]
+        assert [o["tick"] for o in outcomes] == [0, 1, 2, 3, 4, 5]  # the last move's outcome is told too
+        # the service is gone: no reconnect loop, and a click or key sends nothing on a dead socket
+        page.keyboard.press("ArrowUp")
+        page.evaluate("document.getElementById('move-forward').disabled = false")
+        page.click("#move-forward")
+        page.wait_for_timeout(2500)
+        assert page.evaluate("window.pcmSockets") == 1
+        assert page.evaluate("window.pcmHuman.dropped") >= 2
+        assert "Run finished" in page.inner_text("#banner")
+        assert errors == []
+        page.screenshot(path=str(tmp_path / "human-finished.png"))
+        keep_screenshot(tmp_path / "human-finished.png")
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        if run.poll() is None:
+            run.terminate()
+            run.wait(30)
+        watch.close()
+        router.close()
+
+
+# --- pcm view: one clear line for each wrong argument, and one run followed at a time ---------------
+
+
+@pytest.mark.parametrize("case", ["empty dir", "not mcap", "mcap of no run", "dead port", "missing"])
+def test_view_refuses_a_bad_replay_or_a_dead_router_in_one_line(tmp_path, case):
+    from services.recorder import McapLog
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "notes.mcap").write_text("not a recording\n")
+    log = McapLog(tmp_path / "other.mcap")
+    log.write("something/else", b'{"a": 1}')
+    log.close()
+    dead = free_port()
+    empty, notes, other, nothing = (tmp_path / n for n in ("empty", "notes.mcap", "other.mcap", "nothing"))
+    args, expected = {
+        "empty dir": (["--replay", str(empty)], f"error: --replay {empty}: a directory without a run.mcap"),
+        "not mcap": (["--replay", str(notes)], f"error: --replay {notes}: not a pcm recording"),
+        "mcap of no run": (["--replay", str(other)], f"error: --replay {other}: not a pcm recording (no world state"),
+        "dead port": (["--connect", f"tcp/127.0.0.1:{dead}"],
+                      f"error: --connect tcp/127.0.0.1:{dead}: no Zenoh router answers there"),
+        "missing": (["--replay", str(nothing)], f"error: --replay {nothing}: no such file or directory"),
+    }[case]
+    r = subprocess.run([sys.executable, "-m", "services.cli", "view", *args], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith(expected), r.stderr
+
+
+def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_directory(tmp_path):
+    port, http, http2 = free_port(), free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "first")
+    short = short_situation1(tmp_path, 8)
+    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--connect", endpoint, "--http-port",
+                             str(http)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs, replay = [], None
+    pw = b = None
+    try:
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1280, "height": 700})
+        open_page(page, f"http://127.0.0.1:{http}/")
+        wait_js(page, "document.getElementById('run').textContent.startsWith('waiting for a run')")
+        runs.append(start_run(tmp_path, endpoint, "first", "--clock", "realtime", "--period", "0.05", scenario=short))
+        assert runs[0].wait(60) == 0
+        runs.append(subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation2", "--seed", "3",
+                                      "--connect", endpoint, "--run-id", "second", "--clock", "realtime", "--period",
+                                      "0.05", "--out", str(tmp_path / "second")], cwd=ROOT,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        assert runs[1].wait(90) == 0
+        wait_js(page, "window.pcmView.frames === 8")
+        assert page.inner_text("#run") == "first (the first run seen)"
+        page.evaluate("""() => { const s = document.getElementById('slider'); s.value = 5;
+                                 s.dispatchEvent(new Event('input')); }""")
+        check_drawn(page, watch.states[5].poses)  # situation 1's bodies, none of situation 2's
+        # a run's directory replays its run.mcap
+        replay = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay", str(tmp_path / "run"),
+                                   "--http-port", str(http2)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        open_page(page, f"http://127.0.0.1:{http2}/")
+        wait_js(page, "window.pcmView.frames === 8")
+        assert page.inner_text("#run") == "first"
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        for p in (*runs, view, replay):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(30)
+        watch.close()
+        router.close()
+
+
+def test_move_outcome_names_what_a_move_did_from_the_poses_alone():
+    from pcm_lib.moves import MoveSet
+    from services.agent.human import move_outcome
+
+    p = ModelParams()
+    moves = MoveSet.from_params(p)
+    start = [0.0, 0.0, 0.0]
+    cube = ([[0.08, 0.0], [1.0, 1.0]], [0.03, 0.03], ["cube1", "cube2"])  # cube1 right ahead
+
+    def outcome(move, after):
+        return move_outcome(move, start, after, moves, 0.05, *cube)
+
+    assert outcome("forward", [p.step_m, 0.0, 0.0])["result"] == "moved"
+    turned = outcome("left", [0.0, 0.0, math.radians(p.turn_deg)])
+    assert turned["result"] == "turned" and turned["text"] == f"left: turned {p.turn_deg:.0f}° left"
+    hit = outcome("forward", start)
+    assert hit["result"] == "blocked" and hit["by"] == ["cube1"]
+    assert outcome(None, start)["result"] == "timed out"
+    assert outcome("forward", [0.5, 0.5, 1.0])["result"] == "moved by the scene"
+    assert outcome("stay", start)["result"] == "stayed"
