@@ -14,6 +14,7 @@ from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
 from pcm_lib.perspective import Scene
 from pcm_lib.planning import PlanningProblem, plan_fast, plan_reference
+from pcm_lib.planning import fast as fast_module
 from pcm_lib.visibility import Tracks, sightings
 from pcm_lib.world import World
 
@@ -21,12 +22,12 @@ PARAMS = ModelParams()
 ROBOT, CUBE = cozmo_body(), cube_body()
 
 
-def random_problem(rng, n_agents, dp, pred):
+def random_problem(rng, n_agents, dp, pred, half_width=0.6):
     names = tuple(f"agent{i + 1}" for i in range(n_agents)) + ("cube1", "cube2")
     scene = Scene(names, (ROBOT,) * n_agents + (CUBE, CUBE), n_agents, PARAMS)
     e = scene.n_entities
-    while True:  # bodies apart, within 0.6 m of the subject
-        poses = np.column_stack([rng.uniform(-0.6, 0.6, (e, 2)), rng.uniform(-np.pi, np.pi, e)])
+    while True:  # bodies apart, within half_width of the subject in x and y
+        poses = np.column_stack([rng.uniform(-half_width, half_width, (e, 2)), rng.uniform(-np.pi, np.pi, e)])
         d = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1)
         np.fill_diagonal(d, np.inf)
         if (d > scene.radii[:, None] + scene.radii[None, :]).all():
@@ -53,6 +54,45 @@ def test_fast_planner_matches_reference(n_agents, dp, pred, seed):
     np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
     assert fast.move == ref.move
     assert fast.fe == pytest.approx(ref.fe, abs=1e-9)
+
+
+# many agents: packed (every pair can collide in imagination) and spread out (only some pairs can)
+MANY = [(4, dp, pred, 0.45, seed) for dp in (1, 2, 3) for pred in (False, True) for seed in range(2)] + \
+       [(4, 3, True, 1.2, seed) for seed in range(2)] + \
+       [(8, 2, True, 0.5, 0), (8, 2, False, 0.5, 1), (8, 3, True, 0.55, 2), (8, 3, True, 1.5, 3)]
+
+
+@pytest.mark.parametrize("n_agents,dp,pred,half_width,seed", MANY)
+def test_fast_planner_matches_reference_with_many_agents(n_agents, dp, pred, half_width, seed):
+    rng = np.random.default_rng(7000 + 1000 * n_agents + 100 * dp + 10 * pred + seed)
+    prob = random_problem(rng, n_agents, dp, pred, half_width)
+    fast = plan_fast(prob, np.random.default_rng(seed))
+    ref = plan_reference(prob, np.random.default_rng(seed))
+    np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
+    assert fast.move == ref.move
+
+
+def test_only_agents_that_can_meet_are_tested_and_blocking_still_happens():
+    """The pruned collision test: in a spread-out crowd some pairs are skipped, the close ones kept.
+
+    Two agents face each other 0.2 m apart (one imagined step each closes the gap);
+    a third stands 1.5 m away.  The subject's predicted neighbour blocks its step,
+    and planning agrees with the reference, which tests every pair.
+    """
+    names = ("agent1", "agent2", "agent3", "cube1", "cube2")
+    scene = Scene(names, (ROBOT,) * 3 + (CUBE, CUBE), 3, PARAMS)
+    poses = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, np.pi], [0.0, 1.5, 0.0], [0.5, 0.3, 0.0], [-0.4, -0.5, 0.0]])
+    prefs = np.full((3, 5), 0.5)
+    prefs[:, 3] = 0.9  # everybody likes cube 1, ahead of the two neighbours
+    prob = PlanningProblem(scene, 0, poses, np.repeat(poses[None], 3, axis=0), prefs, np.eye(3), 2, True, False,
+                           MoveSet.from_params(PARAMS))
+    poses_ = fast_module._Poses(prob, [0, 1, 2])
+    assert poses_.near == [[1], [0], []]
+    moved = poses_.moves(0, poses_.root[None])[0]
+    forward = prob.moves.index("forward")
+    assert moved[forward] == poses_.held[poses_.root[0], forward] != poses_.child[poses_.root[0], forward]
+    fast, ref = plan_fast(prob, np.random.default_rng(0)), plan_reference(prob, np.random.default_rng(0))
+    np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
 
 
 def test_fast_planner_matches_reference_on_mixed_bodies_and_move_sets():

@@ -6,15 +6,19 @@ prediction at every imagined step), organised for numpy:
 * Poses by id.  Every pose an agent can reach within dp imagined moves is
   computed once (``_Poses``), with the two possible results of each move from
   it (free or blocked); a tree state is then a row of integer ids and a move is
-  a lookup plus the collision test against the other agents.
+  a lookup plus the collision test against the other agents, and only against
+  those whose reachable footprints can meet the mover's (``_near``: a broad
+  phase over all pairs at once, then pose against pose for the pairs it keeps).
 * Summands by key.  A cost is a weighted sum over perspectives b and entities
   e != b of D_KL terms, and each term depends only on b's pose (aimed at the
   subject under Scb), e's pose or world, and p_{s,b,e}: a few integer ids.  A
   batch evaluates each distinct term once.
 * Few batches.  The only sequential dependency is the prediction: level k + 1
-  exists once the others' argmin at level k is known.  A batch also carries
-  level k + 1 for every joint outcome of that argmin (K = M^(A-1) per node) and
-  keeps the actual one afterwards, so one batch settles two levels.  Subject
+  exists once the others' argmin at level k is known.  While the joint outcomes
+  of that argmin are few (K = M^(A-1) per node, ``SPECULATION_LIMIT``), a batch
+  also carries level k + 1 for every one of them and keeps the actual one
+  afterwards, so one batch settles two levels; beyond that (many agents) a
+  batch settles one level and only the predicted outcome is ever built.  Subject
   costs never feed back into the tree: they ride along in the next batch.
   With Pred off the whole tree is one batch.
 """
@@ -37,7 +41,9 @@ class _Poses:
 
     ``child[i, m]``: move m from pose i, unobstructed; ``held[i, m]``: the same
     move blocked (position kept, turn done; ``moves.resolve_moves``); ``static[i, m]``:
-    m is blocked by an object of the mover's world (agents are tested per state).
+    m is blocked by an object of the mover's world (agents are tested per state);
+    ``next``: each move's result with only the objects in the way; ``near[i]``:
+    the agents that can block agent i at all (every other pair's test is skipped).
     A move that leaves a pose unchanged maps to the same id: its subtree is shared.
 
     Ids: an agent that does not move has one; a mover has a block, its pose at
@@ -75,7 +81,7 @@ class _Poses:
         self.root[movers] = start
         total = len(still) + len(movers) * size
         self.owner = np.repeat(still + movers, [1] * len(still) + [size] * len(movers))
-        frame = self.frame = np.empty((5, total))
+        frame = self.frame = np.zeros((5, total))  # zeros: cos and sin below read unset entries too
         frame[:3, : len(still)] = prob.poses[still].T
         block = frame[:, len(still) :].reshape(5, len(movers), size)
         block[:3, :, 0] = prob.poses[movers].T
@@ -99,17 +105,18 @@ class _Poses:
             tables = np.concatenate([np.array(still)[None, :, None].repeat(2, axis=0).repeat(m, axis=2), tables], axis=1)
         self.child, self.held = tables
         xy = self.xy = np.ascontiguousarray(frame[:2].T)
-        # a test that cannot succeed is skipped: no two reachable footprints overlap
-        mine = [xy[self.root[i] : self.root[i] + (size if i in movers else 1)] for i in range(a)]
-        self.apart = all(_apart(mine[i], mine[j], sc.radii[i] + sc.radii[j]) for i in range(a) for j in range(i + 1, a))
         self.collide = sc.params.imagined_collisions
+        # a test that cannot succeed is skipped: near[i], the agents whose reachable footprints can meet i's.
+        # A mover's positions: its root's and those of the poses a step made (a turn keeps x + 0 cos = x).
+        local = np.arange(1, size)
+        placed = np.concatenate([[0], local[step_f[(local - 1) % n] != 0.0]])
+        mine = [xy[self.root[i] + (placed if i in movers else [0])] for i in range(a)]
+        self.near = _near(mine, sc.radii[:a]) if self.collide else [[] for _ in range(a)]
         self.static = None
         if self.collide and prob.objects.shape[1]:
             self.static = self._blocked_by_objects(fwd)
-        self.collide = self.collide and not (self.apart and self.static is None)
-        # agents apart: a move's result depends on the mover's pose only
-        self.next = None if not self.apart else (
-            self.child if self.static is None else np.where(self.static, self.held, self.child))
+        # each move's result where no other agent is in the way: it depends on the mover's pose only
+        self.next = self.child if self.static is None else np.where(self.static, self.held, self.child)
 
     def _blocked_by_objects(self, fwd: list[float]) -> np.ndarray | None:
         """``static`` as ``moves.blocked`` computes it, coordinates as planes; None if nothing is ever blocked.
@@ -146,23 +153,43 @@ class _Poses:
         (tested once per pose) and the other agents where the state has them.
         """
         here = states[:, mover]
-        if not self.collide or self.next is not None:
-            return (self.child if self.next is None else self.next)[here]
-        sc = self.prob.scene
-        free = self.child[here]
-        stop = np.zeros(free.shape, dtype=bool) if self.static is None else self.static[here]
-        others = [b for b in range(sc.n_agents) if b != mover]
-        if others:
-            xy = self.xy
-            stop = stop | blocked(xy[here][:, None], xy[free], sc.radii[mover], xy[states[:, others]][:, None],
-                                  sc.radii[others])
-        return np.where(stop, self.held[here], free)
+        near = self.near[mover]
+        if not near:
+            return self.next[here]
+        sc, xy = self.prob.scene, self.xy
+        stop = blocked(xy[here][:, None], xy[self.child[here]], sc.radii[mover], xy[states[:, near]][:, None],
+                       sc.radii[near])
+        return np.where(stop, self.held[here], self.next[here])
 
 
-def _apart(xy: np.ndarray, other_xy: np.ndarray, reach) -> bool:
-    """Whether no point of ``xy`` is within ``reach`` of a point of ``other_xy`` (as ``blocked`` computes it)."""
-    dx, dy = xy[:, 0, None] - other_xy[:, 0], xy[:, 1, None] - other_xy[:, 1]
-    return bool((dx**2 + dy**2 >= np.square(reach)).all())
+def _near(mine: list[np.ndarray], radii: np.ndarray) -> list[list[int]]:
+    """For each agent, the others whose footprints can overlap its own at some of their reachable poses.
+
+    ``mine[i]`` (P_i, 2): every position agent i reaches (its root first).  A
+    broad phase over all pairs at once bounds each agent's positions by a disc
+    about its root; the pairs whose discs meet are then tested pose against pose,
+    as ``moves.blocked`` compares them (squared distances against the squared
+    sum of radii), so that a pair left out is one whose test could never succeed.
+    """
+    a = len(mine)
+    size = max(len(p) for p in mine)
+    pos = np.stack([np.concatenate([p, np.repeat(p[:1], size - len(p), axis=0)]) for p in mine])  # (A, S, 2)
+    spread = np.sqrt(((pos - pos[:, :1]) ** 2).sum(axis=2).max(axis=1))
+    gap = np.sqrt(((pos[:, None, 0] - pos[None, :, 0]) ** 2).sum(axis=2))
+    maybe = gap <= spread[:, None] + spread[None] + radii[:, None] + radii[None] + 1e-6  # margin for rounding
+    first, second = np.triu(maybe, 1).nonzero()
+    meet = np.zeros(len(first), dtype=bool)
+    chunk = max(1, 2**20 // size**2)
+    for lo in range(0, len(first), chunk):
+        i, j = first[lo : lo + chunk], second[lo : lo + chunk]
+        dx = pos[i, :, None, 0] - pos[j, None, :, 0]
+        dy = pos[i, :, None, 1] - pos[j, None, :, 1]
+        meet[lo : lo + chunk] = (dx**2 + dy**2 < np.square(radii[i] + radii[j])[:, None, None]).any(axis=(1, 2))
+    near: list[list[int]] = [[] for _ in range(a)]
+    for i, j in zip(first[meet].tolist(), second[meet].tolist()):
+        near[i].append(j)
+        near[j].append(i)
+    return [sorted(n) for n in near]
 
 
 def _expand(states: np.ndarray, mover: int, cand: np.ndarray) -> np.ndarray:
@@ -313,29 +340,35 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
         n = x.shape[0]
         cands = [(o, poses.moves(o, x)) for o in others]
         reqs = [(-1, st) for _, st in pending] + [(o, _expand(x, o, c)) for o, c in cands]
-        zs = _outcomes(x, cands)
-        zs = _expand(zs, s, poses.moves(s, zs))  # level k + 1 under every outcome
         last = k + 1 == dp
-        spec = zs.shape[0] * (1 if last else len(cands) * m) <= SPECULATION_LIMIT
-        cands2 = [(o, poses.moves(o, zs)) for o in others] if spec and not last else []
-        if spec and last:
-            reqs.append((-1, zs))
-        reqs += [(o, _expand(zs, o, c)) for o, c in cands2]
+        spec = n * k_out * m * (1 if last else len(cands) * m) <= SPECULATION_LIMIT
+        if spec:
+            zs = _outcomes(x, cands)
+            zs = _expand(zs, s, poses.moves(s, zs))  # level k + 1 under every outcome
+            cands2 = [(o, poses.moves(o, zs)) for o in others] if not last else []
+            if last:
+                reqs.append((-1, zs))
+            reqs += [(o, _expand(zs, o, c)) for o, c in cands2]
         out = terms.costs(reqs)
         for (lv, _), c in zip(pending, out):
             costs[lv] = c
         out = out[len(pending):]
         pending = []
         rows = np.arange(n)
+        if not spec:  # the others' predicted moves, then the subject's from there
+            y = x.copy()
+            for (o, cand), cost in zip(cands, out[: len(cands)]):
+                y[:, o] = cand[rows, first_min(cost.reshape(n, m), prob.scene.params.tie_tolerance)]
+            x = _expand(y, s, poses.moves(s, y))
+            pending.append((k, x))
+            k += 1
+            continue
         pick = _picked(prob, out[: len(cands)], n)
         x1 = zs.reshape(n, k_out, m, a)[rows, pick].reshape(n * m, a)
-        if spec and last:
+        if last:
             costs[k] = out[-1].reshape(n, k_out, m)[rows, pick].ravel()
             break
         pending.append((k, x1))
-        if not spec:
-            x, k = x1, k + 1
-            continue
         # level k + 1's predictions were evaluated under every outcome: keep the actual one
         sel = [(o, c.reshape(n, k_out, m, m)[rows, pick].reshape(n * m, m)) for o, c in cands2]
         cost2 = [c.reshape(n, k_out, m * m)[rows, pick].ravel() for c in out[len(cands):]]
