@@ -24,3 +24,11 @@ def aa_look(agent_pose: np.ndarray, entity_xy: np.ndarray) -> np.ndarray:
 def joint_attention(pose_i: np.ndarray, pose_j: np.ndarray, entity_xy: np.ndarray) -> np.ndarray:
     """JA_{ijk} = a_{ik} a_{jk}: the product of both agents' look-at metrics."""
     return aa_look(pose_i, entity_xy) * aa_look(pose_j, entity_xy)
+
+
+def mean_joint_attention(pose_i: np.ndarray, others: np.ndarray, entity_xy: np.ndarray) -> np.ndarray:
+    """JA of agent i with several others on k: the mean of JA_{ijk} over the others j (poses (J, 3)).
+
+    The paper has one other; with one, this is JA_{ijk} itself.
+    """
+    return joint_attention(pose_i, np.asarray(others, dtype=float), entity_xy).mean(axis=-1)

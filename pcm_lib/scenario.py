@@ -114,6 +114,19 @@ class EffectDef(_Strict):
     p: float = Field(ge=0, le=1)
 
 
+class PredictionDef(_Strict):
+    """An end-state effect the model itself predicts where the paper reports none: the sign of the trend's t.
+
+    Not from the paper: what the equations imply for a situation the paper did not run
+    (the scenario file says why), checked like a paper effect (sign, p < 0.05).
+    """
+
+    metric: Literal["fe", "valence", "aa_move", "aa_look", "ja"]
+    target: str | None = None
+    sign: Literal[-1, 1]
+    why: str = ""
+
+
 class ScenarioDef(_Strict):
     name: str
     description: str = ""
@@ -130,6 +143,8 @@ class ScenarioDef(_Strict):
     order: list[str] | None = Field(None, description="conditions in the order of the paper's trend tests")
     paths: list[str] | None = Field(None, description="the two conditions whose paths the paper shows (panel b)")
     paper_effects: list[EffectDef] = Field(default_factory=list)
+    model_predictions: list[PredictionDef] = Field(default_factory=list,
+                                                   description="effects the model predicts (not from the paper)")
 
     @model_validator(mode="after")
     def _cross_check(self) -> "ScenarioDef":
@@ -168,9 +183,10 @@ class ScenarioDef(_Strict):
             raise ValueError(f"paths: two of the conditions {sorted(self.conditions)}")
         if self.order is not None and sorted(self.order) != sorted(self.conditions):
             raise ValueError(f"order: must list every condition once ({sorted(self.conditions)})")
-        for i, eff in enumerate(self.paper_effects):
-            if eff.metric in ("aa_move", "aa_look", "ja") and eff.target not in self.targets:
-                raise ValueError(f"paper_effects[{i}].target: {eff.target!r} is not one of targets {self.targets}")
+        for where, effs in (("paper_effects", self.paper_effects), ("model_predictions", self.model_predictions)):
+            for i, eff in enumerate(effs):
+                if eff.metric in ("aa_move", "aa_look", "ja") and eff.target not in self.targets:
+                    raise ValueError(f"{where}[{i}].target: {eff.target!r} is not one of targets {self.targets}")
         for cname, cond in self.conditions.items():
             for aname, over in cond.agents.items():
                 if aname not in agents:
@@ -209,7 +225,8 @@ def _check_matrix(where: str, m: list[list[float]], rows: int, cols: int, lo: fl
 
 # --- loading ------------------------------------------------------------------------
 
-BUILTIN = ("situation1", "situation2", "situation3", "situation4")
+PAPER_SITUATIONS = ("situation1", "situation2", "situation3", "situation4")
+BUILTIN = PAPER_SITUATIONS + ("crowd",)  # crowd: situation 2 with five others (not from the paper)
 
 
 def builtin_path(name: str) -> Path:

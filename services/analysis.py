@@ -83,6 +83,13 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
         compared.append({"metric": pe.metric, "target": pe.target, "paper": {"t": pe.t, "df": pe.df, "p": pe.p},
                          "ours": {k: ours[k] for k in ("t", "df", "p")}, "agree": agrees(pe.t, ours)})
     stats["paper_comparison"] = compared
+    predicted = []
+    for pr in sc.model_predictions:
+        ours = next(e for e in stats["effects"] if e["metric"] == pr.metric and e["target"] == pr.target)
+        predicted.append({"metric": pr.metric, "target": pr.target, "sign": pr.sign, "why": pr.why,
+                          "ours": {k: ours[k] for k in ("t", "df", "p")},
+                          "as_predicted": bool(np.sign(ours["t"]) == pr.sign and ours["p"] < 0.05)})
+    stats["model_predictions"] = predicted
     out.mkdir(parents=True, exist_ok=True)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
     figures(sit_data, situation, order, targets, out / "figures", sc.paths)
@@ -94,18 +101,46 @@ def report_section(stats: dict, description: str = "") -> str:
     lines = [f"## {stats['situation']}: {description}", "",
              f"{stats['trials']} trials per condition, seed {stats['seed']}; conditions in order "
              f"{', '.join(stats['effects'][0]['conditions'])}; end state = mean over iterations "
-             f"{END_WINDOW[0]}-{END_WINDOW[1]}; t of the linear trend (GLM).", "",
-             "| effect | paper t (df), p | ours t (df), p | end means (ours) | agree |", "| --- | --- | --- | --- | --- |"]
-    for c in stats["paper_comparison"]:
-        ours = next(e for e in stats["effects"] if e["metric"] == c["metric"] and e["target"] == c["target"])
-        name = c["metric"] + (f" {c['target']}" if c["target"] else "")
-        means = ", ".join(f"{k} {v:.4g}" for k, v in ours["end_means"].items())
-        lines.append(f"| {name} | {c['paper']['t']:+.2f} ({c['paper']['df']}), {c['paper']['p']:.3g} | "
-                     f"{c['ours']['t']:+.2f} ({c['ours']['df']}), {c['ours']['p']:.3g} | {means} | "
-                     f"{'yes' if c['agree'] else '**no**'} |")
-    n_ok = sum(c["agree"] for c in stats["paper_comparison"])
-    lines += ["", f"{n_ok} of {len(stats['paper_comparison'])} reported effects agree.", "",
-              f"![panel b](figures/{stats['situation']}_paths.png)", "",
+             f"{END_WINDOW[0]}-{END_WINDOW[1]}; t of the linear trend (GLM).", ""]
+
+    def ours_of(c: dict) -> tuple[str, str]:
+        e = next(e for e in stats["effects"] if e["metric"] == c["metric"] and e["target"] == c["target"])
+        return c["metric"] + (f" {c['target']}" if c["target"] else ""), \
+            ", ".join(f"{k} {v:.4g}" for k, v in e["end_means"].items())
+
+    if stats["paper_comparison"]:
+        lines += ["| effect | paper t (df), p | ours t (df), p | end means (ours) | agree |",
+                  "| --- | --- | --- | --- | --- |"]
+        for c in stats["paper_comparison"]:
+            name, means = ours_of(c)
+            lines.append(f"| {name} | {c['paper']['t']:+.2f} ({c['paper']['df']}), {c['paper']['p']:.3g} | "
+                         f"{c['ours']['t']:+.2f} ({c['ours']['df']}), {c['ours']['p']:.3g} | {means} | "
+                         f"{'yes' if c['agree'] else '**no**'} |")
+        n_ok = sum(c["agree"] for c in stats["paper_comparison"])
+        lines += ["", f"{n_ok} of {len(stats['paper_comparison'])} reported effects agree.", ""]
+    predicted = stats.get("model_predictions", [])
+    if predicted:
+        lines += ["Effects the model predicts (declared in the scenario file; **not from the paper**): the sign "
+                  "of t, as predicted if p < 0.05.", "",
+                  "| effect | predicted sign | ours t (df), p | end means (ours) | as predicted |",
+                  "| --- | --- | --- | --- | --- |"]
+        for c in predicted:
+            name, means = ours_of(c)
+            lines.append(f"| {name} | {'+' if c['sign'] > 0 else '-'} | {c['ours']['t']:+.2f} ({c['ours']['df']}), "
+                         f"{c['ours']['p']:.3g} | {means} | {'yes' if c['as_predicted'] else '**no**'} |")
+        n_ok = sum(c["as_predicted"] for c in predicted)
+        lines += ["", f"{n_ok} of {len(predicted)} predicted effects came out as predicted.", ""]
+    if not stats["paper_comparison"]:
+        shown = {(c["metric"], c["target"]) for c in predicted}
+        rest = [e for e in stats["effects"] if (e["metric"], e["target"]) not in shown]
+        if rest:
+            lines += ["Other end-state trends (no prediction declared):", "",
+                      "| effect | ours t (df), p | end means (ours) |", "| --- | --- | --- |"]
+            for e in rest:
+                name, means = ours_of(e)
+                lines.append(f"| {name} | {e['t']:+.2f} ({e['df']}), {e['p']:.3g} | {means} |")
+            lines.append("")
+    lines += [f"![panel b](figures/{stats['situation']}_paths.png)", "",
               f"![panel c](figures/{stats['situation']}_timecourses.png)", ""]
     return "\n".join(lines)
 
@@ -115,6 +150,25 @@ def _representative(conds: dict, cond: str, col: str) -> int:
     ends = {t: float(np.mean(tr[col][tr["iteration"] >= END_WINDOW[0]])) for t, tr in conds[cond].items()}
     med = np.median(list(ends.values()))
     return min(ends, key=lambda t: (abs(ends[t] - med), t))
+
+
+OTHER_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+
+
+def _agent_styles(trial: dict) -> list[tuple[str, str, str, str | None]]:
+    """(agent, colour, label, colour map) of every agent with a pose in the metrics, the subject first.
+
+    With one other: S (subject) in blues, O (other) in oranges; with several, O2, O3, ...
+    each in a colour of its own (the colour map only for the first two).
+    """
+    agents = sorted((c[: -len("_x")] for c in trial if c.startswith("agent") and c.endswith("_x")),
+                    key=lambda a: int(a[len("agent"):]) if a[len("agent"):].isdigit() else 0)
+    styles = [("agent1", "tab:blue", "S (subject)", "Blues")]
+    others = [a for a in agents if a != "agent1"]
+    for i, a in enumerate(others):
+        label = "O (other)" if len(others) == 1 else f"O{a[len('agent'):]} ({a})"
+        styles.append((a, OTHER_COLOURS[i % len(OTHER_COLOURS)], label, "Oranges" if i == 0 else None))
+    return styles
 
 
 def figures(sit_data: dict, situation: str, order: list[str], targets: list[str], out: Path,
@@ -162,11 +216,13 @@ def figures(sit_data: dict, situation: str, order: list[str], targets: list[str]
     trial = _representative(conds, contrast[-1], col)
     for ax, c in zip(axes, contrast):
         tr = conds[c][trial]
-        for agent, colour, label in (("agent1", "tab:blue", "S (subject)"), ("agent2", "tab:orange", "O (other)")):
+        for agent, colour, label, cmap in _agent_styles(tr):
             x, y, th = tr[f"{agent}_x"], tr[f"{agent}_y"], tr[f"{agent}_theta"]
             ax.plot(x, y, "-", color=colour, lw=1, alpha=0.6)
-            ax.scatter(x, y, c=np.linspace(0.2, 1, len(x)), cmap="Blues" if agent == "agent1" else "Oranges",
-                       s=10, zorder=3)
+            if cmap:
+                ax.scatter(x, y, c=np.linspace(0.2, 1, len(x)), cmap=cmap, s=10, zorder=3)
+            else:
+                ax.scatter(x, y, color=colour, alpha=np.linspace(0.2, 1, len(x)), s=10, zorder=3)
             step = max(1, len(x) // 8)
             ax.quiver(x[::step], y[::step], np.cos(th[::step]), np.sin(th[::step]), color=colour, scale=25,
                       width=0.004, zorder=4, label=label)

@@ -85,18 +85,15 @@ def cmd_estop(args: argparse.Namespace) -> int:
 
 def _run_direct(setup, initial, spec: RunSpec) -> int:
     """The pure pcm_lib loop (no services, no bus): the oracle of the other transports."""
+    from .launcher import TickTable
+
     agents = setup.scene.names[: setup.scene.n_agents]
-    print(" ".join(f"{h:>13}" for h in ["tick"] + [f"{a}.{k}" for a in agents for k in
-                                                    ("fe", "valence", "move", "x", "y")]))
+    print("\n".join(TickTable.header(list(agents))))
     rows = []
 
     def show(rec):
-        cells = [f"{rec.tick:13d}"]
-        for i, _ in enumerate(agents):
-            d = rec.decisions[i]
-            cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move_name:>13}", f"{rec.poses[i][0]:13.4f}",
-                      f"{rec.poses[i][1]:13.4f}"]
-        print(" ".join(cells), flush=True)
+        cells = [(d.fe, d.valence, d.move_name, rec.poses[i][0], rec.poses[i][1]) for i, d in enumerate(rec.decisions)]
+        print(TickTable.line(rec.tick, cells), flush=True)
         rows.append({"tick": rec.tick, "poses": {a: rec.poses[i].tolist() for i, a in enumerate(agents)},
                      **{a: {"fe": rec.decisions[i].fe, "valence": rec.decisions[i].valence,
                             "move": rec.decisions[i].move_name} for i, a in enumerate(agents)}})
@@ -199,11 +196,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .analysis import rebuild
     from .experiment import run_experiment
-    from pcm_lib.scenario import BUILTIN
+    from pcm_lib.scenario import PAPER_SITUATIONS
 
     out = Path(args.out)
     start = time.perf_counter()
-    for sit in BUILTIN:
+    for sit in PAPER_SITUATIONS:
         run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport,
                        params=parse_params(args.param))
     stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)

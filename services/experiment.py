@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from pcm_lib.metrics import aa_look, aa_move, joint_attention
+from pcm_lib.metrics import aa_look, aa_move, mean_joint_attention
 from pcm_lib.scenario import condition_order, load_scenario
 
 from .node import RunSpec
 
-SUBJECT, OTHER = "agent1", "agent2"
+SUBJECT = "agent1"
 
 
 def trial_seed(seed: int, trial: int) -> int:
@@ -35,31 +35,46 @@ def trial_seed(seed: int, trial: int) -> int:
     return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
 
 
-def columns(targets: list[str]) -> list[str]:
+def columns(targets: list[str], agents: list[str]) -> list[str]:
+    """metrics.csv's header: the subject's metrics per target, then every agent's and target's pose."""
     cols = ["situation", "condition", "trial", "iteration", "fe", "valence"]
     for t in targets:
         cols += [f"aa_move_{t}", f"aa_look_{t}", f"ja_{t}"]
-    cols += [f"{a}_{k}" for a in (SUBJECT, OTHER) for k in ("x", "y", "theta")]
+    cols += [f"{a}_{k}" for a in agents for k in ("x", "y", "theta")]
     return cols + [f"{t}_{k}" for t in targets for k in ("x", "y")]
 
 
-def metric_rows(situation: str, condition: str, trial: int, targets: list[str], rows: list[dict]) -> list[list]:
-    """One CSV row per iteration (1-based, as in the paper) from a run's tick rows."""
+def metric_rows(situation: str, condition: str, trial: int, targets: list[str], rows: list[dict],
+                agents: list[str]) -> list[list]:
+    """One CSV row per iteration (1-based, as in the paper) from a run's tick rows.
+
+    ``agents`` lists the subject first; ``ja_{t}`` is the subject's joint attention
+    with the others on t (``metrics.mean_joint_attention``: with one other, the paper's JA).
+    """
     out = []
     for r in rows:
         ents = r["entities"]
-        s, o = np.array(ents[SUBJECT]), np.array(ents[OTHER])
+        poses = [np.array(ents[a]) for a in agents]
+        s, others = poses[0], np.array(poses[1:])
         d = r.get(SUBJECT) or {}
         row = [situation, condition, trial, r["tick"] + 1, d.get("fe", np.nan), d.get("valence", np.nan)]
         for t in targets:
             c = np.array(ents[t])
-            row += [float(aa_move(s, c)), float(aa_look(s, c)), float(joint_attention(s, o, c))]
-        out.append(row + [*map(float, s), *map(float, o)] + [float(ents[t][k]) for t in targets for k in (0, 1)])
+            row += [float(aa_move(s, c)), float(aa_look(s, c)), float(mean_joint_attention(s, others, c))]
+        out.append(row + [float(v) for p in poses for v in p] + [float(ents[t][k]) for t in targets for k in (0, 1)])
     return out
 
 
+def agent_names(sc) -> list[str]:
+    """The scenario's agents, the subject (agent1) first."""
+    names = [e.name for e in sc.entities if e.kind == "agent"]
+    if SUBJECT not in names:
+        raise ValueError(f"{sc.name}: experiments need the subject named {SUBJECT!r} (agents: {names})")
+    return [SUBJECT] + [a for a in names if a != SUBJECT]
+
+
 def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: int, transport: str,
-              targets: list[str], params: tuple = ()) -> list[list]:
+              targets: list[str], params: tuple = (), agents: tuple[str, ...] = (SUBJECT, "agent2")) -> list[list]:
     spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"x{seed}t{trial}{condition}"[:64],
                    Path(tempfile.gettempdir()) / "pcm-experiment" / f"{os.getpid()}-{situation}-{condition}-{trial}",
                    params=params)
@@ -74,7 +89,7 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
         rc, rows = asyncio.run(run_inproc(spec, quiet=True, record=False))
     if rc != 0:
         raise RuntimeError(f"{situation}/{condition} trial {trial} did not complete (exit {rc})")
-    return metric_rows(situation, condition, trial, targets, rows)
+    return metric_rows(situation, condition, trial, targets, rows, list(agents))
 
 
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
@@ -82,9 +97,10 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path."""
     sc = load_scenario(scenario)
     targets = list(sc.targets)
+    agents = tuple(agent_names(sc))
     out.mkdir(parents=True, exist_ok=True)
     path = out / "metrics.csv"
-    cols = columns(targets)
+    cols = columns(targets, list(agents))
     if path.exists():
         with open(path) as f:
             head = next(csv.reader(f), None)
@@ -100,11 +116,12 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     try:
         if jobs <= 1:
             for cond, i in tasks:
-                results[(cond, i)] = run_trial(scenario, sc.name, cond, seed, i, transport, targets, params)
+                results[(cond, i)] = run_trial(scenario, sc.name, cond, seed, i, transport, targets, params, agents)
                 bar.update()
         else:
             with ProcessPoolExecutor(jobs) as pool:
-                futs = {pool.submit(run_trial, scenario, sc.name, cond, seed, i, transport, targets, params): (cond, i)
+                futs = {pool.submit(run_trial, scenario, sc.name, cond, seed, i, transport, targets, params, agents):
+                        (cond, i)
                         for cond, i in tasks}
                 for fut in as_completed(futs):
                     results[futs[fut]] = fut.result()

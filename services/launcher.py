@@ -66,7 +66,15 @@ def free_udp_port() -> int:
 
 
 class TickTable:
-    """Prints one line per tick once its state and every acting agent's diagnostics are in."""
+    """Prints one line per tick once its state and every acting agent's diagnostics are in.
+
+    Up to ``WIDE_UP_TO`` agents, five columns each (fe, valence, move, x, y); beyond,
+    a compact form that stays on a terminal's line: one 9-character cell per agent,
+    its move's initial and its valence (``trajectory.json`` keeps every value).
+    """
+
+    WIDE_UP_TO = 4
+    CELL = 9
 
     def __init__(self, agents: list[str], quiet: bool = False, humans: tuple[str, ...] = ()):
         self.agents = agents
@@ -79,8 +87,37 @@ class TickTable:
         self.printed = -1
         self.rows: list[dict] = []
         if not quiet:
+            print("\n".join(self.header(agents)), flush=True)
+
+    @classmethod
+    def header(cls, agents: list[str]) -> list[str]:
+        """The table's heading lines for these agents."""
+        if len(agents) <= cls.WIDE_UP_TO:
             head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y")]
-            print(" ".join(f"{h:>13}" for h in head), flush=True)
+            return [" ".join(f"{h:>13}" for h in head)]
+        legend = ("# each cell: the agent's move (s stay, f forward, l left, r right, b back; "
+                  "- no diagnostics) and its valence")
+        return [legend, " ".join([f"{'tick':>5}"] + [f"{a[-cls.CELL:]:>{cls.CELL}}" for a in agents])]
+
+    @classmethod
+    def line(cls, tick: int, cells: list[tuple[float | None, float | None, str, float, float]]) -> str:
+        """One tick's line from each agent's (fe or None, valence or None, move, x, y)."""
+        if len(cells) <= cls.WIDE_UP_TO:
+            out = [f"{tick:13d}"]
+            for fe, valence, move, x, y in cells:
+                if move == "absent":
+                    out += [f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
+                elif fe is None:  # a person: no free energy, only what it expressed and did
+                    out += [f"{'(human)':>13}", f"{valence or 0.0:13.6f}", f"{move:>13}"]
+                else:
+                    out += [f"{fe:13.6f}", f"{valence:13.6f}", f"{move:>13}"]
+                out += [f"{x:13.4f}", f"{y:13.4f}"]
+            return " ".join(out)
+        out = [f"{tick:5d}"]
+        for fe, valence, move, _, _ in cells:
+            out.append(f"{'-':>{cls.CELL}}" if move == "absent" else
+                       f"{move[:1]}{(valence or 0.0):+{cls.CELL - 2}.3f}".rjust(cls.CELL))
+        return " ".join(out)
 
     def feed(self, key: str, payload: bytes) -> None:
         try:
@@ -115,22 +152,20 @@ class TickTable:
                 return
             row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
                    "entities": {n: list(p) for n, p in st.poses.items()}}
-            cells = [f"{t:13d}"]
+            cells = []
             for a in self.agents:
                 d = have.get(a)
                 x, y, _ = st.poses[a]
                 if d is None and a in moved:  # a person: no free energy, only what it expressed and did
                     v = self.valences.get(t, {}).get(a)
                     row[a] = {"fe": None, "valence": v.valence if v else None, "move": moved[a].move}
-                    cells += [f"{'(human)':>13}", f"{row[a]['valence'] or 0.0:13.6f}", f"{moved[a].move:>13}"]
+                    cells.append((None, row[a]["valence"], moved[a].move, x, y))
                 else:
                     row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
-                    cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move:>13}"] if d else [
-                        f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
-                cells += [f"{x:13.4f}", f"{y:13.4f}"]
+                    cells.append((d.fe, d.valence, d.move, x, y) if d else (None, None, "absent", x, y))
             self.rows.append(row)
             if not self.quiet:
-                print(" ".join(cells), flush=True)
+                print(self.line(t, cells), flush=True)
             self.printed = t
 
     def finish(self) -> None:

@@ -42,7 +42,7 @@ def test_experiment_writes_metrics_stats_figures_and_report(tmp_path):
     out = tmp_path / "s1"
     run_experiment("situation1", out, trials=2, seed=7, jobs=1, quiet=True)
     rows = list(csv.DictReader(open(out / "metrics.csv")))
-    assert list(rows[0]) == columns(["cube1", "cube2"])
+    assert list(rows[0]) == columns(["cube1", "cube2"], ["agent1", "agent2"])
     assert len(rows) == 3 * 2 * 70
     for trial in ("0", "1"):  # every condition of a trial starts from the same layout
         firsts = [r for r in rows if r["trial"] == trial and r["iteration"] == "1"]
