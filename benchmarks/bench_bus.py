@@ -5,9 +5,9 @@ perception service runs in a second process; agents that answer at once (a
 'stay' and a valence on every observation, no planning) run in a third.  The
 figure is the world's wait per tick, from publishing the state to holding
 every agent's move, over Zenoh on loopback.  Prints the medians last, one JSON
-line per agent count.
+line per agent count (--agents, default 2, 8 and 16).
 
-    .venv/bin/python benchmarks/bench_bus.py [--ticks 200]
+    .venv/bin/python benchmarks/bench_bus.py [--ticks 200] [--agents 2,8,16]
 """
 
 from __future__ import annotations
@@ -108,15 +108,24 @@ async def measure(n_agents: int, ticks: int, folder: Path) -> list[float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--ticks", type=int, default=200)
+    ap.add_argument("--agents", default="2,8,16", help="comma-separated agent counts")
     ap.add_argument("--echo", nargs=3, metavar=("ENDPOINT", "RUN", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo:
         endpoint, run_id, n = args.echo
         asyncio.run(echo_agents(endpoint, run_id, int(n), 3600))
         return
+    try:
+        counts = [int(x) for x in args.agents.split(",")]
+    except ValueError:
+        ap.error(f"--agents: expected comma-separated integers, got {args.agents!r}")
+    if any(c < 1 for c in counts):
+        ap.error("--agents: every count must be at least 1")
+    if args.ticks <= 10:
+        ap.error("--ticks: more than 10 (the first 10 are warm-up)")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for n in (2, 8):
+        for n in counts:
             ms = asyncio.run(measure(n, args.ticks, Path(tmp)))
             rows.append({"agents": n, "tick_ms_median": round(statistics.median(ms), 3),
                          "tick_ms_p90": round(sorted(ms)[int(0.9 * len(ms))], 3), "ticks": len(ms)})
