@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a scenario (every service, or one with --service)")
-    p.add_argument("scenario", help="situation1..situation4 or a scenario TOML file")
+    p.add_argument("scenario", help="situation1..situation4, crowd, or a scenario TOML file")
     p.add_argument("--condition", help="condition name (default: the scenario's first)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="directory for run.mcap, summary.json, trajectory.json")

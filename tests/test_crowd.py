@@ -147,3 +147,72 @@ def test_bench_bus_runs_sixteen_agents():
     assert r.returncode == 0, r.stderr[-2000:]
     row = json.loads(r.stdout.strip().splitlines()[-1])
     assert row["agents"] == 16 and row["ticks"] == 4 and row["tick_ms_median"] > 0
+
+
+def test_a_person_plays_agent4_of_six_while_the_view_draws_all_six_with_a_legend(tmp_path):
+    """Real Chromium: the human page for one agent of six, the live view, then its recording replayed."""
+    test_web = pytest.importorskip("test_web")
+    if not Path(test_web.CHROMIUM).exists():
+        pytest.skip("Debian's chromium is not installed")
+    from pcm_lib.params import ModelParams
+
+    scenario = crowd_file(tmp_path, 6)
+    port, http, http_view, http_replay = free_port(), free_port(), free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = test_web.BusWatch(endpoint, "crowdh")
+    cli = [sys.executable, "-m", "services.cli"]
+    quiet = {"cwd": ROOT, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    view = subprocess.Popen(cli + ["view", scenario, "--connect", endpoint, "--run-id", "crowdh", "--http-port",
+                                   str(http_view)], **quiet)
+    run = subprocess.Popen(cli + ["run", scenario, "--condition", "tom5", "--seed", "2", "--connect", endpoint,
+                                  "--run-id", "crowdh", "--out", str(tmp_path / "run"), "--human", "agent4",
+                                  "--http-port", str(http), "--deadline", "120"], **quiet)
+    replay = None
+    pw = b = None
+    try:
+        pw, b = test_web.browser()
+        human = b.new_page(viewport={"width": 1200, "height": 640})
+        test_web.open_page(human, f"http://127.0.0.1:{http}/", timeout=180)
+        test_web.wait_js(human, "window.pcmHuman.state && window.pcmHuman.state.awaiting", 120000)
+        state = human.evaluate("window.pcmHuman.state")
+        assert state["agent"] == "agent4" and state["tick"] == 3
+        assert set(AGENTS) <= set(state["map"])  # its world model holds every agent
+        spectator = b.new_page(viewport={"width": 1280, "height": 760})
+        test_web.open_page(spectator, f"http://127.0.0.1:{http_view}/", timeout=60)
+        spectator.wait_for_function("window.pcmView.frames >= 4", timeout=60000)
+        tick = spectator.evaluate("window.pcmView.tick")
+        watch.wait(lambda: tick in watch.states)
+        test_web.check_drawn(spectator, watch.states[tick].poses)
+        legend = spectator.evaluate("Array.from(document.querySelectorAll('#legend .key')).map(e => e.dataset.agent)")
+        colours = spectator.evaluate("window.pcmView.colours")
+        assert legend == AGENTS and len(set(colours.values())) == 6
+        many = spectator.evaluate("Array.from({length: 16}, (_, k) => colourOf(k, 16))")
+        assert len(set(many)) == 16 and all(len(c) == 7 and c[0] == "#" for c in many)
+        # the person turns left at every remaining tick; the others go on planning
+        params = ModelParams()
+        for t in range(3, 6):
+            test_web.wait_js(human, f"window.pcmHuman.state.tick === {t} && window.pcmHuman.state.awaiting", 120000)
+            human.keyboard.press("ArrowLeft")
+            watch.wait(lambda: t + 1 in watch.states, 120)
+            turned = watch.states[t + 1].poses["agent4"][2] - watch.states[t].poses["agent4"][2]
+            assert turned == pytest.approx(np.radians(params.turn_deg))
+        spectator.screenshot(path=str(tmp_path / "view_crowd.png"))
+        test_web.keep_screenshot(tmp_path / "view_crowd.png")
+        assert run.wait(120) == 0
+        replay = subprocess.Popen(cli + ["view", "--replay", str(tmp_path / "run" / "run.mcap"), "--http-port",
+                                         str(http_replay)], **quiet)
+        test_web.open_page(spectator, f"http://127.0.0.1:{http_replay}/", timeout=60)
+        spectator.wait_for_function("window.pcmView.frames === 6", timeout=60000)
+        test_web.check_drawn(spectator, watch.states[5].poses)
+        assert spectator.evaluate("document.querySelectorAll('#legend .key').length") == 6
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        for p in (run, view, replay):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(30)
+        watch.close()
+        router.close()
