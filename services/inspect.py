@@ -6,6 +6,7 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
+from .launcher import TickTable
 from .recorder import read_messages
 
 
@@ -31,13 +32,31 @@ def load_ticks(path: Path) -> tuple[list[str], dict[int, dict]]:
                 rec["valence"] = msg["valence"]
             else:
                 rec["fe"] = msg["fe"]
-    return sorted(agents), dict(ticks)
+    return sorted(agents, key=_natural), dict(ticks)
+
+
+def _natural(name: str) -> tuple:
+    """agent2 before agent10."""
+    stem = name.rstrip("0123456789")
+    return (stem, int(name[len(stem):]) if name[len(stem):] else -1)
 
 
 def inspect_table(path: Path) -> str:
     if not Path(path).exists():
         raise FileNotFoundError(path)
     agents, ticks = load_ticks(path)
+    if len(agents) > TickTable.WIDE_UP_TO:  # the run's compact table: each agent's move and valence
+        lines = TickTable.header(agents)
+        for t in sorted(ticks):
+            row = ticks[t]
+            cells = []
+            for a in agents:
+                r = row["agents"].get(a, {})
+                x, y = (row["poses"].get(a) or [float("nan")] * 3)[:2]
+                cells.append((r.get("fe"), r.get("valence"), r.get("move", "absent"), x, y))
+            lines.append(TickTable.line(t, cells))
+        lines.append(f"# {len(ticks)} ticks, agents {', '.join(agents)}")
+        return "\n".join(lines)
     head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("x", "y", "move", "valence", "fe")]
     lines = [" ".join(f"{h:>13}" for h in head)]
     for t in sorted(ticks):

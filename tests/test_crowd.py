@@ -17,6 +17,7 @@ from pcm_lib.metrics import joint_attention, mean_joint_attention
 from pcm_lib.scenario import build, builtin_path, draw_layout, load_scenario
 from services.analysis import rebuild
 from services.experiment import columns, metric_rows, run_experiment
+from services.inspect import inspect_table
 from services.launcher import Launcher, TickTable, free_port, open_router
 from services.recorder import read_messages
 from test_bus import assert_same_trajectory, direct_trajectory, short_scenario, spec
@@ -127,6 +128,9 @@ def test_crowd_over_zenoh_matches_the_pure_loop_prints_a_compact_table_and_recor
     msgs = list(read_messages(s.out / "run.mcap"))
     moves = {(json.loads(d)["agent"], json.loads(d)["tick"]) for _, sch, _, d in msgs if sch == "pcm.Move"}
     assert moves == {(a, t) for a in AGENTS for t in range(6)}
+    table = inspect_table(s.out / "run.mcap").splitlines()  # pcm inspect: the same compact cells
+    assert table[1].split() == ["tick"] + AGENTS
+    assert [line.split() for line in table[2:8]] == lines
 
 
 def test_wide_and_compact_table_lines():
