@@ -69,8 +69,9 @@ class TickTable:
     """Prints one line per tick once its state and every acting agent's diagnostics are in.
 
     Up to ``WIDE_UP_TO`` agents, five columns each (fe, valence, move, x, y); beyond,
-    a compact form that stays on a terminal's line: one 9-character cell per agent,
-    its move's initial and its valence (``trajectory.json`` keeps every value).
+    a compact form: one 9-character cell per agent, its move's initial and its
+    valence (a line of 5 + 10 N characters: 65 for six agents, 165 for sixteen;
+    ``trajectory.json`` keeps every value).
     """
 
     WIDE_UP_TO = 4
