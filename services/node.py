@@ -17,10 +17,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout, load_scenario
+from pcm_lib.trajectory import layout_rng
 
 from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Bus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .perception.service import PerceptionService
 from .recorder import RecorderService
 from .world.service import WorldService
@@ -48,11 +50,6 @@ class RunSpec:
     humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario's kind = "human"
     http_port: int = 0  # a human's page (0: any free port)
     robots: str | None = None  # robots.toml: the physical bodies and how to reach them
-
-
-def layout_rng(seed: int) -> np.random.Generator:
-    """The initial layout's own stream, independent of the agents' tie-breaking."""
-    return np.random.default_rng(np.random.SeedSequence([seed, 0x1A70]))
 
 
 def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
@@ -125,10 +122,12 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
     if kind == "human":
         if agent is None:
             raise ValueError("--service human needs --agent ID")
-        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s)
+        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s, out=spec.out)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
-        return RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+        recorder = RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+        recorder.log_file.derived = foxglove_tap(setup)
+        return recorder
     raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
 
 
