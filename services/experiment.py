@@ -45,12 +45,15 @@ def columns(targets: list[str], agents: list[str]) -> list[str]:
 
 
 def metric_rows(situation: str, condition: str, trial: int, targets: list[str], rows: list[dict],
-                agents: list[str]) -> list[list]:
+                agents: list[str] | None = None) -> list[list]:
     """One CSV row per iteration (1-based, as in the paper) from a run's tick rows.
 
-    ``agents`` lists the subject first; ``ja_{t}`` is the subject's joint attention
+    ``agents`` lists the subject first (default: the subject, then the other agents
+    of the rows' ``poses`` in their order); ``ja_{t}`` is the subject's joint attention
     with the others on t (``metrics.mean_joint_attention``: with one other, the paper's JA).
     """
+    if agents is None:
+        agents = [SUBJECT] + [a for a in (rows[0]["poses"] if rows else ()) if a != SUBJECT]
     out = []
     for r in rows:
         ents = r["entities"]
