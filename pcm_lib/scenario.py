@@ -13,10 +13,10 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, ValidationError, field_validator, model_validator
 
 from .bodies import Body, cozmo_body, cube_body
 from .mind import AgentSpec
@@ -33,7 +33,17 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-Range = tuple[float, float]
+Range = tuple[FiniteFloat, FiniteFloat]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Distance = tuple[NonNegative, NonNegative]
+
+
+def _finite_params(params: dict) -> dict:
+    """ModelParams overrides must be finite numbers (ModelParams' own bounds come after)."""
+    for key, value in params.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{key}: {value} is not a finite number")
+    return params
 
 
 class EntityDef(_Strict):
@@ -71,7 +81,7 @@ class PlacementDef(_Strict):
     relative_to: str | None = None
     x_m: Range | None = None
     y_m: Range | None = None
-    distance_m: Range | None = None
+    distance_m: Distance | None = None
     bearing_deg: Range | None = Field(None, description="from the reference's heading, counter-clockwise")
     facing: str | None = Field(None, description="turn to face this entity, then add heading_deg")
     heading_deg: Range = (0.0, 0.0)
@@ -94,7 +104,7 @@ class EventDef(_Strict):
     at: int = Field(ge=0)
     action: Literal["swap", "reset", "turn", "hold"]
     entities: list[str] = Field(min_length=1)
-    angle_deg: float = 0.0
+    angle_deg: FiniteFloat = 0.0
     duration: int = Field(0, ge=0, description="ticks a 'hold' lasts")
 
 
@@ -103,15 +113,33 @@ class ConditionDef(_Strict):
     events: list[EventDef] = Field(default_factory=list, description="events added in this condition")
     params: dict = Field(default_factory=dict)
 
+    @field_validator("params")
+    @classmethod
+    def _finite(cls, v: dict) -> dict:
+        return _finite_params(v)
+
 
 class EffectDef(_Strict):
     """An end-state effect the paper reports: t of the linear trend over ``order``."""
 
     metric: Literal["fe", "valence", "aa_move", "aa_look", "ja"]
     target: str | None = None
-    t: float
+    t: FiniteFloat
     df: int = Field(gt=0)
     p: float = Field(ge=0, le=1)
+
+
+class PredictionDef(_Strict):
+    """An end-state effect the model itself predicts where the paper reports none: the sign of the trend's t.
+
+    Not from the paper: what the equations imply for a situation the paper did not run
+    (the scenario file says why), checked like a paper effect (sign, p < 0.05).
+    """
+
+    metric: Literal["fe", "valence", "aa_move", "aa_look", "ja"]
+    target: str | None = None
+    sign: Literal[-1, 1]
+    why: str = ""
 
 
 class ScenarioDef(_Strict):
@@ -123,13 +151,20 @@ class ScenarioDef(_Strict):
     entities: list[EntityDef] = Field(min_length=2)
     agents: list[AgentDef] = Field(min_length=1)
     layout: list[PlacementDef]
-    min_clearance_m: float = Field(0.01, ge=0)
+    min_clearance_m: NonNegative = 0.01
     events: list[EventDef] = Field(default_factory=list)
     conditions: dict[str, ConditionDef] = Field(default_factory=lambda: {"default": ConditionDef()})
     targets: list[str] = Field(default_factory=list, description="entities the metrics are reported for")
     order: list[str] | None = Field(None, description="conditions in the order of the paper's trend tests")
     paths: list[str] | None = Field(None, description="the two conditions whose paths the paper shows (panel b)")
     paper_effects: list[EffectDef] = Field(default_factory=list)
+    model_predictions: list[PredictionDef] = Field(default_factory=list,
+                                                   description="effects the model predicts (not from the paper)")
+
+    @field_validator("params")
+    @classmethod
+    def _finite(cls, v: dict) -> dict:
+        return _finite_params(v)
 
     @model_validator(mode="after")
     def _cross_check(self) -> "ScenarioDef":
@@ -168,9 +203,10 @@ class ScenarioDef(_Strict):
             raise ValueError(f"paths: two of the conditions {sorted(self.conditions)}")
         if self.order is not None and sorted(self.order) != sorted(self.conditions):
             raise ValueError(f"order: must list every condition once ({sorted(self.conditions)})")
-        for i, eff in enumerate(self.paper_effects):
-            if eff.metric in ("aa_move", "aa_look", "ja") and eff.target not in self.targets:
-                raise ValueError(f"paper_effects[{i}].target: {eff.target!r} is not one of targets {self.targets}")
+        for where, effs in (("paper_effects", self.paper_effects), ("model_predictions", self.model_predictions)):
+            for i, eff in enumerate(effs):
+                if eff.metric in ("aa_move", "aa_look", "ja") and eff.target not in self.targets:
+                    raise ValueError(f"{where}[{i}].target: {eff.target!r} is not one of targets {self.targets}")
         for cname, cond in self.conditions.items():
             for aname, over in cond.agents.items():
                 if aname not in agents:
@@ -178,6 +214,12 @@ class ScenarioDef(_Strict):
                 bad = set(over) - set(AgentDef.model_fields) - {"name"}
                 if bad:
                     raise ValueError(f"conditions.{cname}.agents.{aname}: unknown fields {sorted(bad)}")
+                for key, cols in (("prefs", n_e), ("ip", n_a), ("im", n_a)):
+                    m = over.get(key)
+                    if isinstance(m, list) and all(isinstance(r, list) and all(
+                            isinstance(v, (int, float)) for v in r) for r in m):  # wrong types: build() names them
+                        _check_matrix(f"conditions.{cname}.agents.{aname}.{key}", over[key], n_a, cols, lo=0.0,
+                                      hi=1.0 if key == "prefs" else None, row_positive=key != "prefs")
         for ev_list, where in [(self.events, "events")] + [
             (c.events, f"conditions.{n}.events") for n, c in self.conditions.items()
         ]:
@@ -209,7 +251,8 @@ def _check_matrix(where: str, m: list[list[float]], rows: int, cols: int, lo: fl
 
 # --- loading ------------------------------------------------------------------------
 
-BUILTIN = ("situation1", "situation2", "situation3", "situation4")
+PAPER_SITUATIONS = ("situation1", "situation2", "situation3", "situation4")
+BUILTIN = PAPER_SITUATIONS + ("crowd",)  # crowd: situation 2 with five others (not from the paper)
 
 
 def builtin_path(name: str) -> Path:
@@ -217,11 +260,13 @@ def builtin_path(name: str) -> Path:
 
 
 def _format_error(source: str, err: ValidationError) -> str:
-    lines = [f"{source}: invalid scenario"]
+    """One line: the source, then each field and its problem."""
+    problems = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
-        lines.append(f"  {loc}: {e['msg']}")
-    return "\n".join(lines)
+        loc = ".".join(str(x) for x in e["loc"])
+        msg = e["msg"].removeprefix("Value error, ")
+        problems.append(f"{loc}: {msg}" if loc else msg)
+    return f"{source}: invalid scenario: " + "; ".join(problems)
 
 
 def load_scenario(ref: str | Path) -> ScenarioDef:

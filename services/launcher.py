@@ -26,12 +26,13 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from .agent.human import HumanService
-from .agent.service import AgentService
+from .agent.human import HumanService, http_port_error
+from .agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
-from .recorder import McapLog
+from .recorder import McapLog, recording_files, recording_info
 from .world.service import WorldService
 
 
@@ -39,6 +40,18 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def check_http_port(port: int) -> None:
+    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+    if not port:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the page's server binds it
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise http_port_error(port, exc) from None
 
 
 def open_router(port: int) -> zenoh.Session:
@@ -66,7 +79,16 @@ def free_udp_port() -> int:
 
 
 class TickTable:
-    """Prints one line per tick once its state and every acting agent's diagnostics are in."""
+    """Prints one line per tick once its state and every acting agent's diagnostics are in.
+
+    Up to ``WIDE_UP_TO`` agents, five columns each (fe, valence, move, x, y); beyond,
+    a compact form: one 9-character cell per agent, its move's initial and its
+    valence (a line of 5 + 10 N characters: 65 for six agents, 165 for sixteen;
+    ``trajectory.json`` keeps every value).
+    """
+
+    WIDE_UP_TO = 4
+    CELL = 9
 
     def __init__(self, agents: list[str], quiet: bool = False, humans: tuple[str, ...] = ()):
         self.agents = agents
@@ -79,8 +101,37 @@ class TickTable:
         self.printed = -1
         self.rows: list[dict] = []
         if not quiet:
+            print("\n".join(self.header(agents)), flush=True)
+
+    @classmethod
+    def header(cls, agents: list[str]) -> list[str]:
+        """The table's heading lines for these agents."""
+        if len(agents) <= cls.WIDE_UP_TO:
             head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y")]
-            print(" ".join(f"{h:>13}" for h in head), flush=True)
+            return [" ".join(f"{h:>13}" for h in head)]
+        legend = ("# each cell: the agent's move (s stay, f forward, l left, r right, b back; "
+                  "- no diagnostics) and its valence")
+        return [legend, " ".join([f"{'tick':>5}"] + [f"{a[-cls.CELL:]:>{cls.CELL}}" for a in agents])]
+
+    @classmethod
+    def line(cls, tick: int, cells: list[tuple[float | None, float | None, str, float, float]]) -> str:
+        """One tick's line from each agent's (fe or None, valence or None, move, x, y)."""
+        if len(cells) <= cls.WIDE_UP_TO:
+            out = [f"{tick:13d}"]
+            for fe, valence, move, x, y in cells:
+                if move == "absent":
+                    out += [f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
+                elif fe is None:  # a person: no free energy, only what it expressed and did
+                    out += [f"{'(human)':>13}", f"{valence or 0.0:13.6f}", f"{move:>13}"]
+                else:
+                    out += [f"{fe:13.6f}", f"{valence:13.6f}", f"{move:>13}"]
+                out += [f"{x:13.4f}", f"{y:13.4f}"]
+            return " ".join(out)
+        out = [f"{tick:5d}"]
+        for fe, valence, move, _, _ in cells:
+            out.append(f"{'-':>{cls.CELL}}" if move == "absent" else
+                       f"{move[:1]}{(valence or 0.0):+{cls.CELL - 2}.3f}".rjust(cls.CELL))
+        return " ".join(out)
 
     def feed(self, key: str, payload: bytes) -> None:
         try:
@@ -115,22 +166,20 @@ class TickTable:
                 return
             row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
                    "entities": {n: list(p) for n, p in st.poses.items()}}
-            cells = [f"{t:13d}"]
+            cells = []
             for a in self.agents:
                 d = have.get(a)
                 x, y, _ = st.poses[a]
                 if d is None and a in moved:  # a person: no free energy, only what it expressed and did
                     v = self.valences.get(t, {}).get(a)
                     row[a] = {"fe": None, "valence": v.valence if v else None, "move": moved[a].move}
-                    cells += [f"{'(human)':>13}", f"{row[a]['valence'] or 0.0:13.6f}", f"{moved[a].move:>13}"]
+                    cells.append((None, row[a]["valence"], moved[a].move, x, y))
                 else:
                     row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
-                    cells += [f"{d.fe:13.6f}", f"{d.valence:13.6f}", f"{d.move:>13}"] if d else [
-                        f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
-                cells += [f"{x:13.4f}", f"{y:13.4f}"]
+                    cells.append((d.fe, d.valence, d.move, x, y) if d else (None, None, "absent", x, y))
             self.rows.append(row)
             if not self.quiet:
-                print(" ".join(cells), flush=True)
+                print(self.line(t, cells), flush=True)
             self.printed = t
 
     def finish(self) -> None:
@@ -162,6 +211,7 @@ class Launcher:
         self.iterations = setup.iterations
         self.procs: dict[str, Proc] = {}
         self.statuses: dict[str, Status] = {}
+        self.recording_errors: list[str] = []  # each failed Status of a recorder: why its file stopped
         self.interrupted = False
 
     def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
@@ -206,8 +256,12 @@ class Launcher:
 
     async def run(self) -> int:
         s = self.spec
+        if self.humans and len(self.humans) == 1:
+            check_http_port(s.http_port)
         s.out.mkdir(parents=True, exist_ok=True)
         for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
+            stale.unlink()
+        for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
             stale.unlink()
         router = None
         endpoint = self.connect
@@ -215,6 +269,9 @@ class Launcher:
             port = free_port()
             router = open_router(port)
             endpoint = f"tcp/127.0.0.1:{port}"
+        if not self.quiet:
+            print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id {s.run_id}",
+                  flush=True)
         loop = asyncio.get_running_loop()
         bus = ZenohBus(zenoh_config(connect=endpoint), loop)
         alive: set[str] = set()
@@ -253,8 +310,11 @@ class Launcher:
             if router is not None:
                 router.close()
         ticks = self._ticks(table)
-        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations
-        self._write_summary(started, ticks, completed, endpoint, table)
+        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations and not self.recording_errors
+        for why in self.recording_errors:
+            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+        if not self._write_summary(started, ticks, completed, endpoint, table):
+            completed = False
         if self.interrupted:
             return 130
         return 0 if completed else 1
@@ -265,6 +325,8 @@ class Launcher:
         except MessageError:
             return
         self.statuses[st.service] = st
+        if st.service == "recorder" and st.state == "failed" and st.detail not in self.recording_errors:
+            self.recording_errors.append(st.detail)
 
     def _ticks(self, table: TickTable) -> int:
         world = self.statuses.get("world")
@@ -319,7 +381,8 @@ class Launcher:
             if len(p.exits) < len(p.pids):
                 p.exits.append(p.process.returncode)
 
-    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> None:
+    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> bool:
+        """summary.json and trajectory.json, each whole or not at all; False (and one line) if not written."""
         s = self.spec
         rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
         summary = {
@@ -330,10 +393,26 @@ class Launcher:
             "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
             "interrupted": self.interrupted, "messages_rejected": rejected, "human_pages": self.pages,
             "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
+            "recordings": recordings_of(s.out), "recording_errors": self.recording_errors,
             "wall_time_s": round(time.time() - started, 3),
         }
-        (s.out / "summary.json").write_text(json.dumps(summary, indent=1))
-        (s.out / "trajectory.json").write_text(json.dumps(table.rows))
+        return write_outputs(s.out, summary, table.rows)
+
+
+def recordings_of(out) -> list[dict]:
+    """The run's MCAP files present now, in order, as the standard reader reads them back."""
+    return [recording_info(f) for f in recording_files(out / "run.mcap")]
+
+
+def write_outputs(out, summary: dict, rows: list[dict]) -> bool:
+    """summary.json and trajectory.json atomically; False, with one line, if the disk refuses them."""
+    try:
+        write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+        write_atomic(out / "trajectory.json", json.dumps(rows))
+    except OSError as exc:
+        print(f"error: cannot write the run's summary in {out}: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        return False
+    return True
 
 
 async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
@@ -353,7 +432,10 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     mcap = None
     if record:
         spec.out.mkdir(parents=True, exist_ok=True)
+        for stale in recording_files(spec.out / "run.mcap"):  # a new run records from nothing
+            stale.unlink()
         mcap = McapLog(spec.out / "run.mcap")
+        mcap.derived = foxglove_tap(setup)
         hub.taps.append(mcap.write)
     scripts = scripts or {}
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet, tuple(scripts))
@@ -385,14 +467,19 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     table.finish()
     if not record:
         return (0 if ticks == setup.iterations else 1), table.rows
+    errors = [mcap.error] if mcap.error else []
+    for why in errors:
+        print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+    completed = ticks == setup.iterations and not errors
     summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
                "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
-               "ticks_completed": ticks, "iterations": setup.iterations, "completed": ticks == setup.iterations,
+               "ticks_completed": ticks, "iterations": setup.iterations, "completed": completed,
                "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
+               "recordings": recordings_of(spec.out), "recording_errors": errors,
                "wall_time_s": round(time.time() - started, 3)}
-    (spec.out / "summary.json").write_text(json.dumps(summary, indent=1))
-    (spec.out / "trajectory.json").write_text(json.dumps(table.rows))
-    return (0 if ticks == setup.iterations else 1), table.rows
+    if not write_outputs(spec.out, summary, table.rows):
+        completed = False
+    return (0 if completed else 1), table.rows
 
 
 def new_run_id() -> str:

@@ -27,12 +27,20 @@ from .port import AgentPort
 
 
 def write_atomic(path: Path, text: str) -> None:
+    """``path`` holds ``text`` whole, or keeps what it held (a temp file, fsync, then os.replace)."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
 
 
 class AgentService(AgentPort):
@@ -43,6 +51,7 @@ class AgentService(AgentPort):
         seeds = agent_seeds(seed, sc.n_agents)
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
+        self.checkpoint_failing = False
         self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
@@ -101,8 +110,17 @@ class AgentService(AgentPort):
             heard={self.names[j]: float(v) for j, v in heard.items()}))
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
-            write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
-                                                      "heard": latest}))
+            try:
+                write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
+                                                          "heard": latest}))
+                if self.checkpoint_failing:
+                    self.checkpoint_failing = False
+                    self.log.warning("tick %d: checkpoint %s written again", t, self.checkpoint)
+            except OSError as exc:  # the move is out; a restart would resume from the last checkpoint written
+                if not self.checkpoint_failing:
+                    self.checkpoint_failing = True
+                    self.log.error("tick %d: checkpoint %s not written: %s (the agent goes on; said once until it "
+                                   "is written again)", t, self.checkpoint, exc.strerror or exc)
         self.decisions += 1
 
     async def run(self) -> None:
