@@ -39,7 +39,9 @@ from pcm_lib.volume import (
     triangle_cone_volumes,
 )
 
-P = ModelParams()
+# a field reaching 4.4 m, beyond every distance these geometric checks place a body at (the
+# default far bound is the arena's, 1 m: docs/model.md)
+P = ModelParams(far_units=100.0)
 CUBE = cube_body()
 
 
