@@ -132,3 +132,53 @@ def agent_of(key: str) -> str | None:
     if len(parts) >= 4 and parts[0] == "pcm" and parts[2] == "agent":
         return parts[3]
     return None
+
+
+def kind_of(key: str) -> str | None:
+    """The topic a concrete key belongs to, run and ids left out: ``agent/move``, ``world/state``,
+    ``status``, ``robot/pose``, ``robot/heartbeat``, ``estop`` ...; None for a key outside the bus."""
+    if key == ESTOP:
+        return "estop"
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != "pcm":
+        return None
+    rest = parts[2:]
+    if rest == ["world", "state"]:
+        return "world/state"
+    if len(rest) == 3 and rest[0] == "agent" and rest[2] in ("observation", "move", "valence", "diagnostics"):
+        return f"agent/{rest[2]}"
+    if len(rest) == 2 and rest[0] in ("status", "alive"):
+        return rest[0]
+    if len(rest) == 3 and rest[0] == "robot" and rest[2] in ("command", "outcome", "pose"):
+        return f"robot/{rest[2]}"
+    if rest in (["robot", "heartbeat"], ["robot", "stop"]):
+        return "/".join(rest)
+    return None
+
+
+def senders_of(key: str) -> tuple[str, ...]:
+    """Who alone may publish on ``key``: the one fact that the router's access control enforces
+    (``services.security``) and every consumer checks against a message's ``sender``.
+
+    An agent's keys are the agent's; a service's status is the service's; the world state and the
+    robots' commands, heartbeat and stop are the world's (or ``pcm replay``'s, which drives robots
+    from a recording on a router of its own); observations are perception's; a body's pose and
+    outcomes are its gateway's; the emergency stop is ``estop``'s.  Empty for a key outside the bus.
+    """
+    kind = kind_of(key)
+    parts = key.split("/")
+    if kind is None:
+        return ()
+    if kind == "estop":
+        return ("estop",)
+    if kind == "world/state":
+        return ("world",)
+    if kind == "agent/observation":
+        return ("perception",)
+    if kind.startswith("agent/"):
+        return (parts[3],)
+    if kind in ("status", "alive"):
+        return (parts[3],)
+    if kind in ("robot/pose", "robot/outcome"):
+        return (gateway(parts[3]),)
+    return ("world", "replay")  # robot commands, heartbeat, stop

@@ -1,4 +1,16 @@
-"""What every service shares: strict decoding with counted rejections, status, liveliness."""
+"""What every service shares: strict decoding with counted rejections, status, liveliness.
+
+A subscription (``Service.on``) rejects and counts, before its handler sees it:
+a payload above its topic's size limit (``pcm_lib.limits``, dropped before it is
+decoded or even copied), a payload that is not a valid message of the schema, a
+message of another run, and a message whose ``sender`` is not the one the key
+belongs to (``topics.senders_of``: only agent1 publishes ``agent/agent1/...``,
+only the world the world state, only a service its status).  Under the router's
+access control the key proves who published it, so a sender field that
+disagrees with the key is a forgery; on an open bus the same check stops honest
+mistakes and naive impostors.  ``forward=True`` also rejects a tick older than
+the newest accepted on that key, and any tick above ``max_tick``.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +20,7 @@ import time
 from collections import Counter
 from typing import Callable
 
-from pcm_lib import topics
+from pcm_lib import limits, topics
 from pcm_lib.messages import Message, MessageError, Status
 
 from .bus import Bus
@@ -39,20 +51,43 @@ class Service:
         self.rejected: Counter[str] = Counter()
         self.log = logging.getLogger(f"pcm.{name}")
 
-    def on(self, keyexpr: str, schema: type[Message], handler: Callable[[str, Message], None]) -> None:
-        """Subscribe; a payload that is not a valid ``schema`` of this run is rejected and counted."""
+    def on(self, keyexpr: str, schema: type[Message], handler: Callable[[str, Message], None],
+           forward: bool = False, max_tick: int | None = None) -> None:
+        """Subscribe; a payload that is too large, not a valid ``schema`` of this run, or not sent
+        by the key's own publisher is rejected and counted.  ``forward``: ticks never go back
+        (a repeat of the newest tick is let through) and never exceed ``max_tick``."""
+        newest: dict[str, int] = {}
 
         def receive(key: str, payload: bytes) -> None:
             try:
                 msg = schema.decode(payload)
                 if msg.run_id != self.run_id:
                     raise MessageError(f"{schema.SCHEMA}: run_id {msg.run_id!r} is not this run's")
+                senders = topics.senders_of(key)
+                if msg.sender not in senders:
+                    raise MessageError(f"{schema.SCHEMA}: sender {msg.sender!r} on {key}, which only "
+                                       f"{' or '.join(senders) or 'nobody'} publishes")
+                if forward:
+                    if max_tick is not None and msg.tick > max_tick:
+                        raise MessageError(f"{schema.SCHEMA}: tick {msg.tick} is past the run's last ({max_tick})")
+                    if msg.tick < newest.get(key, -1):
+                        raise MessageError(f"{schema.SCHEMA}: tick {msg.tick} is older than {newest[key]}")
+                before = sum(self.rejected.values())
                 handler(key, msg)
+                if forward and sum(self.rejected.values()) == before:  # only what the handler took counts
+                    newest[key] = max(msg.tick, newest.get(key, -1))
             except MessageError as exc:
                 self.rejected[schema.SCHEMA] += 1
                 self.log.warning("rejected on %s: %s", key, exc)
 
-        self.bus.subscribe(keyexpr, receive)
+        self.bus.subscribe(keyexpr, receive, limits.max_payload, self._oversize)
+
+    def subscribe_raw(self, keyexpr: str, callback: Callable[[str, bytes], None]) -> None:
+        """Subscribe to undecoded payloads, with the topics' size limits (a recorder)."""
+        self.bus.subscribe(keyexpr, callback, limits.max_payload, self._oversize)
+
+    def _oversize(self, key: str, size: int) -> None:
+        self.reject("oversize", f"{size} bytes on {key} (limit {limits.max_payload(key)})")
 
     def reject(self, schema: str, why: str) -> None:
         """Count a message that decoded but cannot be used (out of range, wrong sender)."""

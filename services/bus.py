@@ -21,14 +21,24 @@ log = logging.getLogger("pcm.bus")
 
 Callback = Callable[[str, bytes], None]
 AliveCallback = Callable[[str, bool], None]
+Limit = Callable[[str], int]  # a key's largest acceptable payload, in bytes
+Oversize = Callable[[str, int], None]  # told the key and size of a payload dropped for its size
+
+
+class BusError(RuntimeError):
+    """A session that could not be opened (router unreachable, credentials refused): one line."""
 
 
 def zenoh_config(connect: str | None = None, listen: str | None = None, mode: str = "client",
-                 user: str | None = None, password: str | None = None) -> zenoh.Config:
-    """A session configuration with multicast scouting off (loopback runs stay private)."""
+                 user: str | None = None, password: str | None = None,
+                 max_message_bytes: int | None = None) -> zenoh.Config:
+    """A session configuration with multicast scouting off (loopback runs stay private);
+    ``max_message_bytes``: larger messages are dropped by the transport before any callback."""
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    if max_message_bytes is not None:
+        cfg.insert_json5("transport/link/rx/max_message_size", json.dumps(int(max_message_bytes)))
     if connect:
         cfg.insert_json5("connect/endpoints", json.dumps([connect]))
     if listen:
@@ -45,7 +55,10 @@ class Bus:
     def publish(self, key: str, payload: bytes) -> None:
         raise NotImplementedError
 
-    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+    def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
+                  oversize: Oversize | None = None) -> None:
+        """``callback(key, payload)`` for every sample; with ``limit``, a payload larger than
+        ``limit(key)`` is dropped before it is copied and ``oversize(key, size)`` is called instead."""
         raise NotImplementedError
 
     def declare_alive(self, key: str) -> None:
@@ -64,7 +77,10 @@ class ZenohBus(Bus):
 
     def __init__(self, config: zenoh.Config, loop: asyncio.AbstractEventLoop | None = None):
         self.loop = loop or asyncio.get_event_loop()
-        self.session = zenoh.open(config)
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot open a Zenoh session: {str(exc).splitlines()[0] if str(exc) else exc!r}") from None
         self._entities: list = []
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
@@ -80,12 +96,19 @@ class ZenohBus(Bus):
         if not self._closed:
             callback(key, payload)
 
-    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+    def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
+                  oversize: Oversize | None = None) -> None:
         loop = self.loop
 
         def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
             try:
-                loop.call_soon_threadsafe(self._deliver, callback, str(sample.key_expr), sample.payload.to_bytes())
+                size = len(sample.payload)
+                if limit is not None and size > limit(key):  # dropped here, on Zenoh's thread: never copied
+                    if oversize is not None:
+                        loop.call_soon_threadsafe(self._deliver, oversize, key, size)
+                    return
+                loop.call_soon_threadsafe(self._deliver, callback, key, sample.payload.to_bytes())
             except RuntimeError:  # loop closed while shutting down
                 pass
 
@@ -126,7 +149,8 @@ class ZenohBus(Bus):
 class Hub:
     """The in-process medium shared by every ``InProcBus`` of one run."""
 
-    subscribers: list[tuple[zenoh.KeyExpr, Callback, asyncio.AbstractEventLoop]] = field(default_factory=list)
+    subscribers: list[tuple[zenoh.KeyExpr, Callback, asyncio.AbstractEventLoop, Limit | None, Oversize | None]] = \
+        field(default_factory=list)
     alive: set[str] = field(default_factory=set)
     watchers: list[tuple[zenoh.KeyExpr, AliveCallback, asyncio.AbstractEventLoop]] = field(default_factory=list)
     taps: list[Callable[[str, bytes], None]] = field(default_factory=list)
@@ -145,12 +169,17 @@ class InProcBus(Bus):
         ke = zenoh.KeyExpr(key)
         for tap in self.hub.taps:
             tap(key, payload)
-        for sub_ke, cb, loop in list(self.hub.subscribers):
+        for sub_ke, cb, loop, limit, oversize in list(self.hub.subscribers):
             if sub_ke.intersects(ke):
-                loop.call_soon(cb, key, payload)
+                if limit is not None and len(payload) > limit(key):
+                    if oversize is not None:
+                        loop.call_soon(oversize, key, len(payload))
+                else:
+                    loop.call_soon(cb, key, payload)
 
-    def subscribe(self, keyexpr: str, callback: Callback) -> None:
-        entry = (zenoh.KeyExpr(keyexpr), callback, self.loop)
+    def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
+                  oversize: Oversize | None = None) -> None:
+        entry = (zenoh.KeyExpr(keyexpr), callback, self.loop, limit, oversize)
         self.hub.subscribers.append(entry)
         self._mine.append(("sub", entry))
 

@@ -15,7 +15,9 @@ from pathlib import Path
 from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
+from .bus import BusError
 from .node import SERVICES, RunSpec, parse_params, resolve, serve
+from .security import CredentialsError, client_credentials, service_user
 
 
 def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
@@ -36,16 +38,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         spec = _spec(args, args.run_id or new_run_id())
         setup, initial = resolve(spec)
-    except ScenarioError as exc:
+        if args.service or args.connect:
+            own = "launcher" if not args.service else (
+                service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
+                else None)
+            client = client_credentials(args.user, args.credentials, own)
+    except (ScenarioError, CredentialsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.service:
         if not args.connect:
             print("error: --service needs --connect ENDPOINT (the router to join)", file=sys.stderr)
             return 2
-        if args.service == "gateway":
-            return _serve_gateway(args, spec, setup)
-        return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+        try:
+            if args.service == "gateway":
+                return _serve_gateway(args, spec, setup, client)
+            return asyncio.run(serve(args.service, spec, args.connect, args.agent, client["user"], client["password"]))
+        except BusError as exc:
+            print(f"error: {args.service}: {exc} at {args.connect} as user {client['user'] or '(none)'}",
+                  file=sys.stderr)
+            return 2
     print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
           f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
     start = time.perf_counter()
@@ -54,13 +66,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     elif args.transport == "inproc":
         rc, _ = asyncio.run(run_inproc(spec))
     else:
-        rc = asyncio.run(Launcher(spec, args.connect).run())
+        try:
+            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials).run())
+        except (BusError, CredentialsError) as exc:
+            print(f"error: {exc} at {args.connect or 'the embedded router'}", file=sys.stderr)
+            return 2
     print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
           f"recording and summary in {spec.out}", flush=True)
     return rc
 
 
-def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup) -> int:
+def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup, client: dict) -> int:
     from .cozmo_gateway.main import serve_gateway
     from .cozmo_gateway.robot import parse_address
     from .node import physical_robots
@@ -72,13 +88,18 @@ def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup) -> int:
         return 2
     robot = robots[args.agent]
     address = parse_address(args.robot_address or robot.address)
-    return asyncio.run(serve_gateway(robot, spec.run_id, args.connect, address, args.user, args.password))
+    return asyncio.run(serve_gateway(robot, spec.run_id, args.connect, address, client["user"], client["password"]))
 
 
 def cmd_estop(args: argparse.Namespace) -> int:
     from .cozmo_gateway.main import estop
 
-    estop(args.connect, args.reason, args.release, args.user, args.password)
+    try:
+        client = client_credentials(args.user, args.credentials, "estop")
+        estop(args.connect, args.reason, args.release, client["user"], client["password"])
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"# {'released the emergency stop' if args.release else 'emergency stop sent'} on {args.connect}")
     return 0
 
@@ -128,7 +149,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         if not args.connect:
             raise SystemExit("error: a live view needs --connect ENDPOINT (or --replay FILE)")
         setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
-        bus = ZenohBus(zenoh_config(connect=args.connect, user=args.user, password=args.password),
+        bus = ZenohBus(zenoh_config(connect=args.connect, **client_credentials(args.user, args.credentials, "view")),
                        asyncio.get_running_loop())
         try:
             await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
@@ -141,6 +162,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         return 130
     except FileNotFoundError as exc:
         print(f"error: {exc}: no such recording", file=sys.stderr)
+        return 2
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
 
@@ -258,6 +282,11 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
 
 
+def _credential_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--user", help="Zenoh user name (password: --credentials or $PCM_PASSWORD)")
+    p.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -277,8 +306,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
     p.add_argument("--agent", help="the agent id, with --service agent")
     p.add_argument("--run-id", help="run id shared by every service of a run")
-    p.add_argument("--user", help="Zenoh user name, for a router with authentication")
-    p.add_argument("--password", help="Zenoh password")
+    p.add_argument("--user", help="Zenoh user name, for a router with authentication (password: --credentials "
+                                   "or $PCM_PASSWORD)")
+    p.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines (never a password "
+                                                         "on the command line)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
     p.add_argument("--http-port", type=int, default=0, help="port of a human's page (loopback)")
@@ -289,8 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--connect", required=True, help="the Zenoh router the gateways are on")
     es.add_argument("--reason", default="pcm estop")
     es.add_argument("--release", action="store_true", help="lift the emergency stop")
-    es.add_argument("--user")
-    es.add_argument("--password")
+    _credential_args(es)
     es.set_defaults(func=cmd_estop)
     h = sub.add_parser("human", help="take an agent's place on a running bus, from a web page")
     h.add_argument("scenario")
@@ -302,8 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
     h.add_argument("--deadline", type=float, default=10.0)
     h.add_argument("--http-port", type=int, default=0)
-    h.add_argument("--user")
-    h.add_argument("--password")
+    _credential_args(h)
     h.set_defaults(func=cmd_human)
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
     e.add_argument("scenario")
@@ -323,8 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--condition")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--http-port", type=int, default=0)
-    v.add_argument("--user")
-    v.add_argument("--password")
+    _credential_args(v)
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
                    param=None, human=None)
     mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")

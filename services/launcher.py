@@ -1,8 +1,11 @@
 """The launcher: a whole run, each service in its own process, supervised.
 
 With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
-(nothing to install); with ``--connect ENDPOINT`` the services join that
-router instead.  It restarts a crashed agent (which resumes from its
+(nothing to install) that admits only the run's own users, with passwords drawn
+for this run and the run's access control (``services.security``); each child
+is given the path of its own 0600 credentials file, never a password on its
+command line.  With ``--connect ENDPOINT`` the services join that router
+instead, with the credentials of a dictionary file if one is given.  It restarts a crashed agent (which resumes from its
 checkpoint), stops everything cleanly on Ctrl-C, prints each tick as it
 completes, and writes ``summary.json`` beside the recording.  ``inproc`` runs
 the same services as tasks of one process on an in-process bus.
@@ -32,6 +35,8 @@ from .bus import Hub, InProcBus, ZenohBus, zenoh_config
 from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
 from .recorder import McapLog
+from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
+                       service_user)
 from .world.service import WorldService
 
 
@@ -148,9 +153,16 @@ class Proc:
 
 
 class Launcher:
-    def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False):
+    def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False,
+                 user: str | None = None, credentials: str | None = None):
+        """``credentials`` (with ``connect``): a ``user:password`` file for the launcher (``user``,
+        default 'launcher'); when it holds the other users too, each child gets its own line."""
         self.spec = spec
         self.connect = connect
+        self.credentials = credentials
+        # the launcher's own user and password (None: an anonymous client of an open router)
+        self.client = client_credentials(user, credentials, LAUNCHER_USER) if connect is not None else None
+        self.creds: RunCredentials | None = None
         self.max_restarts = max_restarts
         self.quiet = quiet
         setup, self.initial = resolve(spec)  # refuse a bad scenario before starting anything
@@ -181,6 +193,9 @@ class Launcher:
             argv += ["--robots", str(s.robots)]
         if kind == "gateway":
             extra = ["--robot-address", self.robot_addresses[agent]]
+        cred = self.creds.file(service_user(kind, agent)) if self.creds is not None else None
+        if cred is not None:
+            extra += ["--credentials", str(cred)]
         return argv + extra + (["--agent", agent] if agent else [])
 
     def _fake_robot_argv(self, body: str) -> list[str]:
@@ -211,12 +226,28 @@ class Launcher:
             stale.unlink()
         router = None
         endpoint = self.connect
+        cred_dir = s.out / "credentials"
         if endpoint is None:
             port = free_port()
-            router = open_router(port)
+            self.creds = RunCredentials.generate(cred_dir, self.agents, list(self.robots))
+            router = zenoh.open(run_router_config(f"tcp/127.0.0.1:{port}", s.run_id, self.agents, list(self.robots),
+                                                  self.creds.files["router"]))
             endpoint = f"tcp/127.0.0.1:{port}"
+            if not self.quiet:
+                print(f"# router {endpoint}: spectators --credentials {self.creds.file('view')}, "
+                      f"emergency stop --credentials {self.creds.file('estop')}", file=sys.stderr, flush=True)
+        elif self.credentials is not None and len(dictionary_users(self.credentials)) > 1:
+            self.creds = RunCredentials.from_dictionary(cred_dir, self.credentials)
         loop = asyncio.get_running_loop()
-        bus = ZenohBus(zenoh_config(connect=endpoint), loop)
+        client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
+        try:
+            bus = ZenohBus(zenoh_config(connect=endpoint, **client), loop)
+        except Exception:
+            if router is not None:
+                router.close()
+            if self.creds is not None:
+                self.creds.remove()
+            raise
         alive: set[str] = set()
         table = TickTable(self.agents, self.quiet, self.humans)
         bus.watch_alive(topics.all_alive(s.run_id),
@@ -252,6 +283,8 @@ class Launcher:
             bus.close()
             if router is not None:
                 router.close()
+            if self.creds is not None:
+                self.creds.remove()
         ticks = self._ticks(table)
         completed = world_rc == 0 and not self.interrupted and ticks == self.iterations
         self._write_summary(started, ticks, completed, endpoint, table)

@@ -88,7 +88,7 @@ class RecorderService(Service):
             self.log_file.write(key, payload)
 
     async def run(self) -> None:
-        self.bus.subscribe(topics.everything(self.run_id), self._on_any)
+        self.subscribe_raw(topics.everything(self.run_id), self._on_any)  # size limits: pcm_lib.limits
         self.announce()
         await self.stop.wait()
         self.log_file.close()

@@ -36,7 +36,7 @@ class AgentPort(Service):
         """Subscribe to exactly ``topics.agent_subscriptions``, then announce liveliness."""
         for key in topics.agent_subscriptions(self.run_id, self.name):
             if key.endswith("/observation"):
-                self.on(key, Observation, self._on_observation)
+                self.on(key, Observation, self._on_observation, forward=True, max_tick=self.setup.iterations)
             else:
                 self.on(key, ValenceMsg, self._on_valence)
         self.announce()

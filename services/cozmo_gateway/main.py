@@ -10,7 +10,7 @@ import signal
 from pcm_lib import topics
 from pcm_lib.messages import Stop
 
-from ..bus import ZenohBus, zenoh_config
+from ..bus import BusError, ZenohBus, zenoh_config
 from .gateway import Gateway
 from .localisation import Localiser
 from .markers import MarkerMap
@@ -64,7 +64,10 @@ def estop(connect: str, reason: str = "pcm estop", release: bool = False,
 
     import zenoh
 
-    session = zenoh.open(zenoh_config(connect=connect, user=user, password=password))
+    try:
+        session = zenoh.open(zenoh_config(connect=connect, user=user, password=password))
+    except zenoh.ZError as exc:
+        raise BusError(f"cannot open a Zenoh session at {connect} as user {user or '(none)'}: {exc}") from None
     try:
         msg = Stop.make(run_id="estop", tick=-1, sender="estop", reason=reason, release=release)
         # a few copies over 100 ms: a subscriber that was just joining still gets one
@@ -89,8 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--connect", required=True)
     ap.add_argument("--robot-address", help="HOST:PORT instead of the file's")
     ap.add_argument("--until-world-done", action="store_true", help="end with the world's final state")
-    ap.add_argument("--user")
-    ap.add_argument("--password")
+    ap.add_argument("--user", help="Zenoh user (default: the file's, or gateway-<body>)")
+    ap.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
@@ -103,5 +106,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     robot = robots[args.robot]
     address = parse_address(args.robot_address or robot.address)
-    return asyncio.run(serve_gateway(robot, args.run_id, args.connect, address, args.user, args.password,
-                                     until_world_done=args.until_world_done))
+    from ..security import CredentialsError, client_credentials
+
+    try:
+        client = client_credentials(args.user, args.credentials, topics.gateway(robot.body))
+        return asyncio.run(serve_gateway(robot, args.run_id, args.connect, address, client["user"], client["password"],
+                                         until_world_done=args.until_world_done))
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}")
+        return 2

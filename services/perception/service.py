@@ -62,7 +62,8 @@ class PerceptionService(Service):
             self.done.set()
 
     async def run(self) -> None:
-        self.on(topics.world_state(self.run_id), WorldState, self._on_state)
+        self.on(topics.world_state(self.run_id), WorldState, self._on_state, forward=True,
+                max_tick=self.setup.iterations)
         self.announce()
         await self.done.wait()
         self.status("done", self.last_tick)
