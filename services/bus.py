@@ -49,6 +49,16 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     return cfg
 
 
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open``, with a refused or unreachable router as a one-line ``BusError``."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        why = (str(exc).splitlines() or [repr(exc)])[0].split("  at ")[0]  # without Zenoh's source location
+        raise BusError(f"cannot open a Zenoh session (router unreachable, or user and password refused): "
+                       f"{why}") from None
+
+
 class Bus:
     """The interface every service uses."""
 
@@ -77,10 +87,7 @@ class ZenohBus(Bus):
 
     def __init__(self, config: zenoh.Config, loop: asyncio.AbstractEventLoop | None = None):
         self.loop = loop or asyncio.get_event_loop()
-        try:
-            self.session = zenoh.open(config)
-        except zenoh.ZError as exc:
-            raise BusError(f"cannot open a Zenoh session: {str(exc).splitlines()[0] if str(exc) else exc!r}") from None
+        self.session = open_session(config)
         self._entities: list = []
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False

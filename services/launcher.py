@@ -297,6 +297,9 @@ class Launcher:
             st = Status.decode(payload)
         except MessageError:
             return
+        name = key.rsplit("/", 1)[-1]  # a status speaks only for the service whose key it is on
+        if not (st.run_id == self.spec.run_id and st.service == st.sender == name):
+            return
         self.statuses[st.service] = st
 
     def _ticks(self, table: TickTable) -> int:

@@ -11,8 +11,8 @@ token; it may hear what its service subscribes to and nothing else:
 - ``recorder``: hears everything of the run; publishes only its status and token.
 - ``launcher``: hears the world state, moves, valences, diagnostics and statuses
   (its table and summary); publishes its status and token.
-- each agent ``<id>`` (a mind or a person in its place): publishes under
-  ``agent/<id>/``; hears its own observation and every valence.
+- each agent ``<id>`` (a mind or a person in its place): publishes its move,
+  valence and diagnostics; hears its own observation and every valence.
 - each gateway ``gateway-<body>``: publishes its body's pose and outcomes; hears
   its body's commands and valence, the heartbeat, both stops and the world state.
 - ``view``: a spectator; hears the world state, valences and diagnostics and
@@ -95,7 +95,8 @@ def user_rights(run_id: str, user: str, agents: list[str], robots: list[str] = (
     elif user == ESTOP_USER:
         pubs, subs = [topics.ESTOP], []
     elif user in agents:
-        pubs, subs = [topics.agent_root(r, user) + "/**"], topics.agent_subscriptions(r, user)
+        pubs = [topics.move(r, user), topics.valence(r, user), topics.diagnostics(r, user)]  # not its observation
+        subs = topics.agent_subscriptions(r, user)
     elif user in (topics.gateway(b) for b in robots):
         body = user.removeprefix("gateway-")
         pubs = [topics.robot_pose(r, body), topics.robot_outcome(r, body)]

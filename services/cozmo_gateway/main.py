@@ -10,7 +10,7 @@ import signal
 from pcm_lib import topics
 from pcm_lib.messages import Stop
 
-from ..bus import BusError, ZenohBus, zenoh_config
+from ..bus import BusError, ZenohBus, open_session, zenoh_config
 from .gateway import Gateway
 from .localisation import Localiser
 from .markers import MarkerMap
@@ -62,12 +62,7 @@ def estop(connect: str, reason: str = "pcm estop", release: bool = False,
     """Publish an emergency stop (or its release) that every gateway on this router obeys."""
     import time
 
-    import zenoh
-
-    try:
-        session = zenoh.open(zenoh_config(connect=connect, user=user, password=password))
-    except zenoh.ZError as exc:
-        raise BusError(f"cannot open a Zenoh session at {connect} as user {user or '(none)'}: {exc}") from None
+    session = open_session(zenoh_config(connect=connect, user=user, password=password))
     try:
         msg = Stop.make(run_id="estop", tick=-1, sender="estop", reason=reason, release=release)
         # a few copies over 100 ms: a subscriber that was just joining still gets one
