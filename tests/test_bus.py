@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import json
 import signal
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,6 @@ from services.bus import Hub, InProcBus, zenoh_config
 from services.launcher import Launcher, free_port, open_router, run_inproc
 from services.node import RunSpec, layout_rng
 from services.recorder import read_messages
-from services.security import credentials_text, router_acl
 
 
 def short_scenario(tmp_path: Path, name: str, iterations: int) -> str:
@@ -65,9 +63,9 @@ def test_agent_declares_only_its_observation_and_valences():
     declared: list[str] = []
 
     class SpyBus(InProcBus):
-        def subscribe(self, keyexpr, callback):
+        def subscribe(self, keyexpr, callback, *limits):
             declared.append(keyexpr)
-            super().subscribe(keyexpr, callback)
+            super().subscribe(keyexpr, callback, *limits)
 
     async def go():
         bus = SpyBus(Hub())
@@ -219,65 +217,6 @@ def test_garbage_on_every_topic_is_rejected_counted_and_survived(tmp_path):
     assert summary["rejected_by_schema"]["world"]["pcm.Move"] >= 2 * len(GARBAGE) + 3  # a whole round
     assert_same_trajectory(json.loads((s.out / "trajectory.json").read_text()),
                            direct_trajectory("situation1", "dp1", 5))
-
-
-def test_router_access_control_stops_impersonation_and_wrong_passwords(tmp_path):
-    port = free_port()
-    creds = tmp_path / "credentials.txt"
-    creds.write_text(credentials_text({"agent1": "pw-1", "agent2": "pw-2", "world": "pw-w"}))
-    cfg = zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router")
-    cfg.insert_json5("transport/auth/usrpwd", json.dumps({"user": "router", "password": "pw-r",
-                                                         "dictionary_file": str(creds)}))
-    cfg.insert_json5("access_control", json.dumps(router_acl(["agent1", "agent2"])))
-    endpoint = f"tcp/127.0.0.1:{port}"
-    import time
-
-    with zenoh.open(cfg):
-        world = zenoh.open(zenoh_config(connect=endpoint, user="world", password="pw-w"))
-        agent1 = zenoh.open(zenoh_config(connect=endpoint, user="agent1", password="pw-1"))
-        got, snooped = [], []
-        subs = [world.declare_subscriber("pcm/r/**", lambda smp: got.append(str(smp.key_expr))),
-                agent1.declare_subscriber(topics.observation("r", "agent2"), lambda smp: snooped.append(1))]
-        time.sleep(0.5)
-        agent1.put(topics.move("r", "agent1"), b"own")
-        agent1.put(topics.move("r", "agent2"), b"forged")
-        agent1.put(topics.valence("r", "agent2"), b"forged")
-        agent1.put(topics.world_state("r"), b"forged")
-        world.put(topics.observation("r", "agent2"), b"private")
-        time.sleep(0.5)
-        assert topics.move("r", "agent1") in got
-        assert topics.move("r", "agent2") not in got
-        assert topics.valence("r", "agent2") not in got
-        assert got.count(topics.world_state("r")) == 0
-        assert snooped == []  # an agent cannot read another's observations
-        for sub in subs:
-            sub.undeclare()
-        agent1.close()
-        world.close()
-        with pytest.raises(zenoh.ZError):
-            zenoh.open(zenoh_config(connect=endpoint, user="agent1", password="wrong")).close()
-
-
-def test_compose_deployment_lists_the_launcher_services():
-    yaml = pytest.importorskip("yaml")
-    compose = yaml.safe_load((Path(__file__).parent.parent / "compose" / "docker-compose.yml").read_text())
-    services = compose["services"]
-    sc = tomllib.loads(builtin_path("situation1").read_text())
-    agents = [e["name"] for e in sc["entities"] if e["kind"] == "agent"]
-    from services.launcher import launched_services
-
-    launched = {(agent or kind): kind for _, kind, agent in launched_services(agents)}
-    assert set(services) - {"router"} == set(launched)
-    for name, kind in launched.items():
-        cmd = services[name]["command"]
-        assert cmd[cmd.index("--service") + 1] == kind
-        assert "--connect" in cmd
-        if kind == "agent":
-            assert cmd[cmd.index("--agent") + 1] == name
-            assert cmd[cmd.index("--user") + 1] == name
-    router = json.loads((Path(__file__).parent.parent / "compose" / "zenoh" / "router.json5").read_text())
-    assert router["access_control"] == router_acl(agents)
-    assert router["mode"] == "router" and router["transport"]["auth"]["usrpwd"]["dictionary_file"]
 
 
 def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path):

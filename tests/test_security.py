@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import re
 import subprocess
 import sys
@@ -26,7 +25,7 @@ from pcm_lib.messages import MoveMsg, Observation, Status, ValenceMsg, WorldStat
 from pcm_lib.scenario import build, draw_layout, load_scenario
 from pcm_lib.simulation import run as run_direct
 from services.bus import BusError, Hub, InProcBus, ZenohBus, zenoh_config
-from services.launcher import free_port, open_router
+from services.launcher import free_port
 from services.node import RunSpec, layout_rng, resolve
 from services.perception.service import PerceptionService
 from services.security import (RunCredentials, read_credentials, router_acl, router_config, run_router_config,
@@ -292,7 +291,7 @@ def test_a_real_run_under_the_acl_is_the_undisturbed_run_whatever_intruders_send
                (topics.observation(run_id, "agent1"), Observation.make(
                    run_id=run_id, tick=5, sender="perception", agent="agent1", own_pose=(3.0, 3.0, 0.0),
                    sightings=[]).encode()),
-               (topics.ESTOP, b"{}"), (f"pcm/other/agent/agent1/move", b"another run")]
+               (topics.ESTOP, b"{}"), ("pcm/other/agent/agent1/move", b"another run")]
     own_status = topics.status(run_id, "agent1")  # agent1's own key, claiming to be the world's status
     big = b"x" * (10 * 1024 * 1024)
     oversize = b" " * (2 * limits.max_payload(topics.move(run_id, "agent1")))
