@@ -29,12 +29,13 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from .agent.human import HumanService
-from .agent.service import AgentService
+from .agent.human import HumanService, http_port_error
+from .agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .node import RunSpec, physical_robots, resolve
 from .perception.service import PerceptionService
-from .recorder import McapLog
+from .recorder import McapLog, recording_files, recording_info
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from .world.service import WorldService
@@ -44,6 +45,18 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def check_http_port(port: int) -> None:
+    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+    if not port:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the page's server binds it
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise http_port_error(port, exc) from None
 
 
 def open_router(port: int) -> zenoh.Session:
@@ -174,6 +187,7 @@ class Launcher:
         self.iterations = setup.iterations
         self.procs: dict[str, Proc] = {}
         self.statuses: dict[str, Status] = {}
+        self.recording_errors: list[str] = []  # each failed Status of a recorder: why its file stopped
         self.interrupted = False
 
     def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
@@ -221,8 +235,12 @@ class Launcher:
 
     async def run(self) -> int:
         s = self.spec
+        if self.humans and len(self.humans) == 1:
+            check_http_port(s.http_port)
         s.out.mkdir(parents=True, exist_ok=True)
         for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
+            stale.unlink()
+        for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
             stale.unlink()
         router = None
         endpoint = self.connect
@@ -233,11 +251,15 @@ class Launcher:
             router = zenoh.open(run_router_config(f"tcp/127.0.0.1:{port}", s.run_id, self.agents, list(self.robots),
                                                   self.creds.files["router"]))
             endpoint = f"tcp/127.0.0.1:{port}"
-            if not self.quiet:
-                print(f"# router {endpoint}: spectators --credentials {self.creds.file('view')}, "
-                      f"emergency stop --credentials {self.creds.file('estop')}", file=sys.stderr, flush=True)
         elif self.credentials is not None and len(dictionary_users(self.credentials)) > 1:
             self.creds = RunCredentials.from_dictionary(cred_dir, self.credentials)
+        if not self.quiet:
+            view = self.creds.file("view") if self.creds is not None else None
+            print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id {s.run_id}"
+                  + (f" --credentials {view}" if view else ""), flush=True)
+            estop = self.creds.file("estop") if self.creds is not None else None
+            if self.robots and estop:
+                print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
         loop = asyncio.get_running_loop()
         client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
         try:
@@ -286,8 +308,11 @@ class Launcher:
             if self.creds is not None:
                 self.creds.remove()
         ticks = self._ticks(table)
-        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations
-        self._write_summary(started, ticks, completed, endpoint, table)
+        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations and not self.recording_errors
+        for why in self.recording_errors:
+            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+        if not self._write_summary(started, ticks, completed, endpoint, table):
+            completed = False
         if self.interrupted:
             return 130
         return 0 if completed else 1
@@ -301,6 +326,8 @@ class Launcher:
         if not (st.run_id == self.spec.run_id and st.service == st.sender == name):
             return
         self.statuses[st.service] = st
+        if st.service == "recorder" and st.state == "failed" and st.detail not in self.recording_errors:
+            self.recording_errors.append(st.detail)
 
     def _ticks(self, table: TickTable) -> int:
         world = self.statuses.get("world")
@@ -355,7 +382,8 @@ class Launcher:
             if len(p.exits) < len(p.pids):
                 p.exits.append(p.process.returncode)
 
-    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> None:
+    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> bool:
+        """summary.json and trajectory.json, each whole or not at all; False (and one line) if not written."""
         s = self.spec
         rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
         summary = {
@@ -366,10 +394,26 @@ class Launcher:
             "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
             "interrupted": self.interrupted, "messages_rejected": rejected, "human_pages": self.pages,
             "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
+            "recordings": recordings_of(s.out), "recording_errors": self.recording_errors,
             "wall_time_s": round(time.time() - started, 3),
         }
-        (s.out / "summary.json").write_text(json.dumps(summary, indent=1))
-        (s.out / "trajectory.json").write_text(json.dumps(table.rows))
+        return write_outputs(s.out, summary, table.rows)
+
+
+def recordings_of(out) -> list[dict]:
+    """The run's MCAP files present now, in order, as the standard reader reads them back."""
+    return [recording_info(f) for f in recording_files(out / "run.mcap")]
+
+
+def write_outputs(out, summary: dict, rows: list[dict]) -> bool:
+    """summary.json and trajectory.json atomically; False, with one line, if the disk refuses them."""
+    try:
+        write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+        write_atomic(out / "trajectory.json", json.dumps(rows))
+    except OSError as exc:
+        print(f"error: cannot write the run's summary in {out}: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        return False
+    return True
 
 
 async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
@@ -389,7 +433,10 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     mcap = None
     if record:
         spec.out.mkdir(parents=True, exist_ok=True)
+        for stale in recording_files(spec.out / "run.mcap"):  # a new run records from nothing
+            stale.unlink()
         mcap = McapLog(spec.out / "run.mcap")
+        mcap.derived = foxglove_tap(setup)
         hub.taps.append(mcap.write)
     scripts = scripts or {}
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet, tuple(scripts))
@@ -421,14 +468,19 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     table.finish()
     if not record:
         return (0 if ticks == setup.iterations else 1), table.rows
+    errors = [mcap.error] if mcap.error else []
+    for why in errors:
+        print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+    completed = ticks == setup.iterations and not errors
     summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
                "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
-               "ticks_completed": ticks, "iterations": setup.iterations, "completed": ticks == setup.iterations,
+               "ticks_completed": ticks, "iterations": setup.iterations, "completed": completed,
                "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
+               "recordings": recordings_of(spec.out), "recording_errors": errors,
                "wall_time_s": round(time.time() - started, 3)}
-    (spec.out / "summary.json").write_text(json.dumps(summary, indent=1))
-    (spec.out / "trajectory.json").write_text(json.dumps(table.rows))
-    return (0 if ticks == setup.iterations else 1), table.rows
+    if not write_outputs(spec.out, summary, table.rows):
+        completed = False
+    return (0 if completed else 1), table.rows
 
 
 def new_run_id() -> str:

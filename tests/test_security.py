@@ -250,15 +250,17 @@ def test_a_real_run_under_the_acl_is_the_undisturbed_run_whatever_intruders_send
     run_id = "attacked"
     proc = subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation1", "--condition", "dp3",
                              "--seed", "0", "--run-id", run_id, "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     end = time.monotonic() + 120
     while not any(line.startswith("# router ") for line in lines):
         assert time.monotonic() < end and proc.poll() is None, lines
         time.sleep(0.05)
-    endpoint = re.search(r"# router (tcp/127\.0\.0\.1:\d+)", "".join(lines)).group(1)
+    endpoint = re.search(r"# router (tcp/127\.0\.0\.1:\d+); watch live: .* --credentials (\S+)", "".join(lines))
+    endpoint, view_file = endpoint.group(1), Path(endpoint.group(2))
     cred_dir = out / "credentials"
+    assert view_file == cred_dir / "view"
     assert (cred_dir.stat().st_mode & 0o777) == 0o700
     assert all((f.stat().st_mode & 0o777) == 0o600 for f in cred_dir.iterdir())
     passwords = [line.split(":", 1)[1] for line in (cred_dir / "router.txt").read_text().splitlines()]
