@@ -30,15 +30,11 @@ class BusError(RuntimeError):
 
 
 def zenoh_config(connect: str | None = None, listen: str | None = None, mode: str = "client",
-                 user: str | None = None, password: str | None = None,
-                 max_message_bytes: int | None = None) -> zenoh.Config:
-    """A session configuration with multicast scouting off (loopback runs stay private);
-    ``max_message_bytes``: larger messages are dropped by the transport before any callback."""
+                 user: str | None = None, password: str | None = None) -> zenoh.Config:
+    """A session configuration with multicast scouting off (loopback runs stay private)."""
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
-    if max_message_bytes is not None:
-        cfg.insert_json5("transport/link/rx/max_message_size", json.dumps(int(max_message_bytes)))
     if connect:
         cfg.insert_json5("connect/endpoints", json.dumps([connect]))
     if listen:

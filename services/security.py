@@ -41,7 +41,7 @@ import secrets
 import stat
 from pathlib import Path
 
-from pcm_lib import limits, topics
+from pcm_lib import topics
 
 LAUNCHER_USER = "launcher"
 INFRA_USERS = ("world", "perception", "recorder", LAUNCHER_USER)
@@ -49,8 +49,6 @@ VIEW_USER = "view"
 ESTOP_USER = "estop"
 #: environment variable a service reads its password from when it is given ``--user`` and no file
 PASSWORD_ENV = "PCM_PASSWORD"
-#: the largest message any link of a run's router (or client) reassembles: 4 times the largest topic limit
-MAX_MESSAGE_BYTES = 4 * max(limits.MAX_PAYLOAD.values())
 
 
 class CredentialsError(ValueError):
@@ -277,12 +275,12 @@ def _lines(path: str | Path) -> dict[str, str]:
 
 
 def run_router_config(listen: str, run_id: str, agents: list[str], robots: list[str], dictionary: Path):
-    """The embedded router of a run, as a ``zenoh.Config``: authentication, this run's ACL, size limit."""
+    """The embedded router of a run, as a ``zenoh.Config``: authentication and this run's ACL."""
     import json
 
     from .bus import zenoh_config
 
-    cfg = zenoh_config(listen=listen, mode="router", max_message_bytes=MAX_MESSAGE_BYTES)
+    cfg = zenoh_config(listen=listen, mode="router")
     cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))
     cfg.insert_json5("access_control", json.dumps(router_acl(run_id, agents, robots)))
     return cfg
@@ -295,8 +293,7 @@ def router_config(run_id: str, agents: list[str], listen: str = "tcp/0.0.0.0:744
         "mode": "router",
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"dictionary_file": credentials_path}},
-                      "link": {"rx": {"max_message_size": MAX_MESSAGE_BYTES}}},
+        "transport": {"auth": {"usrpwd": {"dictionary_file": credentials_path}}},
         "access_control": router_acl(run_id, agents, robots=robots),
     }
 

@@ -245,7 +245,8 @@ def test_a_real_run_under_the_acl_is_the_undisturbed_run_whatever_intruders_send
     spectator's and an agent's credentials, taken from the run's own files, cannot forge moves,
     observations, world states (tick 10**6) or statuses; a forged Status cannot zero the world's
     rejection count; oversized payloads are counted and dropped, 10 MB ones do not grow the world
-    or the recorder; no password is on any command line; the trajectory is the direct run's."""
+    or the recorder by their size; no password is on any command line; the trajectory is the
+    direct run's."""
     out = tmp_path / "run"
     run_id = "attacked"
     proc = subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation1", "--condition", "dp3",
@@ -315,8 +316,8 @@ def test_a_real_run_under_the_acl_is_the_undisturbed_run_whatever_intruders_send
         time.sleep(0.05)
     assert proc.wait() == 0, "".join(lines)
     assert rounds > 5
-    for p in rss_before:  # five 10 MB payloads: no lasting growth (they never reach a service)
-        assert rss_after[p] - rss_before[p] < 20 * 1024, (p, rss_before, rss_after)
+    for p in rss_before:  # five 10 MB payloads: dropped before Python copies them (Zenoh's buffers remain)
+        assert rss_after[p] - rss_before[p] < 40 * 1024, (p, rss_before, rss_after)
     for pub in [*agent1_pubs.values(), *spectator_pubs.values()]:
         pub.undeclare()
     watch.undeclare()
@@ -469,6 +470,41 @@ def test_consumers_take_the_sender_from_the_key():
     assert world.pending == {"agent2": "stay"} and world.rejected["pcm.Move"] == 1
     assert world.rejected["oversize"] == 1
     loop.close()
+
+
+def test_an_oversized_payload_is_counted_without_being_copied_into_python():
+    import tracemalloc
+
+    port = free_port()
+    router = zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
+    loop = asyncio.new_event_loop()
+    bus = ZenohBus(zenoh_config(connect=f"tcp/127.0.0.1:{port}"), loop)
+    sender = zenoh.open(zenoh_config(connect=f"tcp/127.0.0.1:{port}"))
+    try:
+        from services.base import Service
+
+        svc = Service(bus, "r", "world")
+        moves = []
+        svc.on(topics.all_moves("r"), MoveMsg, lambda k, m: moves.append(m.move))
+        loop.run_until_complete(asyncio.sleep(0.3))
+        big = b"x" * (10 * 1024 * 1024)
+        tracemalloc.start()
+        sender.put(topics.move("r", "agent1"), big)
+        sender.put(topics.move("r", "agent1"), MoveMsg.make(run_id="r", tick=0, sender="agent1", agent="agent1",
+                                                            move="stay").encode())
+        end = time.monotonic() + 10
+        while not moves:
+            assert time.monotonic() < end
+            loop.run_until_complete(asyncio.sleep(0.05))
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert svc.rejected["oversize"] == 1 and moves == ["stay"]  # counted, and the service goes on
+        assert peak < 1024 * 1024, peak  # the 10 MB never became a Python object here
+    finally:
+        bus.close()
+        sender.close()
+        router.close()
+        loop.close()
 
 
 def test_compose_deployment_matches_the_launcher_and_keeps_secrets_off_command_lines():
