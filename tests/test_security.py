@@ -308,16 +308,19 @@ def test_a_real_run_under_the_acl_is_the_undisturbed_run_whatever_intruders_send
             spectator_pubs[key].put(payload)
         agent1_pubs[own_status].put(forged_status)
         agent1_pubs[topics.move(run_id, "agent1")].put(oversize)
-        if rounds < 5:
+        if rounds < 15:
             agent1_pubs[topics.move(run_id, "agent1")].put(big)
         if rounds == 5:
-            rss_after = {p: rss_kib(p) for p in rss_before}
+            rss_5 = {p: rss_kib(p) for p in rss_before}
+        if rounds == 15:
+            rss_15 = {p: rss_kib(p) for p in rss_before}
         rounds += 1
         time.sleep(0.05)
     assert proc.wait() == 0, "".join(lines)
-    assert rounds > 5
-    for p in rss_before:  # five 10 MB payloads: dropped before Python copies them (Zenoh's buffers remain)
-        assert rss_after[p] - rss_before[p] < 40 * 1024, (p, rss_before, rss_after)
+    assert rounds > 15
+    for p in rss_before:  # dropped before Python copies them: Zenoh's buffers grow once, then stay
+        assert rss_15[p] - rss_before[p] < 60 * 1024, (p, rss_before, rss_15)
+        assert rss_15[p] - rss_5[p] < 8 * 1024, (p, rss_5, rss_15)  # ten more 10 MB payloads: no growth
     for pub in [*agent1_pubs.values(), *spectator_pubs.values()]:
         pub.undeclare()
     watch.undeclare()
@@ -331,7 +334,7 @@ def test_a_real_run_under_the_acl_is_the_undisturbed_run_whatever_intruders_send
     recorded = [(k, d) for k, _, _, d in read_messages(out / "run.mcap")]
     assert not any(b"forward" in d and "agent2/move" in k and json.loads(d)["sender"] != "agent2" for k, d in recorded)
     assert not any(k.endswith("/world/state") and json.loads(d)["tick"] == 10**6 for k, d in recorded)
-    assert all(len(d) <= limits.max_payload(k) for k, d in recorded)
+    assert all(len(d) <= limits.max_payload(k) for k, d in recorded if topics.kind_of(k))  # bus keys (not Foxglove's)
     assert_same_trajectory(json.loads((out / "trajectory.json").read_text()), direct_trajectory("situation1", "dp3", 0))
 
 
