@@ -253,7 +253,8 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    p.add_argument("--transport", choices=["direct", "inproc", "zenoh"], default="direct",
+                   help="direct: the pure loop (fastest); inproc / zenoh: the services on a bus (same metrics)")
     p.add_argument("--out", required=True)
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
 

@@ -4,8 +4,9 @@ Trial i of an experiment with seed S runs with the run seed ``trial_seed(S, i)``
 in every condition, so all conditions of a trial share the initial layout and
 the agents' random streams (the paper: 'all conditions within a given
 situation and for a given trial shared the same initial positions').  Each
-trial is a run of the services, on the in-process bus (default) or with every
-service in its own process over Zenoh; both give the same metrics.
+trial is a run of the pure loop ``pcm_lib.simulation`` (``direct``, default),
+of the services on the in-process bus (``inproc``), or of every service in its
+own process over Zenoh (``zenoh``); all three give the same metrics.
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ from tqdm import tqdm
 from pcm_lib.metrics import aa_look, aa_move, joint_attention
 from pcm_lib.scenario import condition_order, load_scenario
 
-from .node import RunSpec
+from pcm_lib.simulation import run as simulate
+
+from .node import RunSpec, resolve
 
 SUBJECT, OTHER = "agent1", "agent2"
 
@@ -58,12 +61,34 @@ def metric_rows(situation: str, condition: str, trial: int, targets: list[str], 
     return out
 
 
+def direct_rows(spec: RunSpec) -> list[dict]:
+    """A run's tick rows (as the bus transports record them) from the pure loop, ``pcm_lib.simulation``.
+
+    The same minds, perception rule and world as the services, without the bus:
+    the same metrics for the same seed (tests/test_speed_fixture.py).
+    """
+    setup, initial = resolve(spec)
+    if setup.humans or setup.robots:
+        raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
+    names = setup.scene.names
+    agents = names[: setup.scene.n_agents]
+    rows = []
+    for rec in simulate(setup, initial, spec.seed):
+        row = {"tick": rec.tick, "entities": {n: [float(v) for v in p] for n, p in zip(names, rec.poses)}}
+        for a, d in zip(agents, rec.decisions):
+            row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move_name}
+        rows.append(row)
+    return rows
+
+
 def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: int, transport: str,
               targets: list[str], params: tuple = ()) -> list[list]:
     spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"x{seed}t{trial}{condition}"[:64],
                    Path(tempfile.gettempdir()) / "pcm-experiment" / f"{os.getpid()}-{situation}-{condition}-{trial}",
                    params=params)
-    if transport == "zenoh":
+    if transport == "direct":
+        rows = direct_rows(spec)
+    elif transport == "zenoh":
         from .launcher import Launcher
 
         rc = asyncio.run(Launcher(spec, quiet=True).run())
@@ -72,13 +97,13 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
         from .launcher import run_inproc
 
         rc, rows = asyncio.run(run_inproc(spec, quiet=True, record=False))
-    if rc != 0:
+    if transport != "direct" and rc != 0:
         raise RuntimeError(f"{situation}/{condition} trial {trial} did not complete (exit {rc})")
     return metric_rows(situation, condition, trial, targets, rows)
 
 
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
-                   transport: str = "inproc", quiet: bool = False, params: tuple = ()) -> Path:
+                   transport: str = "direct", quiet: bool = False, params: tuple = ()) -> Path:
     """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path."""
     sc = load_scenario(scenario)
     targets = list(sc.targets)
