@@ -16,8 +16,9 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import Scene, field_values, view_fields
-from .planning import PlanningProblem, plan_fast, plan_reference, subject_cost
+from .perspective import FieldView, Scene, field_values, view_fields, view_sigma
+from .planning import PlanningProblem, plan_fast, plan_reference
+from .planning.problem import evaluate_with_fields, subject_request
 
 
 @dataclass(frozen=True)
@@ -79,21 +80,44 @@ class Mind:
 
     # --- inference (Appendix 'Inverse inference on preferences') -----------------
     def infer(self, valences: dict[int, float]) -> None:
-        """Update p_{s,a,.} from each other agent's expressed valence, then q_s by I^p."""
+        """Update p_{s,a,.} from each other agent's expressed valence, then q_s by I^p.
+
+        The certainty c_{s,a,e} reads only sigma of the subject's own field and
+        of the field it attributes to a: one batch of sigmas, no volumes.
+        """
         s, sc = self.subject, self.scene
         before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
         own = self.beliefs.own.poses
         worlds = self.beliefs.attributed_poses()
-        my_view = view_fields(sc, np.array([s]), own[None, s], own[None])
-        for a, v in valences.items():
-            if a == s:
-                continue
-            a_view = view_fields(sc, np.array([a]), worlds[a][None, a], worlds[a][None])
-            c = certainty(my_view.sigma[0, a], a_view.sigma[0])
+        heard = [(a, v) for a, v in valences.items() if a != s]
+        if not heard:
+            self.prefs[s] = update_own(before, self.spec.ip[s], s)
+            return
+        sigma = view_sigma(sc, np.stack([own[s]] + [worlds[a][a] for a, _ in heard]),
+                           np.stack([own] + [worlds[a] for a, _ in heard]))
+        p = sc.params
+        for row, (a, v) in enumerate(heard, start=1):
+            c = certainty(sigma[0, a], sigma[row])
             c[a] = 0.0  # an agent's self-image is not read from its valence
-            p = sc.params
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
+
+    def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView]:
+        """C_s of the current state (``subject_cost``) and the subject's own field (``view_fields``).
+
+        When C_s weighs only the subject's own perspective, its batch of fields
+        is the own field itself, computed once.  Otherwise the own field is its
+        own batch, as ``view_fields`` alone gives it (a batch's volumes can
+        differ from a lone field's in the last bits).
+        """
+        s = self.subject
+        request = subject_request(prob, own[None, : self.scene.n_agents])
+        if request.used == [s]:
+            costs, view = evaluate_with_fields(prob, [request], keep=True)
+        else:
+            costs, _ = evaluate_with_fields(prob, [request])
+            view = view_fields(self.scene, np.array([s]), own[None, s], own[None])
+        return float(costs[0][0]), view
 
     # --- one tick -------------------------------------------------------------------
     def problem(self) -> PlanningProblem:
@@ -110,12 +134,11 @@ class Mind:
         self.beliefs.update(np.asarray(own_pose, dtype=float), sightings, tick, sc.params)
         self.infer(valences)
         own = self.beliefs.own.poses
-        view = view_fields(sc, np.array([s]), own[None, s], own[None])
+        prob = self.problem()
+        fe, view = self._current_cost_and_field(prob, own)
         mu = field_values(sc, view, self.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
-        prob = self.problem()
-        fe = float(subject_cost(prob, own[None, : sc.n_agents])[0])
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
         else:

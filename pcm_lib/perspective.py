@@ -148,9 +148,25 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
     in_chart = w > 0.0
     chart = projective_chart(np.where(in_chart[..., None], local, 0.0), p.c)
     gamma = np.where(in_chart, attention(chart[..., 0], chart[..., 1], p.attention_width_units), 0.0)
+    return gamma, _sigma(p, viewer_poses, centres)
+
+
+def _sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """sigma of entity centres (world, metres) at the viewer poses: zeta of floor distance and bearing."""
     dist = floor_distance(viewer_poses, centres) / p.unit_m
     ecc = np.abs(bearing(viewer_poses, centres)) * p.eccentricity_scale
-    return gamma, uncertainty(dist, ecc, p.kappa)
+    return uncertainty(dist, ecc, p.kappa)
+
+
+def view_sigma(scene: Scene, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
+    """sigma of each entity in each row's field, (N, E): ``view_fields(...).sigma`` without the volumes.
+
+    ``viewer_poses`` (N, 3), ``entity_poses`` (N, E, 3).  What inference reads
+    of a field (c_{s,a,e}) needs no v_p and no gamma.
+    """
+    viewer_poses = np.asarray(viewer_poses, dtype=float)
+    centres = place(scene.centroids, np.asarray(entity_poses, dtype=float))
+    return _sigma(scene.params, viewer_poses[:, None, :], centres)
 
 
 @dataclass(frozen=True, eq=False)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..moves import MoveSet, resolve_moves
-from ..perspective import Scene, field_free_energy, view_fields
+from ..perspective import FieldView, Scene, field_free_energy, view_fields
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +89,12 @@ class CostRequest:
 
 def evaluate(prob: PlanningProblem, requests: list[CostRequest]) -> list[np.ndarray]:
     """Every request's costs, (N_r,) each, from a single batch of fields."""
+    return evaluate_with_fields(prob, requests)[0]
+
+
+def evaluate_with_fields(prob: PlanningProblem, requests: list[CostRequest],
+                         keep: bool = False) -> tuple[list[np.ndarray], FieldView | None]:
+    """``evaluate``, and (``keep``) the batch of fields it evaluated, one row per (request, used b, state)."""
     viewers, poses, worlds, prefs, sizes = [], [], [], [], []
     for r in requests:
         n = next(iter(r.worlds.values())).shape[0]
@@ -105,7 +111,7 @@ def evaluate(prob: PlanningProblem, requests: list[CostRequest]) -> list[np.ndar
         used = r.used
         out.append(r.weights[used] @ fe[at : at + n * len(used)].reshape(len(used), n))
         at += n * len(used)
-    return out
+    return out, (view if keep else None)
 
 
 def subject_request(prob: PlanningProblem, agents: np.ndarray) -> CostRequest:
