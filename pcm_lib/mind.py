@@ -16,9 +16,9 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import FieldView, Scene, field_values, view_fields, view_sigma
-from .planning import PlanningProblem, plan_fast, plan_reference
-from .planning.problem import evaluate_with_fields, subject_request
+from .perspective import FieldMemo, FieldView, Scene, field_values, view_sigma
+from .planning import Plan, PlanningProblem, plan_fast, plan_reference
+from .planning.problem import evaluate_with_fields, make_plan, subject_request
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,8 @@ class Mind:
         self.beliefs = Beliefs.initial(subject, a, kinds or (None,) * e, initial_poses)
         self.rng = np.random.default_rng(seed)
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
+        self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
+        self._last_plan: tuple[bytes, Plan] | None = None
         self.tick = -1
 
     # --- inference (Appendix 'Inverse inference on preferences') -----------------
@@ -113,11 +115,25 @@ class Mind:
         s = self.subject
         request = subject_request(prob, own[None, : self.scene.n_agents])
         if request.used == [s]:
-            costs, view = evaluate_with_fields(prob, [request], keep=True)
+            costs, view = evaluate_with_fields(prob, [request], keep=True, fields=self._fields)
         else:
-            costs, _ = evaluate_with_fields(prob, [request])
-            view = view_fields(self.scene, np.array([s]), own[None, s], own[None])
+            costs, _ = evaluate_with_fields(prob, [request], fields=self._fields)
+            view = self._fields(self.scene, np.array([s]), own[None, s], own[None])
         return float(costs[0][0]), view
+
+    def _decide(self, prob: PlanningProblem) -> Plan:
+        """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
+
+        A planner is a pure function of the problem up to ``make_plan``, which
+        alone draws from the generator (ties), so the reuse draws as it would.
+        """
+        key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
+        if self._last_plan is not None and self._last_plan[0] == key:
+            fe = self._last_plan[1].path_fe
+            return make_plan(fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance)
+        plan = self._plan(prob, self.rng)
+        self._last_plan = (key, plan)
+        return plan
 
     # --- one tick -------------------------------------------------------------------
     def problem(self) -> PlanningProblem:
@@ -142,7 +158,7 @@ class Mind:
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
         else:
-            plan = self._plan(prob, self.rng)
+            plan = self._decide(prob)
             move, plan_fe = plan.move, plan.fe
         mu = mu.copy()
         mu[s] = sc.params.q_n

@@ -139,6 +139,38 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
     return FieldView(viewers, v_p, gamma, sigma)
 
 
+class FieldMemo:
+    """The last few batches of ``view_fields``, by their exact inputs: a repeated batch is not recomputed.
+
+    ``view_fields`` is a pure function of the scene and its three arrays, so a
+    batch whose arrays are equal bit for bit has the same fields.  An agent
+    that did not move and saw nothing move asks for the same fields at the
+    next tick.  Holds at most ``size`` batches (the latest); one per mind.
+    """
+
+    def __init__(self, scene: Scene, size: int = 4):
+        self.scene = scene
+        self.size = size
+        self._kept: dict[bytes, FieldView] = {}
+
+    def __call__(self, scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray,
+                 entity_poses: np.ndarray) -> FieldView:
+        if scene is not self.scene:
+            raise ValueError("a FieldMemo serves the fields of one scene")
+        viewers = np.asarray(viewers)
+        viewer_poses = np.asarray(viewer_poses, dtype=float)
+        entity_poses = np.asarray(entity_poses, dtype=float)
+        key = b"|".join((str(viewers.dtype).encode(), repr((viewers.shape, entity_poses.shape)).encode(),
+                         viewers.tobytes(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        view = self._kept.pop(key, None)
+        if view is None:
+            view = view_fields(scene, viewers, viewer_poses, entity_poses)
+            if len(self._kept) >= self.size:
+                self._kept.pop(next(iter(self._kept)))
+        self._kept[key] = view  # the latest last
+        return view
+
+
 def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
                  local: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """gamma and sigma of entity centres (world, metres; ``local``: in the viewers' frames) at the viewer poses."""

@@ -92,9 +92,12 @@ def evaluate(prob: PlanningProblem, requests: list[CostRequest]) -> list[np.ndar
     return evaluate_with_fields(prob, requests)[0]
 
 
-def evaluate_with_fields(prob: PlanningProblem, requests: list[CostRequest],
-                         keep: bool = False) -> tuple[list[np.ndarray], FieldView | None]:
-    """``evaluate``, and (``keep``) the batch of fields it evaluated, one row per (request, used b, state)."""
+def evaluate_with_fields(prob: PlanningProblem, requests: list[CostRequest], keep: bool = False,
+                         fields=view_fields) -> tuple[list[np.ndarray], FieldView | None]:
+    """``evaluate``, and (``keep``) the batch of fields it evaluated, one row per (request, used b, state).
+
+    ``fields``: what computes the batch (``view_fields``, or a ``perspective.FieldMemo`` of it).
+    """
     viewers, poses, worlds, prefs, sizes = [], [], [], [], []
     for r in requests:
         n = next(iter(r.worlds.values())).shape[0]
@@ -104,7 +107,7 @@ def evaluate_with_fields(prob: PlanningProblem, requests: list[CostRequest],
             poses.append(r.viewer_poses[b])
             worlds.append(r.worlds[b])
             prefs.append(np.broadcast_to(prob.prefs[b], (n, prob.scene.n_entities)))
-    view = view_fields(prob.scene, np.concatenate(viewers), np.concatenate(poses), np.concatenate(worlds))
+    view = fields(prob.scene, np.concatenate(viewers), np.concatenate(poses), np.concatenate(worlds))
     fe = field_free_energy(prob.scene, view, np.concatenate(prefs))
     out, at = [], 0
     for r, n in zip(requests, sizes):
