@@ -19,6 +19,10 @@ from .params import ModelParams
 from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
 
 
+#: Batches of pose_kl geometry a scene keeps (a few decisions' worth: every agent's batches).
+GEOMETRY_MEMO_SIZE = 8
+
+
 @dataclass(frozen=True, eq=False)
 class Scene:
     """The entities of a run: agents first (indices 0..A-1), then objects."""
@@ -35,6 +39,9 @@ class Scene:
     # of zero volume) so that placements of different bodies go through one clipping pass
     mesh_points: np.ndarray = field(init=False)  # (1 + V, E, 3) point-major: centroid, then vertices
     mesh_faces: np.ndarray = field(init=False)  # (F, 3) shared by all bodies, or (E, F, 3)
+    # pose_kl's last few batches of geometry (gamma, v_p, sigma: all but the preferences) by their
+    # exact inputs: a planner asked the same tree again (nobody moved) does not recompute it
+    geometry_memo: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if len(self.names) != len(self.bodies):
@@ -45,6 +52,7 @@ class Scene:
             raise ValueError("entity names must be unique")
         if len(self.names) < 2:
             raise ValueError("a scene needs at least two entities")
+        object.__setattr__(self, "geometry_memo", {})
         object.__setattr__(self, "v_tot", float(field_volume(self.params)))
         object.__setattr__(self, "radii", np.array([b.footprint_radius_m for b in self.bodies]))
         object.__setattr__(self, "centroids", np.array([b.centroid for b in self.bodies]))
@@ -241,6 +249,24 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     """
     scene = table.scene
     p = scene.params
+    key = b"|".join(np.ascontiguousarray(a).tobytes() for a in (
+        table.frame, table.entity, viewers, at, *(aim if aim is not None else ())))
+    geometry = scene.geometry_memo.pop(key, None)
+    if geometry is None:
+        geometry = _pose_geometry(table, viewers, at, aim)
+        if len(scene.geometry_memo) >= GEOMETRY_MEMO_SIZE:
+            scene.geometry_memo.pop(next(iter(scene.geometry_memo)), None)
+    scene.geometry_memo[key] = geometry
+    gamma, v_p, sigma = geometry
+    mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
+    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor, table.kl_const)
+
+
+def _pose_geometry(table: PoseTable, viewers: np.ndarray, at: np.ndarray,
+                   aim: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """gamma, v_p and sigma of ``pose_kl``'s rows: everything of a summand but the preference."""
+    scene = table.scene
+    p = scene.params
     x, y, theta, cos_t, sin_t = f = table.frame.take(viewers, axis=1)
     if aim is not None and aim[0].size:
         rows, target = aim
@@ -264,8 +290,7 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     sigma = uncertainty(dist, ecc, p.kappa)
     faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[table.entity.take(at)]
     v_p = placement_volumes(local[:, 1:], faces, p)
-    mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
-    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor, table.kl_const)
+    return gamma, v_p, sigma
 
 
 def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
