@@ -47,17 +47,23 @@ def columns(targets: list[str]) -> list[str]:
 
 
 def metric_rows(situation: str, condition: str, trial: int, targets: list[str], rows: list[dict]) -> list[list]:
-    """One CSV row per iteration (1-based, as in the paper) from a run's tick rows."""
+    """One CSV row per iteration (1-based, as in the paper) from a run's tick rows (the metrics of all ticks at once)."""
+    if not rows:
+        return []
+    subject = np.array([r["entities"][SUBJECT] for r in rows], dtype=float)
+    other = np.array([r["entities"][OTHER] for r in rows], dtype=float)
+    per_target = []
+    for t in targets:
+        c = np.array([r["entities"][t] for r in rows], dtype=float)
+        per_target.append((aa_move(subject, c), aa_look(subject, c), joint_attention(subject, other, c), c))
     out = []
-    for r in rows:
-        ents = r["entities"]
-        s, o = np.array(ents[SUBJECT]), np.array(ents[OTHER])
+    for i, r in enumerate(rows):
         d = r.get(SUBJECT) or {}
         row = [situation, condition, trial, r["tick"] + 1, d.get("fe", np.nan), d.get("valence", np.nan)]
-        for t in targets:
-            c = np.array(ents[t])
-            row += [float(aa_move(s, c)), float(aa_look(s, c)), float(joint_attention(s, o, c))]
-        out.append(row + [*map(float, s), *map(float, o)] + [float(ents[t][k]) for t in targets for k in (0, 1)])
+        for move, look, ja, _ in per_target:
+            row += [float(move[i]), float(look[i]), float(ja[i])]
+        out.append(row + [*map(float, subject[i]), *map(float, other[i])]
+                   + [float(c[i, k]) for _, _, _, c in per_target for k in (0, 1)])
     return out
 
 
