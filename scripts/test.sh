@@ -7,5 +7,5 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null 2>&1 \
     || echo "warning: could not install chromium; the browser tests will be skipped" >&2
 fi
-bash scripts/bootstrap.sh test,cozmo
+bash scripts/bootstrap.sh test,cozmo,cluster
 exec .venv/bin/python -m pytest "$@"
