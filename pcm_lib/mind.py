@@ -16,7 +16,7 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import FieldMemo, FieldView, Scene, field_values, view_sigma
+from .perspective import FieldMemo, FieldView, Scene, field_values
 from .planning import Plan, PlanningProblem, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request
 
@@ -95,8 +95,8 @@ class Mind:
         if not heard:
             self.prefs[s] = update_own(before, self.spec.ip[s], s)
             return
-        sigma = view_sigma(sc, np.stack([own[s]] + [worlds[a][a] for a, _ in heard]),
-                           np.stack([own] + [worlds[a] for a, _ in heard]))
+        sigma = self._fields.sigma(np.stack([own[s]] + [worlds[a][a] for a, _ in heard]),
+                                   np.stack([own] + [worlds[a] for a, _ in heard]))
         p = sc.params
         for row, (a, v) in enumerate(heard, start=1):
             c = certainty(sigma[0, a], sigma[row])

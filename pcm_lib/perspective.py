@@ -153,10 +153,12 @@ class FieldMemo:
     ``view_fields`` is a pure function of the scene and its three arrays, so a
     batch whose arrays are equal bit for bit has the same fields.  An agent
     that did not move and saw nothing move asks for the same fields at the
-    next tick.  Holds at most ``size`` batches (the latest); one per mind.
+    next tick.  Holds at most ``size`` batches (the latest), of fields or of
+    sigmas alone (``sigma``); one per mind.  What it returns is shared: read it,
+    do not write it.
     """
 
-    def __init__(self, scene: Scene, size: int = 4):
+    def __init__(self, scene: Scene, size: int = 6):
         self.scene = scene
         self.size = size
         self._kept: dict[bytes, FieldView] = {}
@@ -177,6 +179,19 @@ class FieldMemo:
                 self._kept.pop(next(iter(self._kept)))
         self._kept[key] = view  # the latest last
         return view
+
+    def sigma(self, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
+        """``view_sigma`` of the scene, kept the same way."""
+        viewer_poses = np.asarray(viewer_poses, dtype=float)
+        entity_poses = np.asarray(entity_poses, dtype=float)
+        key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        sigma = self._kept.pop(key, None)
+        if sigma is None:
+            sigma = view_sigma(self.scene, viewer_poses, entity_poses)
+            if len(self._kept) >= self.size:
+                self._kept.pop(next(iter(self._kept)))
+        self._kept[key] = sigma
+        return sigma
 
 
 def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
