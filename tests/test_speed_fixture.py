@@ -50,3 +50,46 @@ def test_services_on_the_inproc_bus_match_the_recorded_metrics(key):
                      "inproc", _targets(run), PARAMS)
     _same(run, rows)
 
+
+
+def test_a_minds_reused_fields_and_plans_equal_the_plain_functions():
+    """Every tick: C_s and the own field as subject_cost and view_fields give them, the plan as plan_fast's."""
+    import numpy as np
+
+    from pcm_lib.perspective import field_values, view_fields
+    from pcm_lib.planning import plan_fast, subject_cost
+    from pcm_lib.scenario import build, draw_layout, load_scenario
+    from pcm_lib.simulation import make_minds
+    from pcm_lib.visibility import Tracks, sightings
+    from pcm_lib.world import World
+    from services.node import layout_rng
+
+    sc = load_scenario(HERE / "situation3.toml")
+    setup = build(sc, "sad", dict(PARAMS))
+    initial = draw_layout(sc, setup.scene, layout_rng(4))
+    world, minds = World(setup.scene, initial, setup.events), make_minds(setup, initial, 4)
+    tracks = [Tracks.new(setup.scene.n_entities) for _ in minds]
+    valence = {i: 0.0 for i in range(len(minds))}
+    for t in range(40):
+        world.apply_events(t)
+        held, poses = world.held(t), world.poses.copy()
+        decisions = []
+        for i, mind in enumerate(minds):
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = mind.rng.bit_generator.state
+            d = mind.step(t, poses[i], sightings(setup.scene, poses, i, tracks[i], setup.kinds),
+                          {j: v for j, v in valence.items() if j != i}, hold=i in held)
+            prob, own = mind.problem(), mind.beliefs.own.poses
+            assert d.fe == subject_cost(prob, own[None, : setup.scene.n_agents])[0]
+            view = view_fields(setup.scene, np.array([i]), own[None, i], own[None])
+            mu = field_values(setup.scene, view, mind.prefs[i])[0]
+            others = np.arange(setup.scene.n_entities) != i
+            assert (d.mu[others] == mu[others]).all() and (d.sigma == view.sigma[0]).all()
+            if i not in held:
+                plain = plan_fast(prob, rng)
+                assert (d.move, d.plan_fe) == (plain.move, plain.fe)
+                assert rng.bit_generator.state == mind.rng.bit_generator.state
+            decisions.append(d)
+        for i, d in enumerate(decisions):
+            world.apply_move(i, d.move)
+        valence = {i: d.valence for i, d in enumerate(decisions)}
