@@ -25,6 +25,7 @@ import hashlib
 import io
 import itertools
 import json
+import logging
 import math
 import os
 import platform
@@ -386,7 +387,10 @@ def _store(out: Path, result: dict) -> None:
 
 def run_sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, workers: int | None = None,
               quiet: bool = False, processes: bool = True) -> dict:
-    """Run (or resume) a sweep; return {"tasks", "skipped", "ran"}.  See the module docstring."""
+    """Run (or resume) a sweep; return {"tasks", "skipped", "ran"} (and "failed": the tasks that raised).
+
+    See the module docstring.  A failed task leaves no result: a rerun retries it.
+    """
     from distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
 
@@ -406,7 +410,8 @@ def run_sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = No
         cluster = None
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                   processes=processes, host="127.0.0.1", dashboard_address=None)
+                                   processes=processes, host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         try:
             with Client(scheduler or cluster) as client:
                 futures = [client.submit(run_task, t, key=f"pcm-sweep-{spec.name}-{t['point']}-"
@@ -417,8 +422,11 @@ def run_sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = No
                            disable=quiet, dynamic_ncols=True)
                 try:
                     for fut in as_completed(futures):
-                        _store(out, fut.result())
-                        summary["ran"] += 1
+                        try:
+                            _store(out, fut.result())
+                            summary["ran"] += 1
+                        except Exception as exc:  # the task's own error, after Dask's retries: keep going
+                            summary.setdefault("failed", []).append(f"{fut.key}: {type(exc).__name__}: {exc}")
                         fut.release()
                         running = min(sum(client.nthreads().values()),
                                       sum(1 for keys in client.processing().values() for k in keys if k in mine))
@@ -703,7 +711,9 @@ def main(args) -> int:
         res = run_sweep(args.spec, args.out, args.scheduler, args.workers)
         print(f"# {res['ran']} tasks run, {res['skipped']} already done, of {res['tasks']}; "
               f"{time.perf_counter() - started:.1f} s; points.parquet and sweep.json in {args.out}")
-        return 0
+        for line in res.get("failed", []):
+            print(f"error: task {line}", file=sys.stderr)
+        return 1 if res.get("failed") else 0
     except (SpecError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
