@@ -270,7 +270,10 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     if geometry is None:
         geometry = _pose_geometry(table, viewers, at, aim)
         if len(scene.geometry_memo) >= GEOMETRY_MEMO_SIZE:
-            scene.geometry_memo.pop(next(iter(scene.geometry_memo)), None)
+            try:  # the oldest out (another thread of a shared scene may be doing the same)
+                scene.geometry_memo.pop(next(iter(scene.geometry_memo)), None)
+            except (RuntimeError, StopIteration):
+                pass
     scene.geometry_memo[key] = geometry
     gamma, v_p, sigma = geometry
     mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)

@@ -18,17 +18,18 @@ import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from pcm_lib.metrics import aa_look, aa_move, joint_attention
-from pcm_lib.scenario import condition_order, load_scenario
+from pcm_lib.scenario import build, condition_order, draw_layout, load_scenario
 
 from pcm_lib.simulation import run as simulate
 
-from .node import RunSpec, resolve
+from .node import RunSpec, layout_rng
 
 SUBJECT, OTHER = "agent1", "agent2"
 
@@ -67,13 +68,34 @@ def metric_rows(situation: str, condition: str, trial: int, targets: list[str], 
     return out
 
 
+@lru_cache(maxsize=16)
+def _setup(scenario: str, mtime: int | None, condition: str, params: tuple) -> tuple:
+    """A condition's scenario and setup, built once per process (every trial of it draws its own layout).
+
+    ``mtime`` (of a scenario file) makes an edited file a new entry.  A setup is
+    immutable but for the scene's memo of pure results, so trials share it.
+    """
+    sc = load_scenario(scenario)
+    return sc, build(sc, condition, dict(params))
+
+
+def _mtime(scenario: str) -> int | None:
+    try:
+        return os.stat(scenario).st_mtime_ns
+    except OSError:
+        return None  # a built-in name
+
+
 def direct_rows(spec: RunSpec) -> list[dict]:
     """A run's tick rows (as the bus transports record them) from the pure loop, ``pcm_lib.simulation``.
 
     The same minds, perception rule and world as the services, without the bus:
     the same metrics for the same seed (tests/test_speed_fixture.py).
     """
-    setup, initial = resolve(spec)
+    if spec.humans or spec.robots:
+        raise ValueError(f"{spec.scenario}: people and robots take part through the bus: use --transport inproc")
+    sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
+    initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
     if setup.humans or setup.robots:
         raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
     names = setup.scene.names
