@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib.params import ModelParams
-from pcm_lib.scenario import BUILTIN, ScenarioError, build, condition_order, load_scenario
+from pcm_lib.scenario import BUILTIN, ScenarioError, build, load_scenario
 from pcm_lib.stats import END_WINDOW
 
 DESIGNS = ("grid", "morris", "sobol")

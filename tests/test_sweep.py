@@ -70,7 +70,7 @@ def test_grid_sweep_is_complete_and_equals_the_experiments(grid_sweep, tmp_path)
     assert len(paper) == 4 * 4 and paper["holds"].notna().all()
     np.testing.assert_allclose(paper["t_ratio"], paper["t"] / paper["paper_t"])
     # each point is the experiment `pcm experiment --seed 5 --trials 3 --param ...` runs
-    for point in (record["points"][0], record["points"][3]):
+    for point in record["points"]:
         params = {"imagined_step_scale": 2.0, **point["params"]}
         exp = tmp_path / point["point"]
         run_experiment("situation4", exp, trials=3, seed=5, jobs=1, quiet=True, params=tuple(params.items()))
