@@ -708,6 +708,9 @@ def main(args) -> int:
         if not args.spec or not args.out:
             print("error: pcm sweep SPEC.toml --out DIR (or pcm sweep --analyse DIR)", file=sys.stderr)
             return 2
+        if args.workers is not None and args.workers < 1:
+            print(f"error: --workers {args.workers}: give at least one worker", file=sys.stderr)
+            return 2
         started = time.perf_counter()
         res = run_sweep(args.spec, args.out, args.scheduler, args.workers)
         print(f"# {res['ran']} tasks run, {res['skipped']} already done, of {res['tasks']}; "
@@ -717,4 +720,7 @@ def main(args) -> int:
         return 1 if res.get("failed") else 0
     except (SpecError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the scheduler cannot be reached (distributed raises OSError after its timeout)
+        print(f"error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 2

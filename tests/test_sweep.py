@@ -149,6 +149,12 @@ def test_bad_specs_are_refused_naming_the_field_before_any_work(tmp_path, capsys
     assert not (tmp_path / "out").exists()  # nothing started, nothing written
 
 
+def test_bad_worker_count_is_refused(tmp_path, capsys):
+    (tmp_path / "spec.toml").write_text(GRID)
+    assert cli.main(["sweep", str(tmp_path / "spec.toml"), "--out", str(tmp_path / "out"), "--workers", "0"]) == 2
+    assert "--workers 0" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
 def test_a_folder_takes_only_its_own_sweep(grid_sweep, tmp_path):
     other = tmp_path / "spec.toml"
     other.write_text(GRID.replace("kappa = [15.0, 25.0]", "kappa = [15.0, 30.0]"))
