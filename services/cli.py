@@ -350,7 +350,8 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=COUNT, default=100)
     p.add_argument("--seed", type=NATURAL, default=0)
     p.add_argument("--jobs", type=COUNT, default=os.cpu_count() or 1)
-    p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    p.add_argument("--transport", choices=["direct", "inproc", "zenoh"], default="direct",
+                   help="direct: the pure loop (fastest); inproc / zenoh: the services on a bus (same metrics)")
     p.add_argument("--out", required=True)
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
 
@@ -443,6 +444,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--connect", help="a Zenoh router to use instead of an embedded one")
     rep.add_argument("--out", help="where replay.json goes (default: DIR/replay)")
     rep.set_defaults(func=lambda a: __import__("services.replay", fromlist=["main"]).main(a))
+    # pcm sweep: parameter sweeps on Dask (services/sweep.py, docs/sweeps.md)
+    sw = sub.add_parser("sweep", help="a grid or SALib design over model parameters, each point an experiment, "
+                                      "on a Dask cluster; --analyse DIR: sensitivity and heat maps")
+    sw.add_argument("spec", nargs="?", help="the sweep's spec (TOML, docs/sweeps.md)")
+    sw.add_argument("--out", help="the sweep's folder (rerun with the same one to resume)")
+    sw.add_argument("--scheduler", help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)")
+    sw.add_argument("--workers", type=int, help="workers of the local cluster (default: one per core)")
+    sw.add_argument("--analyse", metavar="DIR", help="analyse a sweep's results instead of running one")
+    sw.set_defaults(func=lambda a: __import__("services.sweep", fromlist=["main"]).main(a))
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap (its continuations run.1.mcap, ... follow) or a run directory")
     q.set_defaults(func=cmd_inspect)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..moves import MoveSet, resolve_moves
-from ..perspective import Scene, field_free_energy, view_fields
+from ..perspective import FieldView, Scene, field_free_energy, view_fields
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +89,15 @@ class CostRequest:
 
 def evaluate(prob: PlanningProblem, requests: list[CostRequest]) -> list[np.ndarray]:
     """Every request's costs, (N_r,) each, from a single batch of fields."""
+    return evaluate_with_fields(prob, requests)[0]
+
+
+def evaluate_with_fields(prob: PlanningProblem, requests: list[CostRequest], keep: bool = False,
+                         fields=view_fields) -> tuple[list[np.ndarray], FieldView | None]:
+    """``evaluate``, and (``keep``) the batch of fields it evaluated, one row per (request, used b, state).
+
+    ``fields``: what computes the batch (``view_fields``, or a ``perspective.FieldMemo`` of it).
+    """
     viewers, poses, worlds, prefs, sizes = [], [], [], [], []
     for r in requests:
         n = next(iter(r.worlds.values())).shape[0]
@@ -98,14 +107,14 @@ def evaluate(prob: PlanningProblem, requests: list[CostRequest]) -> list[np.ndar
             poses.append(r.viewer_poses[b])
             worlds.append(r.worlds[b])
             prefs.append(np.broadcast_to(prob.prefs[b], (n, prob.scene.n_entities)))
-    view = view_fields(prob.scene, np.concatenate(viewers), np.concatenate(poses), np.concatenate(worlds))
+    view = fields(prob.scene, np.concatenate(viewers), np.concatenate(poses), np.concatenate(worlds))
     fe = field_free_energy(prob.scene, view, np.concatenate(prefs))
     out, at = [], 0
     for r, n in zip(requests, sizes):
         used = r.used
         out.append(r.weights[used] @ fe[at : at + n * len(used)].reshape(len(used), n))
         at += n * len(used)
-    return out
+    return out, (view if keep else None)
 
 
 def subject_request(prob: PlanningProblem, agents: np.ndarray) -> CostRequest:
