@@ -19,6 +19,10 @@ from .params import ModelParams
 from .volume import classify_placements, field_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
 
 
+#: Batches of pose_kl geometry a scene keeps (a few decisions' worth: every agent's batches).
+GEOMETRY_MEMO_SIZE = 8
+
+
 @dataclass(frozen=True, eq=False)
 class Scene:
     """The entities of a run: agents first (indices 0..A-1), then objects."""
@@ -35,6 +39,9 @@ class Scene:
     # of zero volume) so that placements of different bodies go through one clipping pass
     mesh_points: np.ndarray = field(init=False)  # (1 + V, E, 3) point-major: centroid, then vertices
     mesh_faces: np.ndarray = field(init=False)  # (F, 3) shared by all bodies, or (E, F, 3)
+    # pose_kl's last few batches of geometry (gamma, v_p, sigma: all but the preferences) by their
+    # exact inputs: a planner asked the same tree again (nobody moved) does not recompute it
+    geometry_memo: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if len(self.names) != len(self.bodies):
@@ -45,6 +52,7 @@ class Scene:
             raise ValueError("entity names must be unique")
         if len(self.names) < 2:
             raise ValueError("a scene needs at least two entities")
+        object.__setattr__(self, "geometry_memo", {})
         object.__setattr__(self, "v_tot", float(field_volume(self.params)))
         object.__setattr__(self, "radii", np.array([b.footprint_radius_m for b in self.bodies]))
         object.__setattr__(self, "centroids", np.array([b.centroid for b in self.bodies]))
@@ -139,6 +147,53 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
     return FieldView(viewers, v_p, gamma, sigma)
 
 
+class FieldMemo:
+    """The last few batches of ``view_fields``, by their exact inputs: a repeated batch is not recomputed.
+
+    ``view_fields`` is a pure function of the scene and its three arrays, so a
+    batch whose arrays are equal bit for bit has the same fields.  An agent
+    that did not move and saw nothing move asks for the same fields at the
+    next tick.  Holds at most ``size`` batches (the latest), of fields or of
+    sigmas alone (``sigma``); one per mind.  What it returns is shared: read it,
+    do not write it.
+    """
+
+    def __init__(self, scene: Scene, size: int = 6):
+        self.scene = scene
+        self.size = size
+        self._kept: dict[bytes, FieldView] = {}
+
+    def __call__(self, scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray,
+                 entity_poses: np.ndarray) -> FieldView:
+        if scene is not self.scene:
+            raise ValueError("a FieldMemo serves the fields of one scene")
+        viewers = np.asarray(viewers)
+        viewer_poses = np.asarray(viewer_poses, dtype=float)
+        entity_poses = np.asarray(entity_poses, dtype=float)
+        key = b"|".join((str(viewers.dtype).encode(), repr((viewers.shape, entity_poses.shape)).encode(),
+                         viewers.tobytes(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        view = self._kept.pop(key, None)
+        if view is None:
+            view = view_fields(scene, viewers, viewer_poses, entity_poses)
+            if len(self._kept) >= self.size:
+                self._kept.pop(next(iter(self._kept)))
+        self._kept[key] = view  # the latest last
+        return view
+
+    def sigma(self, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
+        """``view_sigma`` of the scene, kept the same way."""
+        viewer_poses = np.asarray(viewer_poses, dtype=float)
+        entity_poses = np.asarray(entity_poses, dtype=float)
+        key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        sigma = self._kept.pop(key, None)
+        if sigma is None:
+            sigma = view_sigma(self.scene, viewer_poses, entity_poses)
+            if len(self._kept) >= self.size:
+                self._kept.pop(next(iter(self._kept)))
+        self._kept[key] = sigma
+        return sigma
+
+
 def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
                  local: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """gamma and sigma of entity centres (world, metres; ``local``: in the viewers' frames) at the viewer poses."""
@@ -148,9 +203,25 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
     in_chart = w > 0.0
     chart = projective_chart(np.where(in_chart[..., None], local, 0.0), p.c)
     gamma = np.where(in_chart, attention(chart[..., 0], chart[..., 1], p.attention_width_units), 0.0)
+    return gamma, _sigma(p, viewer_poses, centres)
+
+
+def _sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """sigma of entity centres (world, metres) at the viewer poses: zeta of floor distance and bearing."""
     dist = floor_distance(viewer_poses, centres) / p.unit_m
     ecc = np.abs(bearing(viewer_poses, centres)) * p.eccentricity_scale
-    return gamma, uncertainty(dist, ecc, p.kappa)
+    return uncertainty(dist, ecc, p.kappa)
+
+
+def view_sigma(scene: Scene, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
+    """sigma of each entity in each row's field, (N, E): ``view_fields(...).sigma`` without the volumes.
+
+    ``viewer_poses`` (N, 3), ``entity_poses`` (N, E, 3).  What inference reads
+    of a field (c_{s,a,e}) needs no v_p and no gamma.
+    """
+    viewer_poses = np.asarray(viewer_poses, dtype=float)
+    centres = place(scene.centroids, np.asarray(entity_poses, dtype=float))
+    return _sigma(scene.params, viewer_poses[:, None, :], centres)
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,6 +264,27 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     """
     scene = table.scene
     p = scene.params
+    key = b"|".join(np.ascontiguousarray(a).tobytes() for a in (
+        table.frame, table.entity, viewers, at, *(aim if aim is not None else ())))
+    geometry = scene.geometry_memo.pop(key, None)
+    if geometry is None:
+        geometry = _pose_geometry(table, viewers, at, aim)
+        if len(scene.geometry_memo) >= GEOMETRY_MEMO_SIZE:
+            try:  # the oldest out (another thread of a shared scene may be doing the same)
+                scene.geometry_memo.pop(next(iter(scene.geometry_memo)), None)
+            except (RuntimeError, StopIteration):
+                pass
+    scene.geometry_memo[key] = geometry
+    gamma, v_p, sigma = geometry
+    mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
+    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor, table.kl_const)
+
+
+def _pose_geometry(table: PoseTable, viewers: np.ndarray, at: np.ndarray,
+                   aim: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """gamma, v_p and sigma of ``pose_kl``'s rows: everything of a summand but the preference."""
+    scene = table.scene
+    p = scene.params
     x, y, theta, cos_t, sin_t = f = table.frame.take(viewers, axis=1)
     if aim is not None and aim[0].size:
         rows, target = aim
@@ -216,8 +308,7 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
     sigma = uncertainty(dist, ecc, p.kappa)
     faces = scene.mesh_faces if scene.mesh_faces.ndim == 2 else scene.mesh_faces[table.entity.take(at)]
     v_p = placement_volumes(local[:, 1:], faces, p)
-    mu = perceived_value(prefs, gamma, v_p, scene.v_tot, p.q_n)
-    return view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor, table.kl_const)
+    return gamma, v_p, sigma
 
 
 def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
