@@ -93,6 +93,9 @@ class WorldState(Message):
     held: list[str] = []
     acted: list[str] = Field(default_factory=list, description="agents whose move of the previous tick arrived")
     blocked: list[str] = Field(default_factory=list, description="agents whose previous move was blocked")
+    down: list[str] = Field(default_factory=list,
+                            description="services the world waited for in vain at the previous tick (perception, "
+                                        "recorder, gateways): not live when its deadline passed")
     events: list[str] = []
     done: bool = False
 

@@ -23,13 +23,17 @@ from __future__ import annotations
 
 import re
 
-_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_ID = re.compile(r"[A-Za-z0-9_-]{1,64}", re.ASCII)
 
 
 def check_id(name: str) -> str:
-    """Ids are key-expression chunks: no '/', '*', '$', '?', '#' or spaces."""
-    if not _ID.match(name):
-        raise ValueError(f"invalid id {name!r}: use 1-64 letters, digits, '_' or '-'")
+    """Ids (run, agent, service) are plain key-expression chunks: 1-64 ASCII letters, digits, '_' or '-'.
+
+    So no wildcard ('*', '$*', '**'), no '/', '?', '#', space, newline or
+    non-ASCII letter can widen a key expression built from one.
+    """
+    if not isinstance(name, str) or not _ID.fullmatch(name):
+        raise ValueError(f"invalid id {name!r}: use 1-64 ASCII letters, digits, '_' or '-'")
     return name
 
 

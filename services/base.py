@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Callable
 
 from pcm_lib import topics
@@ -27,6 +29,16 @@ async def wait_until(predicate: Callable[[], bool], event: asyncio.Event, timeou
         except asyncio.TimeoutError:
             return predicate()
     return True
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Replace ``path`` by ``text`` in one step (a crash leaves the old file or the new, never half of one)."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 class Service:

@@ -15,7 +15,7 @@ from pathlib import Path
 from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
-from .node import SERVICES, RunSpec, parse_params, resolve, serve
+from .node import SERVICES, RunSpec, check_run_id, parse_params, resolve, serve
 
 
 def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
@@ -34,7 +34,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        spec = _spec(args, args.run_id or new_run_id())
+        spec = _spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
         setup, initial = resolve(spec)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -2,10 +2,16 @@
 
 With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
 (nothing to install); with ``--connect ENDPOINT`` the services join that
-router instead.  It restarts a crashed agent (which resumes from its
-checkpoint), stops everything cleanly on Ctrl-C, prints each tick as it
-completes, and writes ``summary.json`` beside the recording.  ``inproc`` runs
-the same services as tasks of one process on an in-process bus.
+router instead, after checking that no service of the same run id is live
+there.  It restarts a crashed agent, person's page, perception, recorder or
+gateway (each resumes: agents and perception from their checkpoints, while
+the lockstep world waits for them), fails the run at once with one line when
+a process cannot come back (no restart left, or it died before joining),
+stops everything cleanly on Ctrl-C, prints each tick as it completes, and
+writes ``summary.json`` beside the recording: per tick, which agent had no
+decision of its own and which service was down, and why.  Its children die
+with it (Linux parent-death signal).  ``inproc`` runs the same services as
+tasks of one process on an in-process bus.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, Valence
 from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
-from .node import RunSpec, physical_robots, resolve
+from .node import RunSpec, parent_death_hook, physical_robots, resolve
 from .perception.service import PerceptionService
 from .recorder import McapLog
 from .world.service import WorldService
@@ -137,6 +143,9 @@ class TickTable:
         self._flush(force=True)
 
 
+RESTARTABLE = ("agent:", "human:", "gateway:", "perception", "recorder")
+
+
 @dataclass
 class Proc:
     name: str
@@ -145,6 +154,29 @@ class Proc:
     restarts: int = 0
     exits: list[int] = field(default_factory=list)
     pids: list[int] = field(default_factory=list)
+    joined: bool = False  # its liveliness token appeared since its latest start
+    token: str | None = None  # the name of its liveliness token
+
+
+def exit_reason(rc: int) -> str:
+    return f"killed by signal {-rc}" if rc < 0 else f"exited with {rc}"
+
+
+def token_name(proc_name: str) -> str | None:
+    """The liveliness token a launched process announces (None: a simulated robot has none)."""
+    kind, _, who = proc_name.partition(":")
+    if kind in ("agent", "human"):
+        return who
+    if kind == "gateway":
+        return topics.gateway(who)
+    return None if kind == "robot" else kind
+
+
+def live_services(endpoint: str, run_id: str, timeout_s: float = 2.0) -> list[str]:
+    """The services of ``run_id`` whose liveliness token is on the router at ``endpoint``."""
+    with zenoh.open(zenoh_config(connect=endpoint)) as session:
+        replies = session.liveliness().get(topics.all_alive(run_id), timeout=timeout_s)
+        return sorted({str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None})
 
 
 class Launcher:
@@ -163,6 +195,11 @@ class Launcher:
         self.procs: dict[str, Proc] = {}
         self.statuses: dict[str, Status] = {}
         self.interrupted = False
+        self.failure: str | None = None  # the one line saying which process could not come back
+        self.world_done = False
+        self.finishing = False  # the world's final state was heard: services now end on their own
+        self.state_times: dict[int, float] = {}  # when each tick's state was first heard
+        self.outages: list[dict] = []  # {"service", "start", "end", "why"}: a service without its token
 
     def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
         s = self.spec
@@ -193,34 +230,115 @@ class Launcher:
 
     async def _start(self, p: Proc) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env)
+        p.token = token_name(p.name)
+        p.joined = p.token is None
+        # from the event loop's thread: the parent-death signal follows the thread that forked
+        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env, preexec_fn=parent_death_hook())
         p.pids.append(p.process.pid)
 
-    async def _wait_alive(self, alive: set[str], names: set[str], timeout: float) -> bool:
+    def _on_alive(self, key: str, up: bool) -> None:
+        name = key.rsplit("/", 1)[-1]
+        (self.alive.add if up else self.alive.discard)(name)
+        now = time.monotonic()
+        open_ = [o for o in self.outages if o["service"] == name and o["end"] is None]
+        if up:
+            for o in open_:
+                o["end"] = now
+            for p in self.procs.values():
+                if p.token == name:
+                    p.joined = True
+        elif not open_ and not self.finishing:
+            self.outages.append({"service": name, "start": now, "end": None, "why": "liveliness token lost"})
+
+    def _note_exit(self, p: Proc, rc: int, restarting: bool) -> None:
+        why = exit_reason(rc) + (f", restarted ({p.restarts}/{self.max_restarts})" if restarting else "")
+        for o in self.outages:
+            if o["service"] == p.token and o["end"] is None:
+                o["why"] = why
+                return
+        if p.token is not None and not self.finishing:
+            self.outages.append({"service": p.token, "start": time.monotonic(), "end": None, "why": why})
+
+    def _fail(self, line: str) -> None:
+        if self.failure is None:
+            self.failure = line
+            print(f"error: {line}", file=sys.stderr, flush=True)
+
+    async def _check_procs(self) -> int | None:
+        """Restart what crashed and can come back, fail the run on what cannot; the world's exit code once it ended."""
+        for p in list(self.procs.values()):
+            if p.process is None or p.process.returncode is None or len(p.exits) == len(p.pids):
+                continue
+            rc = p.process.returncode
+            p.exits.append(rc)
+            if p.name == "world":
+                self.world_done = True
+                if rc != 0:
+                    self._fail(f"world {exit_reason(rc)}: the run cannot go on without its clock")
+                return rc
+            if self.finishing or self.failure is not None:
+                continue
+            if not p.name.startswith(RESTARTABLE):
+                self._note_exit(p, rc, False)
+                self._fail(f"{p.name} {exit_reason(rc)}; it is not restarted")
+            elif not p.joined:
+                self._note_exit(p, rc, False)
+                self._fail(f"{p.name} {exit_reason(rc)} before joining the run; not restarted")
+            elif p.restarts >= self.max_restarts:
+                self._note_exit(p, rc, False)
+                self._fail(f"{p.name} {exit_reason(rc)} with no restart left ({p.restarts} of {self.max_restarts} used)")
+            else:
+                p.restarts += 1
+                self._note_exit(p, rc, True)
+                print(f"# {p.name} {exit_reason(rc)}; restarting ({p.restarts}/{self.max_restarts})",
+                      file=sys.stderr, flush=True)
+                await self._start(p)
+        return None
+
+    async def _wait_alive(self, names: set[str], timeout: float) -> bool:
         end = time.monotonic() + timeout
-        while not names <= alive:
+        while not names <= self.alive:
+            await self._check_procs()
+            if self.failure is not None:
+                return False
             if time.monotonic() > end:
+                self._fail(f"{', '.join(sorted(names - self.alive))} not up after {timeout:.0f} s")
                 return False
             await asyncio.sleep(0.02)
         return True
 
+    def _on_state(self, key: str, payload: bytes) -> None:
+        try:
+            st = WorldState.decode(payload)
+        except MessageError:
+            return
+        if st.sender == "world" and st.run_id == self.spec.run_id:
+            self.state_times.setdefault(st.tick, time.monotonic())
+            self.finishing = self.finishing or st.done
+
     async def run(self) -> int:
         s = self.spec
+        router = None
+        endpoint = self.connect
+        if endpoint is not None:
+            live = live_services(endpoint, s.run_id)
+            if live:
+                print(f"error: run id {s.run_id!r} is live on {endpoint} already ({', '.join(live)}); "
+                      "choose another --run-id", file=sys.stderr, flush=True)
+                return 2
         s.out.mkdir(parents=True, exist_ok=True)
         for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
             stale.unlink()
-        router = None
-        endpoint = self.connect
         if endpoint is None:
             port = free_port()
             router = open_router(port)
             endpoint = f"tcp/127.0.0.1:{port}"
         loop = asyncio.get_running_loop()
         bus = ZenohBus(zenoh_config(connect=endpoint), loop)
-        alive: set[str] = set()
+        self.alive: set[str] = set()
         table = TickTable(self.agents, self.quiet, self.humans)
-        bus.watch_alive(topics.all_alive(s.run_id),
-                        lambda k, up: (alive.add if up else alive.discard)(k.rsplit("/", 1)[-1]))
+        bus.watch_alive(topics.all_alive(s.run_id), self._on_alive)
+        bus.subscribe(topics.world_state(s.run_id), self._on_state)
         bus.subscribe(topics.world_state(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/agent/*/diagnostics", table.feed)
         if self.humans:
@@ -240,12 +358,13 @@ class Launcher:
                 else:
                     self.robot_addresses[body] = r.address
             for name, kind, agent in launched_services(self.agents, self.humans, tuple(self.robots)):
-                if kind == "world":
-                    await self._wait_alive(alive, {"recorder", "perception", *self.agents,
-                                                   *(topics.gateway(b) for b in self.robots)}, 30.0)
+                if kind == "world" and not await self._wait_alive(
+                        {"recorder", "perception", *self.agents, *(topics.gateway(b) for b in self.robots)}, 30.0):
+                    break
                 self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
                 await self._start(self.procs[name])
-            world_rc = await self._supervise(stop)
+            else:
+                world_rc = await self._supervise(stop)
             table.finish()
         finally:
             await self._shutdown()
@@ -253,10 +372,14 @@ class Launcher:
             if router is not None:
                 router.close()
         ticks = self._ticks(table)
-        completed = world_rc == 0 and not self.interrupted and ticks == self.iterations
-        self._write_summary(started, ticks, completed, endpoint, table)
+        incidents = self._incidents(table)
+        completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
+                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents))
+        self._write_summary(started, ticks, completed, endpoint, table, incidents)
         if self.interrupted:
             return 130
+        if not completed and self.failure is None and not self.quiet:
+            print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
         return 0 if completed else 1
 
     def _on_status(self, key: str, payload: bytes) -> None:
@@ -271,20 +394,13 @@ class Launcher:
         return world.tick if world is not None and world.state == "done" else table.printed + 1
 
     async def _supervise(self, stop: asyncio.Event) -> int | None:
-        """Until the world finishes: restart crashed agents; return the world's exit code."""
+        """Until the world finishes: restart what crashed; return the world's exit code (None: stopped)."""
         while not stop.is_set():
-            for p in list(self.procs.values()):
-                if p.process is None or p.process.returncode is None or len(p.exits) == len(p.pids):
-                    continue
-                rc = p.process.returncode
-                p.exits.append(rc)
-                if p.name == "world":
-                    return rc
-                if p.name.startswith(("agent:", "human:", "gateway:")) and rc != 0 and p.restarts < self.max_restarts:
-                    p.restarts += 1
-                    print(f"# {p.name} exited with {rc}; restarting ({p.restarts}/{self.max_restarts})",
-                          file=sys.stderr, flush=True)
-                    await self._start(p)
+            rc = await self._check_procs()
+            if rc is not None:
+                return rc
+            if self.failure is not None:
+                return None
             try:
                 await asyncio.wait_for(stop.wait(), 0.05)
             except asyncio.TimeoutError:
@@ -293,13 +409,15 @@ class Launcher:
 
     async def _shutdown(self) -> None:
         """Let services finish (they see the world's 'done'), then stop the rest; the recorder last."""
+        self.world_done = True
+        abort = self.interrupted or self.failure is not None
         others = [p for n, p in self.procs.items() if n != "recorder" and not n.startswith("robot:")]
-        await self._reap(others, grace=5.0 if not self.interrupted else 0.0)
+        await self._reap(others, grace=5.0 if not abort else 0.0)
         # simulated robots last: their gateways have stopped them and let go
         await self._reap([p for n, p in self.procs.items() if n.startswith("robot:")], grace=0.0)
         rec = self.procs.get("recorder")
         if rec is not None:
-            await asyncio.sleep(0.2 if not self.interrupted else 0.0)  # the last messages reach it
+            await asyncio.sleep(0.2 if not abort else 0.0)  # the last messages reach it
             await self._reap([rec], grace=0.0)
 
     async def _reap(self, procs: list[Proc], grace: float) -> None:
@@ -319,16 +437,59 @@ class Launcher:
             if len(p.exits) < len(p.pids):
                 p.exits.append(p.process.returncode)
 
-    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable) -> None:
+    def _tick_of(self, t: float) -> int:
+        """The tick being played at launcher time ``t`` (-1: before tick 0)."""
+        ticks = [k for k, at in self.state_times.items() if at <= t]
+        return max(ticks) if ticks else -1
+
+    def _incidents(self, table: TickTable) -> list[dict]:
+        """Per tick with anything amiss: agents without a decision of their own (and why), services down."""
+        end = time.monotonic()
+        spans = [{"service": o["service"], "why": o["why"], "from_tick": self._tick_of(o["start"]),
+                  "to_tick": self._tick_of(o["end"] if o["end"] is not None else end)} for o in self.outages]
+        out = []
+        for t in range(self.iterations):
+            nxt = table.states.get(t + 1)
+            down_now = {sp["service"]: sp["why"] for sp in spans if sp["from_tick"] <= t <= sp["to_tick"]}
+            if nxt is None:
+                if t in table.states or t == 0:
+                    out.append({"tick": t, "no_decision": {a: "the tick never ended" for a in self.agents},
+                                "timed_out_humans": [], "waited_in_vain": [], "down": down_now})
+                break
+            acted = set(nxt.acted)
+            no_decision = {a: (f"{a} down: {down_now[a]}" if a in down_now else "no move before the deadline")
+                           for a in self.agents if a not in acted and a not in self.humans}
+            timed_out = [a for a in self.agents if a not in acted and a in self.humans]
+            if no_decision or timed_out or nxt.down or down_now:
+                out.append({"tick": t, "no_decision": no_decision, "timed_out_humans": timed_out,
+                            "waited_in_vain": list(nxt.down), "down": down_now})
+        return out
+
+    def _shortfall(self, ticks: int, incidents: list[dict]) -> str:
+        bad = [i["tick"] for i in incidents if i["no_decision"] or i["waited_in_vain"]]
+        parts = [f"{ticks} of {self.iterations} ticks"] if ticks != self.iterations else []
+        if bad:
+            parts.append(f"{len(bad)} ticks without every agent's decision or service (first {bad[0]})")
+        return "; ".join(parts) or "the world did not finish"
+
+    def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable,
+                       incidents: list[dict]) -> None:
         s = self.spec
         rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
+        end = time.monotonic()
         summary = {
             "scenario": s.scenario, "condition": s.condition, "seed": s.seed, "run_id": s.run_id,
             "transport": "zenoh", "endpoint": endpoint, "clock": s.clock,
             "processes": {n: {"pids": p.pids, "exit_codes": p.exits, "restarts": p.restarts}
                           for n, p in self.procs.items()},
             "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
-            "interrupted": self.interrupted, "messages_rejected": rejected, "human_pages": self.pages,
+            "interrupted": self.interrupted, "failure": self.failure,
+            "incidents": incidents,
+            "outages": [{"service": o["service"], "why": o["why"], "from_tick": self._tick_of(o["start"]),
+                         "to_tick": self._tick_of(o["end"] if o["end"] is not None else end),
+                         "seconds": round((o["end"] if o["end"] is not None else end) - o["start"], 3),
+                         "came_back": o["end"] is not None} for o in self.outages],
+            "messages_rejected": rejected, "human_pages": self.pages,
             "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
             "wall_time_s": round(time.time() - started, 3),
         }

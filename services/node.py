@@ -3,13 +3,21 @@
 Every process rebuilds the run's setup from the scenario, the condition and
 the seed (the initial layout is part of the experiment's design, known to
 every participant as its prior), then joins the bus and plays its part.
+
+A process started by the launcher dies with it: ``die_with_parent`` (run in
+the child between fork and exec) asks Linux for SIGTERM when the launcher's
+thread that started it ends, and ``serve`` makes a SIGTERM end the process
+within ``STOP_GRACE_S`` even when a clean stop hangs.
 """
 
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import logging
+import os
 import signal
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,6 +37,30 @@ if TYPE_CHECKING:
     from .cozmo_gateway.robots_file import RobotDef
 
 SERVICES = ("world", "perception", "agent", "human", "recorder", "gateway")
+STOP_GRACE_S = 1.0  # a stopped service that has not finished by then exits anyway
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def parent_death_hook(signum: int = signal.SIGTERM):
+    """A ``preexec_fn`` making the child receive ``signum`` when the thread that forked it ends.
+
+    Linux ties the parent-death signal to the forking thread, so the launcher
+    starts its children from its event loop's (main) thread.  If the parent is
+    already gone when the child runs the hook, the child exits at once.  Off
+    Linux the hook does nothing.
+    """
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved here, not in the forked child
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def hook() -> None:
+        prctl(PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return hook
 
 
 @dataclass(frozen=True)
@@ -48,6 +80,17 @@ class RunSpec:
     humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario's kind = "human"
     http_port: int = 0  # a human's page (0: any free port)
     robots: str | None = None  # robots.toml: the physical bodies and how to reach them
+
+
+def check_run_id(run_id: str) -> str:
+    """A run id as given on the command line: a plain key-expression chunk, else a ScenarioError naming it."""
+    from pcm_lib import topics
+
+    try:
+        return topics.check_id(run_id)
+    except ValueError:
+        raise ScenarioError(f"--run-id {run_id!r}: use 1-64 ASCII letters, digits, '_' or '-' "
+                            "(no wildcard, '/', '?', '#', '$' or space)") from None
 
 
 def layout_rng(seed: int) -> np.random.Generator:
@@ -109,19 +152,26 @@ def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
     return tuple(out)
 
 
+def checkpoint_path(spec: RunSpec, service: str) -> Path:
+    """Where a service of the run keeps the state it resumes from after a restart."""
+    path = spec.out / "checkpoints" / f"{service}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
     setup, initial = resolve(spec)
     if kind == "world":
         return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s,
-                            physical=tuple(b for b in setup.scene.names if b in physical_robots(spec, setup)))
+                            physical=tuple(b for b in setup.scene.names if b in physical_robots(spec, setup)),
+                            services=("perception", "recorder"))
     if kind == "perception":
-        return PerceptionService(bus, spec.run_id, setup)
+        return PerceptionService(bus, spec.run_id, setup, checkpoint_path(spec, "perception"))
     if kind == "agent":
         if agent is None:
             raise ValueError("--service agent needs --agent ID")
-        ckpt = spec.out / "checkpoints" / f"{agent}.json"
-        ckpt.parent.mkdir(parents=True, exist_ok=True)
-        return AgentService(bus, spec.run_id, setup, agent, initial, spec.seed, ckpt, planner=spec.planner)
+        return AgentService(bus, spec.run_id, setup, agent, initial, spec.seed, checkpoint_path(spec, agent),
+                            planner=spec.planner)
     if kind == "human":
         if agent is None:
             raise ValueError("--service human needs --agent ID")
@@ -146,6 +196,9 @@ async def serve(kind: str, spec: RunSpec, connect: str, agent: str | None = None
                 service.stop.set()
             else:
                 task.cancel()
+            hard = threading.Timer(STOP_GRACE_S, os._exit, (143,))
+            hard.daemon = True
+            hard.start()
 
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, stop)

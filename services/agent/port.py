@@ -67,8 +67,12 @@ class AgentPort(Service):
         return [Sighting(np.array(s.pose, dtype=float), None if s.entity is None else self.names.index(s.entity),
                          s.kind, s.track) for s in obs.sightings]
 
-    def publish_action(self, tick: int, move: str, valence: float) -> None:
-        """What the world and the others hear from an agent: its valence, then its move."""
+    def action_messages(self, tick: int, move: str, valence: float) -> list[tuple[str, bytes]]:
+        """What the world and the others hear from an agent, as (key, payload): its valence, then its move."""
         common = {"run_id": self.run_id, "tick": tick, "sender": self.name, "agent": self.name}
-        self.publish(topics.valence(self.run_id, self.name), ValenceMsg.make(**common, valence=valence))
-        self.publish(topics.move(self.run_id, self.name), MoveMsg.make(**common, move=move))
+        return [(topics.valence(self.run_id, self.name), ValenceMsg.make(**common, valence=valence).encode()),
+                (topics.move(self.run_id, self.name), MoveMsg.make(**common, move=move).encode())]
+
+    def publish_action(self, tick: int, move: str, valence: float) -> None:
+        for key, payload in self.action_messages(tick, move, valence):
+            self.bus.publish(key, payload)

@@ -1,16 +1,23 @@
 """The agent service: one process, one mind.
 
 It hears only its own observations and the valence the others express; it
-publishes its move, its valence, and diagnostics that only recorders read.  Its
-beliefs are checkpointed after every tick, so a restarted agent rejoins with
-what it last knew.
+publishes its move, its valence, and diagnostics that only recorders read.
+
+Restart means resume: after each decision, and before saying anything, the
+agent writes a checkpoint holding its whole mind (beliefs, attributed models,
+preferences, tie-breaking generator), the valences it heard and what it is
+about to say.  A restarted agent resumes from it; when it receives again the
+observation of a tick it has already decided (the world and perception repeat
+the current tick when a service rejoins), it says again what it said then: its
+last two valences, its move and its diagnostics.  So a peer that lost a
+valence, the world that lost a move and a restarted recorder all get them,
+and a restarted agent decides exactly as the undisturbed one would have.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
-import os
 import time
 from pathlib import Path
 
@@ -22,17 +29,9 @@ from pcm_lib.mind import Mind, mind_state, restore_mind
 from pcm_lib.scenario import Setup
 from pcm_lib.simulation import agent_seeds
 
+from ..base import write_atomic
 from ..bus import Bus
 from .port import AgentPort
-
-
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 class AgentService(AgentPort):
@@ -46,6 +45,8 @@ class AgentService(AgentPort):
         self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
+        self.said: list[tuple[str, bytes]] = []  # (key, payload) of the last decision, said again on request
+        self.valences_said: dict[int, bytes] = {}  # own valences of the last two ticks
         saved = json.loads(checkpoint.read_text()) if checkpoint is not None and checkpoint.exists() else None
         if saved is not None and saved.get("run_id") != run_id:
             self.log.warning("ignoring %s: a checkpoint of run %r", checkpoint, saved.get("run_id"))
@@ -54,9 +55,10 @@ class AgentService(AgentPort):
             restore_mind(self.mind, saved["mind"])
             for a, v in saved["heard"].items():
                 self.heard[a] = {int(t): float(x) for t, x in v.items()}
+            self.said = [(k, p.encode()) for k, p in saved.get("said", [])]
+            self.valences_said = {int(t): p.encode() for t, p in saved.get("valences_said", {}).items()}
             self.resumed = True
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
-        self.first_tick: int | None = None  # valences published before we listened cannot be awaited
         self._valence_arrived = asyncio.Event()
         self.decisions = 0
 
@@ -87,35 +89,51 @@ class AgentService(AgentPort):
                 return
 
     def act(self, obs: Observation) -> None:
+        """Decide the tick, checkpoint, then say it: valence, move, diagnostics."""
         t = obs.tick
         sights = self.sightings_of(obs)
         heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
         d = self.mind.step(t, np.array(obs.own_pose, dtype=float), sights, heard, hold=obs.hold)
-        self.publish_action(t, d.move_name, d.valence)
+        valence, move = self.action_messages(t, d.move_name, d.valence)
         common = {"run_id": self.run_id, "tick": t, "sender": self.name, "agent": self.name}
         own = self.mind.beliefs.own.poses
-        self.publish(topics.diagnostics(self.run_id, self.name), Diagnostics.make(
+        diag = Diagnostics.make(
             **common, fe=d.fe, plan_fe=d.plan_fe, valence=d.valence, e_pos=d.e_pos, e_neg=d.e_neg, move=d.move_name,
             mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
             believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)},
-            heard={self.names[j]: float(v) for j, v in heard.items()}))
+            heard={self.names[j]: float(v) for j, v in heard.items()})
+        self.said = [valence, move, (topics.diagnostics(self.run_id, self.name), diag.encode())]
+        self.valences_said = {k: v for k, v in self.valences_said.items() if k == t - 1} | {t: valence[1]}
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
-            write_atomic(self.checkpoint, json.dumps({"run_id": self.run_id, "mind": mind_state(self.mind),
-                                                      "heard": latest}))
+            write_atomic(self.checkpoint, json.dumps({
+                "run_id": self.run_id, "mind": mind_state(self.mind), "heard": latest,
+                "said": [(k, p.decode()) for k, p in self.said],
+                "valences_said": {str(k): p.decode() for k, p in self.valences_said.items()}}))
+        for key, payload in self.said:
+            self.bus.publish(key, payload)
         self.decisions += 1
+
+    def say_again(self) -> None:
+        """What the last decision said, again: the last two valences first, then the move and diagnostics."""
+        key = topics.valence(self.run_id, self.name)
+        for t in sorted(self.valences_said):
+            self.bus.publish(key, self.valences_said[t])
+        for key, payload in self.said[1:]:
+            self.bus.publish(key, payload)
 
     async def run(self) -> None:
         self.declare()
         while True:
             obs = await self.queue.get()
+            while not self.queue.empty():  # back from a stop: only the newest observation is current
+                obs = max(obs, self.queue.get_nowait(), key=lambda o: (o.done, o.tick))
             if obs.done:
                 break
             if obs.tick <= self.mind.tick:
-                continue  # already acted on it before a restart
-            if self.first_tick is None:
-                self.first_tick = obs.tick
-            else:
-                await self._await_valences(obs.peers, obs.tick - 1)
+                if obs.tick == self.mind.tick:
+                    self.say_again()  # the tick is being repeated for someone who missed it
+                continue
+            await self._await_valences(obs.peers, obs.tick - 1)
             self.act(obs)
         self.status("done", self.mind.tick)

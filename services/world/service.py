@@ -2,9 +2,17 @@
 
 Each tick it applies the scripted events, publishes the ground truth, gathers
 the agents' moves and applies them (a blocked move leaves the mover in place,
-and the next state says so).  Lockstep: a tick ends when every live agent has
-moved or the deadline passes.  Real time: a tick lasts a fixed period.  A
-missing or late agent stays where it is.
+and the next state says so).  Lockstep: a tick ends when every agent of the
+run has moved and every service it relies on (perception, the recorder, the
+gateways) is live, or when the deadline passes.  An agent whose process is
+down is still waited for: its restarted process resumes from its checkpoint
+and decides the tick.  Real time: a tick lasts a fixed period.  A missing or
+late agent stays where it is; the next state lists who acted (``acted``) and
+which services the world waited for in vain (``down``).
+
+When a service (re)joins during the run, the world publishes the current
+state again: a restarted perception, agent or recorder gets the tick it joined
+in (perception answers a repeated state with the same observations).
 
 Physical bodies (robots behind a gateway): their pose is the gateway's
 measured one, taken at the start and before every tick; their move is sent to
@@ -36,7 +44,9 @@ class WorldService(Service):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, initial: np.ndarray, clock: str = "lockstep",
                  deadline_s: float = 10.0, period_s: float = 0.5, start_timeout_s: float = 20.0,
                  physical: tuple[str, ...] = (), move_timeout_s: float = 15.0, heartbeat_s: float = 0.03,
-                 stop_after_s: float = 0.15, start_sigma_m: float = 0.02):
+                 stop_after_s: float = 0.15, start_sigma_m: float = 0.02,
+                 services: tuple[str, ...] = ("perception",)):
+        """``services``: the services besides the agents and gateways that each tick waits for."""
         super().__init__(bus, run_id, "world")
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"unknown clock {clock!r}")
@@ -48,6 +58,8 @@ class WorldService(Service):
         self.live: set[str] = set()
         self._tokens: dict[str, int] = {}
         self.pending: dict[str, str] = {}
+        self.state: WorldState | None = None  # the current tick's state, published again on a rejoin
+        self.republished = 0
         self.tick = -1
         self.ticks_done = 0
         self.late = 0
@@ -57,6 +69,7 @@ class WorldService(Service):
             if b not in self.agents:
                 raise ValueError(f"physical body {b!r} is not an agent of the scene ({', '.join(self.agents)})")
         self.physical = tuple(physical)
+        self.services = tuple(services) + tuple(topics.gateway(b) for b in self.physical)
         self.move_timeout_s, self.heartbeat_s, self.stop_after_s = move_timeout_s, heartbeat_s, stop_after_s
         self.start_sigma_m = start_sigma_m  # a robot's pose must be this certain before the run starts
         self.robot_poses: dict[str, RobotPose] = {}
@@ -139,6 +152,10 @@ class WorldService(Service):
         name = key.rsplit("/", 1)[-1]
         self._tokens[name] = max(0, self._tokens.get(name, 0) + (1 if alive else -1))
         (self.live.add if self._tokens[name] else self.live.discard)(name)
+        if alive and self.state is not None and (name in self.agents or name in self.services or name == "recorder"):
+            self.log.info("%s joined during tick %d: publishing its state again", name, self.state.tick)
+            self.republished += 1
+            self.publish(topics.world_state(self.run_id), self.state)
         self._arrived.set()
 
     def _on_move(self, key: str, msg: MoveMsg) -> None:
@@ -149,6 +166,8 @@ class WorldService(Service):
         if msg.move not in self.moves.names:
             self.reject(MoveMsg.SCHEMA, f"unknown move {msg.move!r} from {who}")
             return
+        if msg.tick < self.tick and msg.tick < len(self.history) and self.history[msg.tick]["moves"].get(who) == msg.move:
+            return  # said again after a rejoin: the move already applied
         if msg.tick != self.tick:
             self.late += 1
             self.log.info("ignoring move of %s for tick %d during tick %d", who, msg.tick, self.tick)
@@ -162,7 +181,7 @@ class WorldService(Service):
     async def run(self) -> int:
         """Play every iteration; returns the number of ticks completed."""
         self.watch()
-        needed = set(self.agents) | {"perception"} | {topics.gateway(b) for b in self.physical}
+        needed = set(self.agents) | set(self.services)
         if not await self._wait_for(lambda: needed <= self.live, self.start_timeout_s):
             self.log.warning("starting without %s", sorted(needed - self.live))
         if self.physical:
@@ -182,9 +201,14 @@ class WorldService(Service):
                 self.publish(topics.robot_stop(self.run_id), Stop.make(
                     run_id=self.run_id, tick=self.tick, sender=self.name, reason="run finished"))
 
+    def _tick_complete(self) -> bool:
+        """Lockstep: every agent of the run has moved and every awaited service is live."""
+        return all(a in self.pending for a in self.agents) and all(s in self.live for s in self.services)
+
     async def _play(self) -> int:
         acted: list[str] = []
         blocked: list[str] = []
+        down: list[str] = []
         for t in range(self.setup.iterations):
             self.tick = t
             self._take_robot_poses()
@@ -197,17 +221,22 @@ class WorldService(Service):
             state = WorldState.make(
                 run_id=self.run_id, tick=t, sender=self.name,
                 poses={n: tuple(map(float, p)) for n, p in zip(self.setup.scene.names, self.world.poses)},
-                held=held, acted=acted, blocked=blocked, events=[ev.action for ev in fired],
+                held=held, acted=acted, blocked=blocked, down=down, events=[ev.action for ev in fired],
             )
             self.pending = {}
+            self.state = state
             self.publish(topics.world_state(self.run_id), state)
             start = time.monotonic()
             if self.clock == "lockstep":
-                await self._wait_for(lambda: {a for a in self.agents if a in self.live} <= set(self.pending),
-                                     self.deadline_s)
+                await self._wait_for(self._tick_complete, self.deadline_s)
             else:
                 await asyncio.sleep(self.period_s)
             moves = dict(self.pending)
+            down = [s for s in self.services if s not in self.live]
+            missing = [a for a in self.agents if a not in moves]
+            if missing or down:
+                self.log.warning("tick %d ended without %s", t, ", ".join(
+                    [f"the move of {a}" for a in missing] + [f"{s} (down)" for s in down]))
             self.tick = t + 1  # anything arriving now is late
             acted, blocked = [], []
             for i, name in enumerate(self.agents):
@@ -219,16 +248,17 @@ class WorldService(Service):
                 r_acted, r_blocked = await self._move_robots(moves)
                 acted = [a for a in self.agents if a in acted or a in r_acted]
                 blocked = [a for a in self.agents if a in blocked or a in r_blocked]
-            self.history.append({"tick": t, "moves": moves, "live": sorted(self.live),
-                                 "wait_s": time.monotonic() - start})
+            self.history.append({"tick": t, "moves": moves, "live": sorted(self.live), "missing": missing,
+                                 "down": down, "wait_s": time.monotonic() - start})
             self.ticks_done = t + 1
         final = WorldState.make(
             run_id=self.run_id, tick=self.setup.iterations, sender=self.name,
             poses={n: tuple(map(float, p)) for n, p in zip(self.setup.scene.names, self.world.poses)},
-            acted=acted, blocked=blocked, done=True,
+            acted=acted, blocked=blocked, down=down, done=True,
         )
+        self.state = final
         self.publish(topics.world_state(self.run_id), final)
-        self.status("done", self.ticks_done, f"late moves: {self.late}")
+        self.status("done", self.ticks_done, f"late moves: {self.late}; states published again: {self.republished}")
         return self.ticks_done
 
     def watch(self) -> None:

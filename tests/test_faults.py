@@ -1,0 +1,261 @@
+"""Faults against the undisturbed run: each test disturbs a real run (real processes, a real Zenoh
+session on loopback) and compares what comes out with the run nobody disturbed.
+
+The undisturbed run is the pure loop (``pcm_lib.simulation``): test_bus shows the distributed
+run equals it, so a disturbed run that equals it equals the undisturbed distributed run.
+Situation 1 is cut to a few iterations (a scenario file) to keep each test to seconds.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from pcm_lib import topics
+from services.bus import zenoh_config
+from services.cli import main as pcm_main
+from services.launcher import Launcher, free_port, open_router
+from services.node import RunSpec
+from services.recorder import read_messages
+
+from test_bus import direct_trajectory, short_scenario  # noqa: E402
+
+ROOT = Path(__file__).parent.parent
+ITERATIONS = 14
+
+
+def assert_bit_for_bit(rows: list[dict], undisturbed: list[dict]) -> None:
+    """Same ticks, poses, moves, free energies and valences, to the last bit."""
+    assert [r["tick"] for r in rows] == [r["tick"] for r in undisturbed]
+    for got, want in zip(rows, undisturbed):
+        for agent, pose in want["poses"].items():
+            assert got["poses"][agent] == pose, f"tick {got['tick']} pose of {agent}"
+            assert got[agent] == want[agent], f"tick {got['tick']} {agent}"
+
+
+async def _until(predicate, timeout: float = 120.0) -> None:
+    end = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < end, "timed out"
+        await asyncio.sleep(0.02)
+
+
+def run_with_fault(spec: RunSpec, fault, at_tick: int, **launcher_kw) -> tuple[int, Launcher, dict, list[dict]]:
+    """Run ``spec``; when the world state of ``at_tick`` is heard, ``await fault(launcher)``."""
+
+    async def go():
+        launcher = Launcher(spec, quiet=True, **launcher_kw)
+        task = asyncio.ensure_future(launcher.run())
+        await _until(lambda: at_tick in launcher.state_times or task.done())
+        assert not task.done(), "the run ended before the fault"
+        await fault(launcher)
+        return await task, launcher
+
+    rc, launcher = asyncio.run(go())
+    summary = json.loads((spec.out / "summary.json").read_text())
+    rows = json.loads((spec.out / "trajectory.json").read_text())
+    return rc, launcher, summary, rows
+
+
+def kill(name: str, sig: int = signal.SIGKILL):
+    async def fault(launcher: Launcher) -> None:
+        launcher.procs[name].process.send_signal(sig)
+    return fault
+
+
+@pytest.fixture
+def scenario(tmp_path) -> str:
+    return short_scenario(tmp_path, "situation1", ITERATIONS)
+
+
+@pytest.fixture
+def undisturbed(scenario) -> list[dict]:
+    return direct_trajectory(scenario, "dp3", 0)
+
+
+def spec_for(tmp_path: Path, scenario: str, name: str, **kw) -> RunSpec:
+    return RunSpec(scenario, "dp3", 0, name, tmp_path / name, **kw)
+
+
+def test_killed_agent_restarts_rejoins_and_the_run_completes(tmp_path, scenario, undisturbed):
+    """kill -9 agent1 at tick 5: restarted, resumed from its checkpoint, waited for: the same run."""
+    s = spec_for(tmp_path, scenario, "kill-agent")
+    rc, launcher, summary, rows = run_with_fault(s, kill("agent:agent1"), 5)
+    assert rc == 0 and summary["completed"], summary
+    agent = summary["processes"]["agent:agent1"]
+    assert agent["restarts"] == 1 and len(agent["pids"]) == 2 and agent["exit_codes"][0] == -signal.SIGKILL
+    assert [o["service"] for o in summary["outages"]] == ["agent1"] and summary["outages"][0]["came_back"]
+    assert all(not i["no_decision"] for i in summary["incidents"])
+    assert_bit_for_bit(rows, undisturbed)
+    moves = [json.loads(d) for _, sch, _, d in read_messages(s.out / "run.mcap") if sch == "pcm.Move"]
+    assert {m["tick"] for m in moves if m["agent"] == "agent1"} == set(range(ITERATIONS))
+
+
+def test_killed_perception_is_restarted_resumes_and_the_run_is_the_same(tmp_path, scenario, undisturbed):
+    s = spec_for(tmp_path, scenario, "kill-perception")
+    rc, launcher, summary, rows = run_with_fault(s, kill("perception"), 5)
+    assert rc == 0 and summary["completed"], summary
+    assert summary["processes"]["perception"]["restarts"] == 1
+    assert [o["service"] for o in summary["outages"]] == ["perception"]
+    assert_bit_for_bit(rows, undisturbed)
+
+
+def test_killed_recorder_is_restarted_and_the_world_waits_for_it(tmp_path, scenario, undisturbed):
+    """No tick goes by without a recorder: the world waits for the restarted one, which gets the tick it
+    joined in again (the world repeats its state, perception its observations, agents what they said)."""
+    s = spec_for(tmp_path, scenario, "kill-recorder")
+    killed_at: list[int] = []
+
+    async def fault(launcher: Launcher) -> None:
+        killed_at.append(max(launcher.state_times))
+        await kill("recorder")(launcher)
+
+    rc, launcher, summary, rows = run_with_fault(s, fault, 5)
+    assert rc == 0 and summary["completed"], summary
+    assert summary["processes"]["recorder"]["restarts"] == 1
+    assert all(not i["waited_in_vain"] for i in summary["incidents"])
+    assert_bit_for_bit(rows, undisturbed)
+    recorded = [json.loads(d) for f in sorted(s.out.glob("run*.mcap")) for _, sch, _, d in read_messages(f)]
+    states = {m["tick"] for m in recorded if m["schema"] == "pcm.WorldState"}
+    moves = {(m["agent"], m["tick"]) for m in recorded if m["schema"] == "pcm.Move"}
+    after = range(killed_at[0] + 1, ITERATIONS)  # the continuation file starts in the tick it joined in
+    assert set(after) | {ITERATIONS} <= states
+    assert {(a, t) for a in ("agent1", "agent2") for t in after} <= moves
+
+
+def test_stopped_agent_rejoins_and_the_ticks_it_missed_are_listed(tmp_path, scenario):
+    """SIGSTOP agent1 for 15 s (past its session's lease) with a 1.5 s deadline: the world waits for it
+    until the deadline each tick and lists those ticks as missing its decision; after SIGCONT its session
+    comes back and it decides again.  Not every tick had its decision: exit 1, not completed."""
+    s = spec_for(tmp_path, short_scenario(tmp_path, "situation1", 24), "stop-agent", deadline_s=1.5)
+
+    async def fault(launcher: Launcher) -> None:
+        victim = launcher.procs["agent:agent1"].process
+        victim.send_signal(signal.SIGSTOP)
+        await asyncio.sleep(15)
+        victim.send_signal(signal.SIGCONT)
+
+    rc, launcher, summary, rows = run_with_fault(s, fault, 3)
+    assert rc == 1 and not summary["completed"]
+    missed = [i["tick"] for i in summary["incidents"] if "agent1" in i["no_decision"]]
+    assert len(missed) >= 5 and missed == list(range(missed[0], missed[-1] + 1)) and missed[0] >= 3
+    assert all("agent2" not in i["no_decision"] for i in summary["incidents"])
+    assert missed[-1] < 23 and all(r["agent1"] is not None for r in rows if r["tick"] > missed[-1])
+    assert summary["processes"]["agent:agent1"]["restarts"] == 0  # the same process came back
+    assert summary["ticks_completed"] == 24 and summary["failure"] is None
+
+
+def test_a_process_with_no_restart_left_fails_the_run_at_once(tmp_path, scenario):
+    s = spec_for(tmp_path, scenario, "no-restart")
+    rc, launcher, summary, rows = run_with_fault(s, kill("agent:agent2"), 4, max_restarts=0)
+    assert rc == 1 and not summary["completed"]
+    assert summary["failure"].startswith("agent:agent2 killed by signal 9 with no restart left")
+    assert summary["ticks_completed"] <= 6  # promptly: the world did not play on without it
+    assert "world" in summary["processes"] and summary["processes"]["world"]["exit_codes"] != [0]
+
+
+def test_a_process_that_crashes_on_restart_fails_the_run_at_once(tmp_path, scenario):
+    """A restarted agent whose checkpoint is unreadable dies before it joins: not restarted again."""
+    s = spec_for(tmp_path, scenario, "crash-on-start")
+
+    async def fault(launcher: Launcher) -> None:
+        victim = launcher.procs["agent:agent1"].process
+        victim.send_signal(signal.SIGSTOP)  # so it cannot write its checkpoint again
+        (s.out / "checkpoints" / "agent1.json").write_text("{not json")
+        victim.send_signal(signal.SIGKILL)
+
+    rc, launcher, summary, rows = run_with_fault(s, fault, 4)
+    assert rc == 1 and not summary["completed"]
+    assert summary["failure"].startswith("agent:agent1 exited with 1 before joining the run")
+    assert summary["processes"]["agent:agent1"]["restarts"] == 1
+    assert summary["ticks_completed"] <= 6
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat").read_text() if Path(f"/proc/{pid}/stat").exists() else ""
+    return bool(stat) and stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_nothing_outlives_a_killed_launcher(tmp_path, scenario):
+    """SIGKILL of the launcher: every child (recorder, perception, agents, world) is gone within 2 s."""
+    out = tmp_path / "run"
+    launcher = subprocess.Popen([sys.executable, "-m", "services.cli", "run", scenario, "--condition", "dp3",
+                                 "--out", str(out), "--deadline", "30"], cwd=ROOT,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        ckpt = out / "checkpoints" / "agent1.json"
+        end = time.monotonic() + 120
+        while not (ckpt.exists() and len(_children(launcher.pid)) == 5):
+            assert time.monotonic() < end and launcher.poll() is None
+            time.sleep(0.05)
+        children = _children(launcher.pid)
+        launcher.kill()
+        launcher.wait()
+        end = time.monotonic() + 2.0
+        while any(_alive(c) for c in children) and time.monotonic() < end:
+            time.sleep(0.02)
+        assert [c for c in children if _alive(c)] == []
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+
+
+@pytest.mark.parametrize("run_id", ["*", "**", "$*", "a*", "a/b", "a?", "a#", "", "é", "a b", "a\n", "x" * 65])
+def test_run_ids_that_are_not_plain_chunks_are_refused(run_id, tmp_path, capsys):
+    rc = pcm_main(["run", "situation1", "--run-id", run_id, "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error: --run-id")
+    assert not (tmp_path / "run").exists()
+
+
+def test_two_runs_on_one_router_stay_apart_and_a_live_run_id_is_refused(tmp_path, scenario, capsys):
+    """Two runs (seeds 0 and 1) on one router at once: each trajectory and recording is its own; a third
+    launcher with a run id that is live is refused before it starts anything."""
+    port = free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    a = RunSpec(scenario, "dp3", 0, "run-a", tmp_path / "a")
+    b = RunSpec(scenario, "dp3", 1, "run-b", tmp_path / "b")
+    again = RunSpec(scenario, "dp3", 0, "run-a", tmp_path / "again")
+
+    async def go():
+        la, lb = Launcher(a, connect=endpoint, quiet=True), Launcher(b, connect=endpoint, quiet=True)
+        ta, tb = asyncio.ensure_future(la.run()), asyncio.ensure_future(lb.run())
+        await _until(lambda: 2 in la.state_times)
+        refused = await Launcher(again, connect=endpoint, quiet=True).run()
+        return refused, await ta, await tb
+
+    try:
+        refused, rc_a, rc_b = asyncio.run(go())
+    finally:
+        router.close()
+    err = capsys.readouterr().err
+    assert refused == 2 and "error: run id 'run-a' is live on" in err
+    assert not (tmp_path / "again").exists()
+    assert rc_a == 0 and rc_b == 0
+    for s in (a, b):
+        assert_bit_for_bit(json.loads((s.out / "trajectory.json").read_text()),
+                           direct_trajectory(scenario, "dp3", s.seed))
+        recorded = list(read_messages(s.out / "run.mcap"))
+        assert {t.split("/")[1] for t, _, _, _ in recorded} == {s.run_id}
+        assert {json.loads(d)["run_id"] for _, sch, _, d in recorded if sch} == {s.run_id}
