@@ -239,6 +239,8 @@ class Launcher:
     def _on_alive(self, key: str, up: bool) -> None:
         name = key.rsplit("/", 1)[-1]
         (self.alive.add if up else self.alive.discard)(name)
+        if name == "world":
+            return  # the clock: its exit code says how it ended
         now = time.monotonic()
         open_ = [o for o in self.outages if o["service"] == name and o["end"] is None]
         if up:
@@ -247,16 +249,20 @@ class Launcher:
             for p in self.procs.values():
                 if p.token == name:
                     p.joined = True
-        elif not open_ and not self.finishing:
+        elif not open_ and not self._ending():
             self.outages.append({"service": name, "start": now, "end": None, "why": "liveliness token lost"})
+
+    def _ending(self) -> bool:
+        """The run is over or failed: tokens going away now are no outage."""
+        return self.finishing or self.world_done or self.failure is not None
 
     def _note_exit(self, p: Proc, rc: int, restarting: bool) -> None:
         why = exit_reason(rc) + (f", restarted ({p.restarts}/{self.max_restarts})" if restarting else "")
         for o in self.outages:
             if o["service"] == p.token and o["end"] is None:
-                o["why"] = why
+                o["why"] = why if o["why"] == "liveliness token lost" else f"{o['why']}; then {why}"
                 return
-        if p.token is not None and not self.finishing:
+        if p.token is not None and not self._ending():
             self.outages.append({"service": p.token, "start": time.monotonic(), "end": None, "why": why})
 
     def _fail(self, line: str) -> None:
@@ -390,8 +396,11 @@ class Launcher:
         self.statuses[st.service] = st
 
     def _ticks(self, table: TickTable) -> int:
+        """Ticks played to their end (the next state was heard)."""
         world = self.statuses.get("world")
-        return world.tick if world is not None and world.state == "done" else table.printed + 1
+        if world is not None and world.state == "done":
+            return world.tick
+        return sum(1 for t in range(self.iterations) if t + 1 in table.states)
 
     async def _supervise(self, stop: asyncio.Event) -> int | None:
         """Until the world finishes: restart what crashed; return the world's exit code (None: stopped)."""

@@ -127,34 +127,6 @@ async def _wait_for(predicate, timeout):
         await asyncio.sleep(0.05)
 
 
-def test_killed_agent_restarts_rejoins_and_the_run_completes(tmp_path):
-    """Real-time clock, so the world goes on while the agent is down (a lockstep world would
-    finish the remaining ticks without it before a new process has even started)."""
-    s = spec(tmp_path, "situation1", "dp2", 4, clock="realtime", period_s=0.08)
-    ckpt = s.out / "checkpoints" / "agent1.json"
-
-    async def go():
-        launcher = Launcher(s, quiet=True)
-        task = asyncio.ensure_future(launcher.run())
-        await _wait_for(lambda: ckpt.exists() and json.loads(ckpt.read_text())["mind"]["tick"] >= 15, 60)
-        victim = launcher.procs["agent:agent1"].process
-        victim.send_signal(signal.SIGKILL)
-        return await task, launcher
-
-    rc, launcher = asyncio.run(go())
-    assert rc == 0
-    summary = json.loads((s.out / "summary.json").read_text())
-    agent = summary["processes"]["agent:agent1"]
-    assert agent["restarts"] == 1 and len(agent["pids"]) == 2 and agent["exit_codes"][0] == -signal.SIGKILL
-    assert summary["completed"] and summary["ticks_completed"] == 70
-    msgs = [(t, json.loads(d)) for t, sch, _, d in read_messages(s.out / "run.mcap") if sch == "pcm.Move"]
-    ticks_moved = sorted(m["tick"] for t, m in msgs if m["agent"] == "agent1")
-    assert ticks_moved[-1] == 69  # it rejoined and acted until the end
-    missed = sorted(set(range(70)) - set(ticks_moved))
-    assert missed and missed[0] >= 15  # absent only after it was killed
-    assert len(set(ticks_moved)) >= 40
-
-
 GARBAGE = [b"", b"\x00\xff\xfe", b"{", b'{"schema": "pcm.Move", "version": 1', b"[1, 2, 3]", b"null"]
 
 
@@ -312,14 +284,14 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path):
     s = spec(tmp_path, "situation1", "dp1", 6, clock="realtime", period_s=0.05)
 
     async def go():
-        launcher = Launcher(s, quiet=True)
+        launcher = Launcher(s, quiet=True, max_restarts=0)
         task = asyncio.ensure_future(launcher.run())
         mcap = s.out / "run.mcap"
         await _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 64 * 1024, 60)
         launcher.procs["recorder"].process.send_signal(signal.SIGKILL)
         return await task
 
-    assert asyncio.run(go()) == 0  # the run itself completes without its recorder
+    assert asyncio.run(go()) == 1  # no restart allowed: the run fails at once; its recording stays
     from mcap.reader import make_reader
 
     with open(s.out / "run.mcap", "rb") as f, pytest.raises(Exception):

@@ -18,10 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-import zenoh
 
-from pcm_lib import topics
-from services.bus import zenoh_config
 from services.cli import main as pcm_main
 from services.launcher import Launcher, free_port, open_router
 from services.node import RunSpec
