@@ -17,8 +17,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from pcm_lib.scenario import build, load_scenario
+from pcm_lib.visibility import Tracks, sightings
 from services.cli import main as pcm_main
 from services.launcher import Launcher, free_port, open_router
 from services.node import RunSpec
@@ -97,13 +100,30 @@ def test_killed_agent_restarts_rejoins_and_the_run_completes(tmp_path, scenario,
     assert {m["tick"] for m in moves if m["agent"] == "agent1"} == set(range(ITERATIONS))
 
 
-def test_killed_perception_is_restarted_resumes_and_the_run_is_the_same(tmp_path, scenario, undisturbed):
-    s = spec_for(tmp_path, scenario, "kill-perception")
-    rc, launcher, summary, rows = run_with_fault(s, kill("perception"), 5)
+def test_killed_perception_is_restarted_resumes_and_the_run_is_the_same(tmp_path):
+    """The false-belief scene, where perception tracks look-alike cubes: killed after the swap (tick 31),
+    a perception that started afresh would give the cubes new track ids; the resumed one goes on."""
+    scenario = short_scenario(tmp_path, "situation4", 40)
+    s = RunSpec(scenario, "fb", 1, "kill-perception", tmp_path / "kill-perception")
+    rc, launcher, summary, rows = run_with_fault(s, kill("perception"), 31)
     assert rc == 0 and summary["completed"], summary
     assert summary["processes"]["perception"]["restarts"] == 1
     assert [o["service"] for o in summary["outages"]] == ["perception"]
-    assert_bit_for_bit(rows, undisturbed)
+    assert_bit_for_bit(rows, direct_trajectory(scenario, "fb", 1))
+    # every observation recorded is what an undisturbed perception sends: the same look-alike track ids
+    recorded = [(sch, json.loads(d)) for _, sch, _, d in read_messages(s.out / "run.mcap")]
+    states = {m["tick"]: m for sch, m in recorded if sch == "pcm.WorldState"}
+    sent = {(m["agent"], m["tick"]): m["sightings"] for sch, m in recorded if sch == "pcm.Observation"}
+    setup = build(load_scenario(scenario), "fb")
+    names = list(setup.scene.names)
+    tracks = [Tracks.new(setup.scene.n_entities) for _ in range(setup.scene.n_agents)]
+    for t in range(40):
+        poses = np.array([states[t]["poses"][n] for n in names])
+        for i, agent in enumerate(names[: setup.scene.n_agents]):
+            want = [(None if x.entity is None else names[x.entity], x.kind, x.track)
+                    for x in sightings(setup.scene, poses, i, tracks[i], setup.kinds)]
+            assert [(x["entity"], x["kind"], x["track"]) for x in sent[agent, t]] == want, (agent, t)
+    assert any(x["track"] for obs in sent.values() for x in obs)  # look-alikes were tracked
 
 
 def test_killed_recorder_is_restarted_and_the_world_waits_for_it(tmp_path, scenario, undisturbed):
