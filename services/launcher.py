@@ -232,8 +232,11 @@ class Launcher:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         p.token = token_name(p.name)
         p.joined = p.token is None
-        # from the event loop's thread: the parent-death signal follows the thread that forked
-        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env, preexec_fn=parent_death_hook())
+        # Forked from the event loop's thread: the parent-death signal follows the thread that forked.
+        # SIGKILL ends a child at once whatever it is doing (even stopped); a gateway gets SIGTERM, on
+        # which it stops its robot's wheels before it exits.
+        death = signal.SIGTERM if p.name.startswith("gateway:") else signal.SIGKILL
+        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env, preexec_fn=parent_death_hook(death))
         p.pids.append(p.process.pid)
 
     def _on_alive(self, key: str, up: bool) -> None:

@@ -4,10 +4,10 @@ Every process rebuilds the run's setup from the scenario, the condition and
 the seed (the initial layout is part of the experiment's design, known to
 every participant as its prior), then joins the bus and plays its part.
 
-A process started by the launcher dies with it: ``die_with_parent`` (run in
-the child between fork and exec) asks Linux for SIGTERM when the launcher's
-thread that started it ends, and ``serve`` makes a SIGTERM end the process
-within ``STOP_GRACE_S`` even when a clean stop hangs.
+A process started by the launcher dies with it: ``parent_death_hook`` (run in
+the child between fork and exec) asks Linux for a signal when the launcher's
+thread that started it ends.  ``serve`` makes a SIGTERM end the process within
+``STOP_GRACE_S`` even when a clean stop hangs.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ STOP_GRACE_S = 1.0  # a stopped service that has not finished by then exits anyw
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def parent_death_hook(signum: int = signal.SIGTERM):
+def parent_death_hook(signum: int = signal.SIGKILL):
     """A ``preexec_fn`` making the child receive ``signum`` when the thread that forked it ends.
 
     Linux ties the parent-death signal to the forking thread, so the launcher

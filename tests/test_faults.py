@@ -213,25 +213,32 @@ def _alive(pid: int) -> bool:
     return bool(stat) and stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def test_nothing_outlives_a_killed_launcher(tmp_path, scenario):
-    """SIGKILL of the launcher: every child (recorder, perception, agents, world) is gone within 2 s."""
+@pytest.mark.parametrize("robot", [False, True], ids=["simulated", "with-a-simulated-cozmo"])
+def test_nothing_outlives_a_killed_launcher(tmp_path, scenario, robot):
+    """SIGKILL of the launcher: every child (recorder, perception, agents, world; a robot's gateway and
+    the simulated Cozmo behind it) is gone within 2 s."""
     out = tmp_path / "run"
-    launcher = subprocess.Popen([sys.executable, "-m", "services.cli", "run", scenario, "--condition", "dp3",
-                                 "--out", str(out), "--deadline", "30"], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    argv = [sys.executable, "-m", "services.cli", "run", scenario, "--condition", "dp3", "--out", str(out),
+            "--deadline", "30"]
+    if robot:
+        robots = tmp_path / "robots.toml"
+        robots.write_text('[robots.cozmo1]\nbody = "agent1"\nfake = true\nseed = 2\n')
+        argv += ["--robots", str(robots)]
+    launcher = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         ckpt = out / "checkpoints" / "agent1.json"
-        end = time.monotonic() + 120
-        while not (ckpt.exists() and len(_children(launcher.pid)) == 5):
+        end = time.monotonic() + 180
+        while not (ckpt.exists() and len(_children(launcher.pid)) == (7 if robot else 5)):
             assert time.monotonic() < end and launcher.poll() is None
             time.sleep(0.05)
         children = _children(launcher.pid)
+        names = {c: " ".join(Path(f"/proc/{c}/cmdline").read_text().split("\0")[2:7]) for c in children}
         launcher.kill()
         launcher.wait()
         end = time.monotonic() + 2.0
         while any(_alive(c) for c in children) and time.monotonic() < end:
             time.sleep(0.02)
-        assert [c for c in children if _alive(c)] == []
+        assert {c: names[c] for c in children if _alive(c)} == {}
     finally:
         if launcher.poll() is None:
             launcher.kill()

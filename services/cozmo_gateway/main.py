@@ -5,12 +5,15 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import os
 import signal
+import threading
 
 from pcm_lib import topics
 from pcm_lib.messages import Stop
 
 from ..bus import ZenohBus, zenoh_config
+from ..node import STOP_GRACE_S
 from .gateway import Gateway
 from .localisation import Localiser
 from .markers import MarkerMap
@@ -44,8 +47,15 @@ async def serve_gateway(robot: RobotDef, run_id: str, connect: str, address: tup
     bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
     service = GatewayService(bus, run_id, robot.body, gateway, robot.pose_hz, until_world_done)
     task = asyncio.ensure_future(service.run())
+
+    def stop() -> None:
+        task.cancel()  # stops the wheels, lets go of the robot
+        hard = threading.Timer(STOP_GRACE_S, os._exit, (143,))
+        hard.daemon = True
+        hard.start()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, task.cancel)
+        loop.add_signal_handler(sig, stop)
     try:
         await task
         return 0
