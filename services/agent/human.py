@@ -46,6 +46,7 @@ class HumanService(AgentPort):
         self.awaiting: Observation | None = None
         self.deadline_at = 0.0
         self.acted_tick = -1
+        self.said: tuple[int, str, float] | None = None  # the last action, said again on a repeated observation
         self.last_view: list[dict] = []
         self.web = WebFront("human.html", self.command, self.snapshot)
         self.done = asyncio.Event()
@@ -56,6 +57,7 @@ class HumanService(AgentPort):
     def publish_action(self, tick: int, move: str, valence: float) -> None:
         super().publish_action(tick, move, valence)
         self.acted_tick = tick
+        self.said = (tick, move, valence)
 
     # --- the person -----------------------------------------------------------------
     def command(self, cmd: dict) -> None:
@@ -115,6 +117,10 @@ class HumanService(AgentPort):
                 obs = await self.queue.get()
                 if obs.done:
                     break
+                if obs.tick <= self.acted_tick:  # the tick repeated for someone who rejoined
+                    if self.said is not None and self.said[0] == obs.tick:
+                        super().publish_action(*self.said)
+                    continue
                 self.tick = obs.tick
                 sights = self.sightings_of(obs)
                 self.beliefs.update(np.array(obs.own_pose, dtype=float), sights, obs.tick, self.setup.scene.params)
