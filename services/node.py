@@ -25,10 +25,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout, load_scenario
+from pcm_lib.trajectory import layout_rng
 
 from .agent.human import HumanService
 from .agent.service import AgentService
 from .bus import Bus, ZenohBus, zenoh_config
+from .foxglove import foxglove_tap
 from .perception.service import PerceptionService
 from .recorder import RecorderService
 from .world.service import WorldService
@@ -91,11 +93,6 @@ def check_run_id(run_id: str) -> str:
     except ValueError:
         raise ScenarioError(f"--run-id {run_id!r}: use 1-64 ASCII letters, digits, '_' or '-' "
                             "(no wildcard, '/', '?', '#', '$' or space)") from None
-
-
-def layout_rng(seed: int) -> np.random.Generator:
-    """The initial layout's own stream, independent of the agents' tie-breaking."""
-    return np.random.default_rng(np.random.SeedSequence([seed, 0x1A70]))
 
 
 def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
@@ -178,7 +175,9 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
         return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
-        return RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+        recorder = RecorderService(bus, spec.run_id, spec.out / "run.mcap")
+        recorder.log_file.derived = foxglove_tap(setup)
+        return recorder
     raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
 
 

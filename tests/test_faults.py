@@ -141,7 +141,8 @@ def test_killed_recorder_is_restarted_and_the_world_waits_for_it(tmp_path, scena
     assert summary["processes"]["recorder"]["restarts"] == 1
     assert all(not i["waited_in_vain"] for i in summary["incidents"])
     assert_bit_for_bit(rows, undisturbed)
-    recorded = [json.loads(d) for f in sorted(s.out.glob("run*.mcap")) for _, sch, _, d in read_messages(f)]
+    recorded = [json.loads(d) for f in sorted(s.out.glob("run*.mcap"))
+                for key, _, _, d in read_messages(f) if key.startswith("pcm/")]  # the bus, not derived channels
     states = {m["tick"] for m in recorded if m["schema"] == "pcm.WorldState"}
     moves = {(m["agent"], m["tick"]) for m in recorded if m["schema"] == "pcm.Move"}
     after = range(killed_at[0] + 1, ITERATIONS)  # the continuation file starts in the tick it joined in
@@ -280,6 +281,6 @@ def test_two_runs_on_one_router_stay_apart_and_a_live_run_id_is_refused(tmp_path
     for s in (a, b):
         assert_bit_for_bit(json.loads((s.out / "trajectory.json").read_text()),
                            direct_trajectory(scenario, "dp3", s.seed))
-        recorded = list(read_messages(s.out / "run.mcap"))
-        assert {t.split("/")[1] for t, _, _, _ in recorded} == {s.run_id}
-        assert {json.loads(d)["run_id"] for _, sch, _, d in recorded if sch} == {s.run_id}
+        recorded = [(key, d) for key, _, _, d in read_messages(s.out / "run.mcap") if key.startswith("pcm/")]
+        assert recorded and {key.split("/")[1] for key, _ in recorded} == {s.run_id}
+        assert {json.loads(d)["run_id"] for _, d in recorded} == {s.run_id}
