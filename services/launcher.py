@@ -250,11 +250,13 @@ class Launcher:
         if up:
             for o in open_:
                 o["end"] = now
+                print(f"# {name} is back at tick {self._tick_of(now)}", file=sys.stderr, flush=True)
             for p in self.procs.values():
                 if p.token == name:
                     p.joined = True
         elif not open_ and not self._ending():
             self.outages.append({"service": name, "start": now, "end": None, "why": "liveliness token lost"})
+            print(f"# {name} is down (no liveliness token) at tick {self._tick_of(now)}", file=sys.stderr, flush=True)
 
     def _ending(self) -> bool:
         """The run is over or failed: tokens going away now are no outage."""
@@ -558,16 +560,23 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
         if mcap is not None:
             mcap.close()
     table.finish()
+    # a scripted person always acts; an agent without its move at a tick (real time: late) voids completion
+    incidents = [{"tick": h["tick"], "no_decision": {a: "no move before the deadline" for a in h["missing"]
+                                                     if a not in scripts},
+                  "timed_out_humans": [a for a in h["missing"] if a in scripts], "waited_in_vain": h["down"],
+                  "down": {}} for h in world.history if h["missing"] or h["down"]]
+    completed = ticks == setup.iterations and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
     if not record:
-        return (0 if ticks == setup.iterations else 1), table.rows
+        return (0 if completed else 1), table.rows
     summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
                "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
-               "ticks_completed": ticks, "iterations": setup.iterations, "completed": ticks == setup.iterations,
+               "ticks_completed": ticks, "iterations": setup.iterations, "completed": completed,
+               "incidents": incidents,
                "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
                "wall_time_s": round(time.time() - started, 3)}
     (spec.out / "summary.json").write_text(json.dumps(summary, indent=1))
     (spec.out / "trajectory.json").write_text(json.dumps(table.rows))
-    return (0 if ticks == setup.iterations else 1), table.rows
+    return (0 if completed else 1), table.rows
 
 
 def new_run_id() -> str:
