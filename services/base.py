@@ -32,13 +32,20 @@ async def wait_until(predicate: Callable[[], bool], event: asyncio.Event, timeou
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Replace ``path`` by ``text`` in one step (a crash leaves the old file or the new, never half of one)."""
+    """``path`` holds ``text`` whole, or keeps what it held (a temp file, fsync, then os.replace)."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
 
 
 class Service:

@@ -32,13 +32,13 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from .agent.human import HumanService
-from .agent.service import AgentService
+from .agent.human import HumanService, http_port_error
+from .agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, zenoh_config
 from .foxglove import foxglove_tap
 from .node import RunSpec, parent_death_hook, physical_robots, resolve
 from .perception.service import PerceptionService
-from .recorder import McapLog
+from .recorder import McapLog, recording_files, recording_info
 from .world.service import WorldService
 
 
@@ -46,6 +46,18 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def check_http_port(port: int) -> None:
+    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+    if not port:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the page's server binds it
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise http_port_error(port, exc) from None
 
 
 def open_router(port: int) -> zenoh.Session:
@@ -195,6 +207,7 @@ class Launcher:
         self.iterations = setup.iterations
         self.procs: dict[str, Proc] = {}
         self.statuses: dict[str, Status] = {}
+        self.recording_errors: list[str] = []  # each failed Status of a recorder: why its file stopped
         self.interrupted = False
         self.failure: str | None = None  # the one line saying which process could not come back
         self.world_done = False
@@ -330,6 +343,8 @@ class Launcher:
 
     async def run(self) -> int:
         s = self.spec
+        if self.humans and len(self.humans) == 1:
+            check_http_port(s.http_port)
         router = None
         endpoint = self.connect
         if endpoint is not None:
@@ -341,10 +356,15 @@ class Launcher:
         s.out.mkdir(parents=True, exist_ok=True)
         for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
             stale.unlink()
+        for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
+            stale.unlink()
         if endpoint is None:
             port = free_port()
             router = open_router(port)
             endpoint = f"tcp/127.0.0.1:{port}"
+        if not self.quiet:
+            print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id {s.run_id}",
+                  flush=True)
         loop = asyncio.get_running_loop()
         bus = ZenohBus(zenoh_config(connect=endpoint), loop)
         self.alive: set[str] = set()
@@ -386,8 +406,12 @@ class Launcher:
         ticks = self._ticks(table)
         incidents = self._incidents(table)
         completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
-                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents))
-        self._write_summary(started, ticks, completed, endpoint, table, incidents)
+                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
+                     and not self.recording_errors)
+        for why in self.recording_errors:
+            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+        if not self._write_summary(started, ticks, completed, endpoint, table, incidents):
+            completed = False
         if self.interrupted:
             return 130
         if not completed and self.failure is None and not self.quiet:
@@ -400,6 +424,8 @@ class Launcher:
         except MessageError:
             return
         self.statuses[st.service] = st
+        if st.service == "recorder" and st.state == "failed" and st.detail not in self.recording_errors:
+            self.recording_errors.append(st.detail)
 
     def _ticks(self, table: TickTable) -> int:
         """Ticks played to their end (the next state was heard)."""
@@ -488,7 +514,8 @@ class Launcher:
         return "; ".join(parts) or "the world did not finish"
 
     def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable,
-                       incidents: list[dict]) -> None:
+                       incidents: list[dict]) -> bool:
+        """summary.json and trajectory.json, each whole or not at all; False (and one line) if not written."""
         s = self.spec
         rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
         end = time.monotonic()
@@ -506,10 +533,26 @@ class Launcher:
                          "came_back": o["end"] is not None} for o in self.outages],
             "messages_rejected": rejected, "human_pages": self.pages,
             "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
+            "recordings": recordings_of(s.out), "recording_errors": self.recording_errors,
             "wall_time_s": round(time.time() - started, 3),
         }
-        (s.out / "summary.json").write_text(json.dumps(summary, indent=1))
-        (s.out / "trajectory.json").write_text(json.dumps(table.rows))
+        return write_outputs(s.out, summary, table.rows)
+
+
+def recordings_of(out) -> list[dict]:
+    """The run's MCAP files present now, in order, as the standard reader reads them back."""
+    return [recording_info(f) for f in recording_files(out / "run.mcap")]
+
+
+def write_outputs(out, summary: dict, rows: list[dict]) -> bool:
+    """summary.json and trajectory.json atomically; False, with one line, if the disk refuses them."""
+    try:
+        write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+        write_atomic(out / "trajectory.json", json.dumps(rows))
+    except OSError as exc:
+        print(f"error: cannot write the run's summary in {out}: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        return False
+    return True
 
 
 async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
@@ -529,6 +572,8 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     mcap = None
     if record:
         spec.out.mkdir(parents=True, exist_ok=True)
+        for stale in recording_files(spec.out / "run.mcap"):  # a new run records from nothing
+            stale.unlink()
         mcap = McapLog(spec.out / "run.mcap")
         mcap.derived = foxglove_tap(setup)
         hub.taps.append(mcap.write)
@@ -568,14 +613,19 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     completed = ticks == setup.iterations and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
     if not record:
         return (0 if completed else 1), table.rows
+    errors = [mcap.error] if mcap.error else []
+    for why in errors:
+        print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+    completed = completed and not errors
     summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
                "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
                "ticks_completed": ticks, "iterations": setup.iterations, "completed": completed,
                "incidents": incidents,
                "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
+               "recordings": recordings_of(spec.out), "recording_errors": errors,
                "wall_time_s": round(time.time() - started, 3)}
-    (spec.out / "summary.json").write_text(json.dumps(summary, indent=1))
-    (spec.out / "trajectory.json").write_text(json.dumps(table.rows))
+    if not write_outputs(spec.out, summary, table.rows):
+        completed = False
     return (0 if completed else 1), table.rows
 
 

@@ -134,8 +134,27 @@ def physical_robots(spec: RunSpec, setup: Setup) -> dict[str, "RobotDef"]:
 
 
 def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
-    """``KEY=VALUE`` pairs (VALUE read as JSON when it parses, else as a string)."""
+    """``KEY=VALUE`` pairs (VALUE read as JSON when it parses, else as a string).
+
+    A number must be finite: ``NaN``, ``Infinity`` (JSON's extensions) and
+    strings such as ``inf`` or ``nan`` that a float field would take are refused.
+    """
     import json
+    import math
+
+    def finite(x: object) -> bool:
+        if isinstance(x, float):
+            return math.isfinite(x)
+        if isinstance(x, str):
+            try:
+                return math.isfinite(float(x))
+            except ValueError:
+                return True  # not a number at all: the field's own validation decides
+        if isinstance(x, list):
+            return all(finite(v) for v in x)
+        if isinstance(x, dict):
+            return all(finite(v) for v in x.values())
+        return True
 
     out = []
     for item in items or []:
@@ -143,9 +162,12 @@ def parse_params(items: list[str] | None) -> tuple[tuple[str, object], ...]:
         if not sep or not key:
             raise ValueError(f"--param {item!r}: expected KEY=VALUE")
         try:
-            out.append((key, json.loads(value)))
+            parsed = json.loads(value)
         except json.JSONDecodeError:
-            out.append((key, value))
+            parsed = value
+        if not finite(parsed):
+            raise ValueError(f"--param {key}: {value!r} is not a finite number")
+        out.append((key, parsed))
     return tuple(out)
 
 
@@ -172,7 +194,7 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
     if kind == "human":
         if agent is None:
             raise ValueError("--service human needs --agent ID")
-        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s)
+        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s, out=spec.out)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
         recorder = RecorderService(bus, spec.run_id, spec.out / "run.mcap")
@@ -206,7 +228,7 @@ async def serve(kind: str, spec: RunSpec, connect: str, agent: str | None = None
         except asyncio.CancelledError:
             logging.getLogger("pcm").info("%s stopped", kind)
             return 143
-        return 0
+        return getattr(service, "exit_code", 0)
     finally:
         if kind == "recorder" and "service" in locals():
             service.log_file.close()

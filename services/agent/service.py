@@ -42,6 +42,7 @@ class AgentService(AgentPort):
         seeds = agent_seeds(seed, sc.n_agents)
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
+        self.checkpoint_failing = False
         self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
@@ -106,10 +107,19 @@ class AgentService(AgentPort):
         self.valences_said = {k: v for k, v in self.valences_said.items() if k == t - 1} | {t: valence[1]}
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
-            write_atomic(self.checkpoint, json.dumps({
-                "run_id": self.run_id, "mind": mind_state(self.mind), "heard": latest,
-                "said": [(k, p.decode()) for k, p in self.said],
-                "valences_said": {str(k): p.decode() for k, p in self.valences_said.items()}}))
+            try:
+                write_atomic(self.checkpoint, json.dumps({
+                    "run_id": self.run_id, "mind": mind_state(self.mind), "heard": latest,
+                    "said": [(k, p.decode()) for k, p in self.said],
+                    "valences_said": {str(k): p.decode() for k, p in self.valences_said.items()}}))
+                if self.checkpoint_failing:
+                    self.checkpoint_failing = False
+                    self.log.warning("tick %d: checkpoint %s written again", t, self.checkpoint)
+            except OSError as exc:  # the agent goes on; a restart would resume from the last checkpoint written
+                if not self.checkpoint_failing:
+                    self.checkpoint_failing = True
+                    self.log.error("tick %d: checkpoint %s not written: %s (the agent goes on; said once until it "
+                                   "is written again)", t, self.checkpoint, exc.strerror or exc)
         for key, payload in self.said:
             self.bus.publish(key, payload)
         self.decisions += 1

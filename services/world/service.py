@@ -4,11 +4,13 @@ Each tick it applies the scripted events, publishes the ground truth, gathers
 the agents' moves and applies them (a blocked move leaves the mover in place,
 and the next state says so).  Lockstep: a tick ends when every agent of the
 run has moved and every service it relies on (perception, the recorder, the
-gateways) is live, or when the deadline passes.  An agent whose process is
-down is still waited for: its restarted process resumes from its checkpoint
-and decides the tick.  Real time: a tick lasts a fixed period.  A missing or
-late agent stays where it is; the next state lists who acted (``acted``) and
-which services the world waited for in vain (``down``).
+gateways) is live, or when the deadline passes; while a person's page is not
+yet open (its service's status is 'waiting') the deadline does not run.  An
+agent whose process is down is still waited for: its restarted process
+resumes from its checkpoint and decides the tick.  Real time: a tick lasts a
+fixed period.  A missing or late agent stays where it is; the next state lists
+who acted (``acted``) and which services the world waited for in vain
+(``down``).
 
 When a service (re)joins during the run, the world publishes the current
 state again: a restarted perception, agent or recorder gets the tick it joined
@@ -31,7 +33,7 @@ import time
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Stop, WorldState
+from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Status, Stop, WorldState
 from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
@@ -60,6 +62,7 @@ class WorldService(Service):
         self.pending: dict[str, str] = {}
         self.state: WorldState | None = None  # the current tick's state, published again on a rejoin
         self.republished = 0
+        self.waiting_person: set[str] = set()  # agents whose person has not opened their page yet
         self.tick = -1
         self.ticks_done = 0
         self.late = 0
@@ -175,6 +178,22 @@ class WorldService(Service):
         self.pending[who] = msg.move
         self._arrived.set()
 
+    def _on_status(self, key: str, msg: Status) -> None:
+        # a person's page not yet opened: 'waiting' until its service says otherwise
+        if msg.service in self.agents and msg.sender == msg.service == key.rsplit("/", 1)[-1]:
+            (self.waiting_person.add if msg.state == "waiting" else self.waiting_person.discard)(msg.service)
+            self._arrived.set()
+
+    async def _lockstep_wait(self) -> None:
+        """The tick complete (``_tick_complete``), up to the deadline; the deadline starts once no live agent
+        waits for its person."""
+        held = lambda: not self._tick_complete() and bool(self.waiting_person & self.live)
+        if await self._wait_for(lambda: self._tick_complete() or held(), self.deadline_s) and held():
+            while held():
+                self._arrived.clear()
+                await self._arrived.wait()
+            await self._wait_for(self._tick_complete, self.deadline_s)
+
     async def _wait_for(self, predicate, timeout: float) -> bool:
         return await wait_until(predicate, self._arrived, timeout)
 
@@ -228,7 +247,7 @@ class WorldService(Service):
             self.publish(topics.world_state(self.run_id), state)
             start = time.monotonic()
             if self.clock == "lockstep":
-                await self._wait_for(self._tick_complete, self.deadline_s)
+                await self._lockstep_wait()
             else:
                 await asyncio.sleep(self.period_s)
             moves = dict(self.pending)
@@ -263,6 +282,7 @@ class WorldService(Service):
 
     def watch(self) -> None:
         self.on(topics.all_moves(self.run_id), MoveMsg, self._on_move)
+        self.on(f"{topics.root(self.run_id)}/status/*", Status, self._on_status)
         for b in self.physical:
             self.on(topics.robot_pose(self.run_id, b), RobotPose, self._on_robot_pose)
             self.on(topics.robot_outcome(self.run_id, b), RobotOutcome, self._on_robot_outcome)
