@@ -40,6 +40,7 @@ class PerceptionService(Service):
         self.last_tick = -1
         self.last: list[Observation] = []  # what the last tick's state was answered with
         self.checkpoint = checkpoint
+        self.checkpoint_failing = False
         self.done = asyncio.Event()
         saved = json.loads(checkpoint.read_text()) if checkpoint is not None and checkpoint.exists() else None
         if saved is not None and saved.get("run_id") != run_id:
@@ -54,13 +55,23 @@ class PerceptionService(Service):
             self.log.info("resumed from %s at tick %d", checkpoint, self.last_tick)
 
     def _save(self) -> None:
+        """The checkpoint; a write error (a full disk) is logged once, and once more when writing works again."""
         if self.checkpoint is None:
             return
-        write_atomic(self.checkpoint, json.dumps({
-            "run_id": self.run_id, "last_tick": self.last_tick,
-            "tracks": {a: {"seen": t.seen.tolist(), "ids": t.ids.tolist(), "next_id": t.next_id}
-                       for a, t in self.tracks.items()},
-            "observations": [o.encode().decode() for o in self.last]}))
+        try:
+            write_atomic(self.checkpoint, json.dumps({
+                "run_id": self.run_id, "last_tick": self.last_tick,
+                "tracks": {a: {"seen": t.seen.tolist(), "ids": t.ids.tolist(), "next_id": t.next_id}
+                           for a, t in self.tracks.items()},
+                "observations": [o.encode().decode() for o in self.last]}))
+            if self.checkpoint_failing:
+                self.checkpoint_failing = False
+                self.log.warning("tick %d: checkpoint %s written again", self.last_tick, self.checkpoint)
+        except OSError as exc:  # perception goes on; a restart would resume from the last checkpoint written
+            if not self.checkpoint_failing:
+                self.checkpoint_failing = True
+                self.log.error("tick %d: checkpoint %s not written: %s (perception goes on; said once until it "
+                               "is written again)", self.last_tick, self.checkpoint, exc.strerror or exc)
 
     def _on_state(self, key: str, msg: WorldState) -> None:
         if msg.sender != "world":
