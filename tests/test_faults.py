@@ -25,7 +25,7 @@ from pcm_lib.visibility import Tracks, sightings
 from services.cli import main as pcm_main
 from services.launcher import Launcher, free_port, open_router
 from services.node import RunSpec
-from services.recorder import read_messages
+from services.recorder import read_messages, recording_files
 
 from test_bus import direct_trajectory, short_scenario  # noqa: E402
 
@@ -127,8 +127,10 @@ def test_killed_perception_is_restarted_resumes_and_the_run_is_the_same(tmp_path
 
 
 def test_killed_recorder_is_restarted_and_the_world_waits_for_it(tmp_path, scenario, undisturbed):
-    """No tick goes by without a recorder: the world waits for the restarted one, which gets the tick it
-    joined in again (the world repeats its state, perception its observations, agents what they said)."""
+    """The world does not play on without a recorder: the restarted one continues into run.1.mcap from
+    the tick it rejoined in (the world repeats its state, perception its observations, agents what they
+    said), a tick or two after the kill, and records every tick from there to the end.  (What the killed
+    one had not yet written, its open chunk, is lost: docs/bus.md.)"""
     s = spec_for(tmp_path, scenario, "kill-recorder")
     killed_at: list[int] = []
 
@@ -141,13 +143,15 @@ def test_killed_recorder_is_restarted_and_the_world_waits_for_it(tmp_path, scena
     assert summary["processes"]["recorder"]["restarts"] == 1
     assert all(not i["waited_in_vain"] for i in summary["incidents"])
     assert_bit_for_bit(rows, undisturbed)
-    recorded = [json.loads(d) for f in sorted(s.out.glob("run*.mcap"))
-                for key, _, _, d in read_messages(f) if key.startswith("pcm/")]  # the bus, not derived channels
+    assert [f.name for f in recording_files(s.out / "run.mcap")] == ["run.mcap", "run.1.mcap"]
+    recorded = [json.loads(d) for key, _, _, d in read_messages(s.out / "run.1.mcap")
+                if key.startswith("pcm/")]  # the continuation alone; the bus, not derived channels
     states = {m["tick"] for m in recorded if m["schema"] == "pcm.WorldState"}
     moves = {(m["agent"], m["tick"]) for m in recorded if m["schema"] == "pcm.Move"}
-    after = range(killed_at[0] + 1, ITERATIONS)  # the continuation file starts in the tick it joined in
-    assert set(after) | {ITERATIONS} <= states
-    assert {(a, t) for a in ("agent1", "agent2") for t in after} <= moves
+    rejoined = min(states)
+    assert rejoined <= killed_at[0] + 3  # without the wait the run would be over before it was back
+    assert states == set(range(rejoined, ITERATIONS + 1))
+    assert {(a, t) for a in ("agent1", "agent2") for t in range(rejoined, ITERATIONS)} <= moves
 
 
 def test_stopped_agent_rejoins_and_the_ticks_it_missed_are_listed(tmp_path, scenario):
