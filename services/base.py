@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Callable
 
 from pcm_lib import limits, topics
@@ -39,6 +41,23 @@ async def wait_until(predicate: Callable[[], bool], event: asyncio.Event, timeou
         except asyncio.TimeoutError:
             return predicate()
     return True
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """``path`` holds ``text`` whole, or keeps what it held (a temp file, fsync, then os.replace)."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
 
 
 class Service:

@@ -6,7 +6,8 @@ exactly the keys ``topics.senders_of`` gives it, its status and its liveliness
 token; it may hear what its service subscribes to and nothing else:
 
 - ``world``: publishes the world state, the robots' commands, heartbeat and
-  stop; hears every agent's move and the physical bodies' poses and outcomes.
+  stop; hears every agent's move, every status (a person's page that is not
+  open yet holds the deadline) and the physical bodies' poses and outcomes.
 - ``perception``: publishes each agent's observation; hears the world state.
 - ``recorder``: hears everything of the run; publishes only its status and token.
 - ``launcher``: hears the world state, moves, valences, diagnostics and statuses
@@ -78,7 +79,8 @@ def user_rights(run_id: str, user: str, agents: list[str], robots: list[str] = (
     if user == "world":
         pubs = [topics.world_state(r), topics.robot_heartbeat(r), topics.robot_stop(r),
                 *(topics.robot_command(r, b) for b in robots)]
-        subs = [topics.all_moves(r), *(k for b in robots for k in (topics.robot_pose(r, b), topics.robot_outcome(r, b)))]
+        subs = [topics.all_moves(r), f"{topics.root(r)}/status/*",  # statuses: a person's page still opening
+                *(k for b in robots for k in (topics.robot_pose(r, b), topics.robot_outcome(r, b)))]
     elif user == "perception":
         pubs, subs = [topics.observation(r, a) for a in agents], [topics.world_state(r)]
     elif user == "recorder":

@@ -257,16 +257,12 @@ def test_a_run_whose_recorder_is_restarted_lists_both_files_and_inspect_reads_th
         task = asyncio.ensure_future(launcher.run())
         ckpt = spec.out / "checkpoints" / "agent1.json"
         await wait_for(lambda: ckpt.exists() and json.loads(ckpt.read_text())["mind"]["tick"] >= 5, 120)
-        rec = launcher.procs["recorder"]
-        rec.process.send_signal(signal.SIGKILL)
-        await rec.process.wait()
-        # the supervisor's part, done by hand: the same argv again
-        rec.process = await asyncio.create_subprocess_exec(*rec.argv)
-        rec.pids.append(rec.process.pid)
+        launcher.procs["recorder"].process.send_signal(signal.SIGKILL)  # the launcher restarts it
         return await task
 
     asyncio.run(go())
     summary = json.loads((spec.out / "summary.json").read_text())
+    assert summary["processes"]["recorder"]["restarts"] == 1
     assert [r["file"] for r in summary["recordings"]] == ["run.mcap", "run.1.mcap"]
     assert [r["summary"] for r in summary["recordings"]] == [False, True]
     for r in summary["recordings"]:

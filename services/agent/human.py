@@ -112,6 +112,7 @@ class HumanService(AgentPort):
         self.awaiting: Observation | None = None
         self.deadline_at: float | None = 0.0
         self.acted_tick = -1
+        self.said: tuple[int, str, float] | None = None  # the last action, said again on a repeated observation
         self.sent: dict[int, str] = {}  # tick -> the move published for it
         self.last_obs: Observation | None = None
         self.outcomes: list[dict] = []
@@ -150,6 +151,7 @@ class HumanService(AgentPort):
     def publish_action(self, tick: int, move: str, valence: float) -> None:
         super().publish_action(tick, move, valence)
         self.acted_tick = tick
+        self.said = (tick, move, valence)
         self.sent[tick] = move
 
     def _push(self) -> None:
@@ -274,6 +276,10 @@ class HumanService(AgentPort):
                     self._finish(obs)
                     await self.web.broadcast(self.snapshot())
                     break
+                if self.last_obs is not None and obs.tick <= self.last_obs.tick:  # repeated for one who rejoined
+                    if self.said is not None and self.said[0] == obs.tick:
+                        super().publish_action(*self.said)
+                    continue
                 if self.last_obs is not None and obs.tick == self.last_obs.tick + 1:
                     self.outcomes.append(self._outcome_of(self.last_obs, obs))
                 self.tick = obs.tick
