@@ -21,6 +21,12 @@ log = logging.getLogger("pcm.bus")
 
 Callback = Callable[[str, bytes], None]
 AliveCallback = Callable[[str, bool], None]
+Limit = Callable[[str], int]  # a key's largest acceptable payload, in bytes
+Oversize = Callable[[str, int], None]  # told the key and size of a payload dropped for its size
+
+
+class BusError(RuntimeError):
+    """A session that could not be opened (router unreachable, credentials refused): one line."""
 
 
 def zenoh_config(connect: str | None = None, listen: str | None = None, mode: str = "client",
@@ -39,13 +45,26 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     return cfg
 
 
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open``, with a refused or unreachable router as a one-line ``BusError``."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        why = (str(exc).splitlines() or [repr(exc)])[0].split("  at ")[0]  # without Zenoh's source location
+        raise BusError(f"cannot open a Zenoh session (router unreachable, or user and password refused): "
+                       f"{why}") from None
+
+
 class Bus:
     """The interface every service uses."""
 
     def publish(self, key: str, payload: bytes) -> None:
         raise NotImplementedError
 
-    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+    def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
+                  oversize: Oversize | None = None) -> None:
+        """``callback(key, payload)`` for every sample; with ``limit``, a payload larger than
+        ``limit(key)`` is dropped before it is copied and ``oversize(key, size)`` is called instead."""
         raise NotImplementedError
 
     def declare_alive(self, key: str) -> None:
@@ -64,7 +83,7 @@ class ZenohBus(Bus):
 
     def __init__(self, config: zenoh.Config, loop: asyncio.AbstractEventLoop | None = None):
         self.loop = loop or asyncio.get_event_loop()
-        self.session = zenoh.open(config)
+        self.session = open_session(config)
         self._entities: list = []
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closed = False
@@ -80,12 +99,19 @@ class ZenohBus(Bus):
         if not self._closed:
             callback(key, payload)
 
-    def subscribe(self, keyexpr: str, callback: Callback) -> None:
+    def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
+                  oversize: Oversize | None = None) -> None:
         loop = self.loop
 
         def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
             try:
-                loop.call_soon_threadsafe(self._deliver, callback, str(sample.key_expr), sample.payload.to_bytes())
+                size = len(sample.payload)
+                if limit is not None and size > limit(key):  # dropped here, on Zenoh's thread: never copied
+                    if oversize is not None:
+                        loop.call_soon_threadsafe(self._deliver, oversize, key, size)
+                    return
+                loop.call_soon_threadsafe(self._deliver, callback, key, sample.payload.to_bytes())
             except RuntimeError:  # loop closed while shutting down
                 pass
 
@@ -126,7 +152,8 @@ class ZenohBus(Bus):
 class Hub:
     """The in-process medium shared by every ``InProcBus`` of one run."""
 
-    subscribers: list[tuple[zenoh.KeyExpr, Callback, asyncio.AbstractEventLoop]] = field(default_factory=list)
+    subscribers: list[tuple[zenoh.KeyExpr, Callback, asyncio.AbstractEventLoop, Limit | None, Oversize | None]] = \
+        field(default_factory=list)
     alive: set[str] = field(default_factory=set)
     watchers: list[tuple[zenoh.KeyExpr, AliveCallback, asyncio.AbstractEventLoop]] = field(default_factory=list)
     taps: list[Callable[[str, bytes], None]] = field(default_factory=list)
@@ -145,12 +172,17 @@ class InProcBus(Bus):
         ke = zenoh.KeyExpr(key)
         for tap in self.hub.taps:
             tap(key, payload)
-        for sub_ke, cb, loop in list(self.hub.subscribers):
+        for sub_ke, cb, loop, limit, oversize in list(self.hub.subscribers):
             if sub_ke.intersects(ke):
-                loop.call_soon(cb, key, payload)
+                if limit is not None and len(payload) > limit(key):
+                    if oversize is not None:
+                        loop.call_soon(oversize, key, len(payload))
+                else:
+                    loop.call_soon(cb, key, payload)
 
-    def subscribe(self, keyexpr: str, callback: Callback) -> None:
-        entry = (zenoh.KeyExpr(keyexpr), callback, self.loop)
+    def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
+                  oversize: Oversize | None = None) -> None:
+        entry = (zenoh.KeyExpr(keyexpr), callback, self.loop, limit, oversize)
         self.hub.subscribers.append(entry)
         self._mine.append(("sub", entry))
 

@@ -21,7 +21,9 @@ from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
 from .agent.human import HttpPortError
-from .node import SERVICES, RunSpec, parse_params, resolve, serve
+from .bus import BusError
+from .node import SERVICES, RunSpec, check_run_id, parse_params, resolve, serve
+from .security import CredentialsError, client_credentials, service_user
 
 
 class Parser(argparse.ArgumentParser):
@@ -112,23 +114,32 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        spec = _spec(args, args.run_id or new_run_id())
+        spec = _spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
         setup, initial = resolve(spec)
         if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
-    except ValueError as exc:  # ScenarioError, a bad --param, an unwritable --out
+        if args.service or args.connect:
+            own = "launcher" if not args.service else (
+                service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
+                else None)
+            client = client_credentials(args.user, args.credentials, own)
+    except ValueError as exc:  # ScenarioError, a bad --param, an unwritable --out, CredentialsError
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.service:
         if not args.connect:
             print("error: --service needs --connect ENDPOINT (the router to join)", file=sys.stderr)
             return 2
-        if args.service == "gateway":
-            return _serve_gateway(args, spec, setup)
         try:
-            return asyncio.run(serve(args.service, spec, args.connect, args.agent, args.user, args.password))
+            if args.service == "gateway":
+                return _serve_gateway(args, spec, setup, client)
+            return asyncio.run(serve(args.service, spec, args.connect, args.agent, client["user"], client["password"]))
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except BusError as exc:
+            print(f"error: {args.service}: {exc} at {args.connect} as user {client['user'] or '(none)'}",
+                  file=sys.stderr)
             return 2
     print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
           f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
@@ -139,16 +150,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         rc, _ = asyncio.run(run_inproc(spec))
     else:
         try:
-            rc = asyncio.run(Launcher(spec, args.connect).run())
+            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials).run())
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except (BusError, CredentialsError) as exc:
+            print(f"error: {exc} at {args.connect or 'the embedded router'}", file=sys.stderr)
             return 2
     print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
           f"recording and summary in {spec.out}", flush=True)
     return rc
 
 
-def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup) -> int:
+def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup, client: dict) -> int:
     from .cozmo_gateway.main import serve_gateway
     from .cozmo_gateway.robot import parse_address
     from .node import physical_robots
@@ -160,13 +174,18 @@ def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup) -> int:
         return 2
     robot = robots[args.agent]
     address = parse_address(args.robot_address or robot.address)
-    return asyncio.run(serve_gateway(robot, spec.run_id, args.connect, address, args.user, args.password))
+    return asyncio.run(serve_gateway(robot, spec.run_id, args.connect, address, client["user"], client["password"]))
 
 
 def cmd_estop(args: argparse.Namespace) -> int:
     from .cozmo_gateway.main import estop
 
-    estop(args.connect, args.reason, args.release, args.user, args.password)
+    try:
+        client = client_credentials(args.user, args.credentials, "estop")
+        estop(args.connect, args.reason, args.release, client["user"], client["password"])
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"# {'released the emergency stop' if args.release else 'emergency stop sent'} on {args.connect}")
     return 0
 
@@ -216,7 +235,8 @@ def cmd_view(args: argparse.Namespace) -> int:
         if not args.connect:
             raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
         setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
-        bus = live_bus(args.connect, args.user, args.password, asyncio.get_running_loop())
+        client = client_credentials(args.user, args.credentials, "view")
+        bus = live_bus(args.connect, client["user"], client["password"], asyncio.get_running_loop())
         try:
             await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
         finally:
@@ -231,6 +251,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         return 2
     except OSError as exc:  # the page's port
         print(f"error: --http-port {args.http_port}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
 
@@ -350,9 +373,15 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=COUNT, default=100)
     p.add_argument("--seed", type=NATURAL, default=0)
     p.add_argument("--jobs", type=COUNT, default=os.cpu_count() or 1)
-    p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    p.add_argument("--transport", choices=["direct", "inproc", "zenoh"], default="direct",
+                   help="direct: the pure loop (fastest); inproc / zenoh: the services on a bus (same metrics)")
     p.add_argument("--out", required=True)
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+
+
+def _credential_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--user", help="Zenoh user name (password: --credentials or $PCM_PASSWORD)")
+    p.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -374,8 +403,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
     p.add_argument("--agent", help="the agent id, with --service agent")
     p.add_argument("--run-id", help="run id shared by every service of a run")
-    p.add_argument("--user", help="Zenoh user name, for a router with authentication")
-    p.add_argument("--password", help="Zenoh password")
+    p.add_argument("--user", help="Zenoh user name, for a router with authentication (password: --credentials "
+                                   "or $PCM_PASSWORD)")
+    p.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines (never a password "
+                                                         "on the command line)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
     p.add_argument("--http-port", type=PORT, default=0, help="port of a human's page (loopback)")
@@ -386,8 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--connect", required=True, help="the Zenoh router the gateways are on")
     es.add_argument("--reason", default="pcm estop")
     es.add_argument("--release", action="store_true", help="lift the emergency stop")
-    es.add_argument("--user")
-    es.add_argument("--password")
+    _credential_args(es)
     es.set_defaults(func=cmd_estop)
     h = sub.add_parser("human", help="take an agent's place on a running bus, from a web page")
     h.add_argument("scenario")
@@ -399,8 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
     h.add_argument("--deadline", type=SECONDS, default=10.0)
     h.add_argument("--http-port", type=PORT, default=0)
-    h.add_argument("--user")
-    h.add_argument("--password")
+    _credential_args(h)
     h.set_defaults(func=cmd_human)
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
     e.add_argument("scenario")
@@ -420,8 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--condition")
     v.add_argument("--seed", type=NATURAL, default=0)
     v.add_argument("--http-port", type=PORT, default=0)
-    v.add_argument("--user")
-    v.add_argument("--password")
+    _credential_args(v)
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
                    param=None, human=None)
     mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")
@@ -443,6 +471,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--connect", help="a Zenoh router to use instead of an embedded one")
     rep.add_argument("--out", help="where replay.json goes (default: DIR/replay)")
     rep.set_defaults(func=lambda a: __import__("services.replay", fromlist=["main"]).main(a))
+    # pcm sweep: parameter sweeps on Dask (services/sweep.py, docs/sweeps.md)
+    sw = sub.add_parser("sweep", help="a grid or SALib design over model parameters, each point an experiment, "
+                                      "on a Dask cluster; --analyse DIR: sensitivity and heat maps")
+    sw.add_argument("spec", nargs="?", help="the sweep's spec (TOML, docs/sweeps.md)")
+    sw.add_argument("--out", help="the sweep's folder (rerun with the same one to resume)")
+    sw.add_argument("--scheduler", help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)")
+    sw.add_argument("--workers", type=int, help="workers of the local cluster (default: one per core)")
+    sw.add_argument("--analyse", metavar="DIR", help="analyse a sweep's results instead of running one")
+    sw.set_defaults(func=lambda a: __import__("services.sweep", fromlist=["main"]).main(a))
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap (its continuations run.1.mcap, ... follow) or a run directory")
     q.set_defaults(func=cmd_inspect)

@@ -4,13 +4,13 @@ Trial i of an experiment with seed S runs with the run seed ``trial_seed(S, i)``
 in every condition, so all conditions of a trial share the initial layout and
 the agents' random streams (the paper: 'all conditions within a given
 situation and for a given trial shared the same initial positions').  Each
-trial is a run of the services, on the in-process bus (default) or with every
-service in its own process over Zenoh; both give the same metrics.
+trial is a run of the pure loop ``pcm_lib.simulation`` (``direct``, default),
+of the services on the in-process bus (``inproc``), or of every service in its
+own process over Zenoh (``zenoh``); all three give the same metrics.
 
 The first trials are also run once more in the pure loop with the subject's
 decisions probed (``pcm_lib.mechanisms``: each mechanism removed alone, the
-decision re-planned), into ``mechanisms.csv``; the pure loop gives the same
-trajectory as the services.
+decision re-planned), into ``mechanisms.csv``.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +30,11 @@ from tqdm import tqdm
 
 from pcm_lib.mechanisms import MECHANISMS, probe_run
 from pcm_lib.metrics import aa_look, aa_move, mean_joint_attention
-from pcm_lib.scenario import build, condition_order, load_scenario
+from pcm_lib.scenario import build, condition_order, draw_layout, load_scenario
 
-from .node import RunSpec, resolve
+from pcm_lib.simulation import run as simulate
+
+from .node import RunSpec, layout_rng, resolve
 
 SUBJECT = "agent1"
 MECHANISM_TRIALS = 30  # trials per condition probed by default: enough for shares to a few percent
@@ -53,25 +56,31 @@ def columns(targets: list[str], agents: list[str]) -> list[str]:
 
 def metric_rows(situation: str, condition: str, trial: int, targets: list[str], rows: list[dict],
                 agents: list[str] | None = None) -> list[list]:
-    """One CSV row per iteration (1-based, as in the paper) from a run's tick rows.
+    """One CSV row per iteration (1-based, as in the paper) from a run's tick rows (all ticks at once).
 
     ``agents`` lists the subject first (default: the subject, then the other agents
-    of the rows' ``poses`` in their order); ``ja_{t}`` is the subject's joint attention
+    of the rows in their order); ``ja_{t}`` is the subject's joint attention
     with the others on t (``metrics.mean_joint_attention``: with one other, the paper's JA).
     """
+    if not rows:
+        return []
     if agents is None:
-        agents = [SUBJECT] + [a for a in (rows[0]["poses"] if rows else ()) if a != SUBJECT]
+        agents = [SUBJECT] + [k for k in rows[0] if k not in ("tick", "poses", "entities", SUBJECT)]
+    poses = np.array([[r["entities"][a] for a in agents] for r in rows], dtype=float)  # (T, A, 3)
+    subject, others = poses[:, 0], poses[:, 1:]
+    per_target = []
+    for t in targets:
+        c = np.array([r["entities"][t] for r in rows], dtype=float)
+        ja = mean_joint_attention(subject[:, None, :], others, c[:, None, :])
+        per_target.append((aa_move(subject, c), aa_look(subject, c), ja, c))
     out = []
-    for r in rows:
-        ents = r["entities"]
-        poses = [np.array(ents[a]) for a in agents]
-        s, others = poses[0], np.array(poses[1:])
+    for i, r in enumerate(rows):
         d = r.get(SUBJECT) or {}
         row = [situation, condition, trial, r["tick"] + 1, d.get("fe", np.nan), d.get("valence", np.nan)]
-        for t in targets:
-            c = np.array(ents[t])
-            row += [float(aa_move(s, c)), float(aa_look(s, c)), float(mean_joint_attention(s, others, c))]
-        out.append(row + [float(v) for p in poses for v in p] + [float(ents[t][k]) for t in targets for k in (0, 1)])
+        for move, look, ja, _ in per_target:
+            row += [float(move[i]), float(look[i]), float(ja[i])]
+        out.append(row + [float(v) for v in poses[i].reshape(-1)]
+                   + [float(c[i, k]) for _, _, _, c in per_target for k in (0, 1)])
     return out
 
 
@@ -83,12 +92,55 @@ def agent_names(sc) -> list[str]:
     return [SUBJECT] + [a for a in names if a != SUBJECT]
 
 
+@lru_cache(maxsize=16)
+def _setup(scenario: str, mtime: int | None, condition: str, params: tuple) -> tuple:
+    """A condition's scenario and setup, built once per process (every trial of it draws its own layout).
+
+    ``mtime`` (of a scenario file) makes an edited file a new entry.  A setup is
+    immutable but for the scene's memo of pure results, so trials share it.
+    """
+    sc = load_scenario(scenario)
+    return sc, build(sc, condition, dict(params))
+
+
+def _mtime(scenario: str) -> int | None:
+    try:
+        return os.stat(scenario).st_mtime_ns
+    except OSError:
+        return None  # a built-in name
+
+
+def direct_rows(spec: RunSpec) -> list[dict]:
+    """A run's tick rows (as the bus transports record them) from the pure loop, ``pcm_lib.simulation``.
+
+    The same minds, perception rule and world as the services, without the bus:
+    the same metrics for the same seed (tests/test_speed_fixture.py).
+    """
+    if spec.humans or spec.robots:
+        raise ValueError(f"{spec.scenario}: people and robots take part through the bus: use --transport inproc")
+    sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
+    initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
+    if setup.humans or setup.robots:
+        raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
+    names = setup.scene.names
+    agents = names[: setup.scene.n_agents]
+    rows = []
+    for rec in simulate(setup, initial, spec.seed):
+        row = {"tick": rec.tick, "entities": {n: [float(v) for v in p] for n, p in zip(names, rec.poses)}}
+        for a, d in zip(agents, rec.decisions):
+            row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move_name}
+        rows.append(row)
+    return rows
+
+
 def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: int, transport: str,
               targets: list[str], params: tuple = (), agents: tuple[str, ...] = (SUBJECT, "agent2")) -> list[list]:
     spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"x{seed}t{trial}{condition}"[:64],
                    Path(tempfile.gettempdir()) / "pcm-experiment" / f"{os.getpid()}-{situation}-{condition}-{trial}",
                    params=params)
-    if transport == "zenoh":
+    if transport == "direct":
+        rows = direct_rows(spec)
+    elif transport == "zenoh":
         from .launcher import Launcher
 
         rc = asyncio.run(Launcher(spec, quiet=True).run())
@@ -97,13 +149,13 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
         from .launcher import run_inproc
 
         rc, rows = asyncio.run(run_inproc(spec, quiet=True, record=False))
-    if rc != 0:
+    if transport != "direct" and rc != 0:
         raise RuntimeError(f"{situation}/{condition} trial {trial} did not complete (exit {rc})")
     return metric_rows(situation, condition, trial, targets, rows, list(agents))
 
 
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
-                   transport: str = "inproc", quiet: bool = False, params: tuple = (), frame: bool = False,
+                   transport: str = "direct", quiet: bool = False, params: tuple = (), frame: bool = False,
                    mechanism_trials: int | None = MECHANISM_TRIALS):
     """Run every condition x trial of a scenario; append to ``out/metrics.csv``; return its path.
 

@@ -287,7 +287,7 @@ class RecorderService(Service):
     async def run(self) -> None:
         log = self.log_file
         if log.error is None:
-            self.bus.subscribe(topics.everything(self.run_id), self._on_any)
+            self.subscribe_raw(topics.everything(self.run_id), self._on_any)  # size limits: pcm_lib.limits
             self.announce()
             self._report(log)
         while not self.stop.is_set() and log.error is None:

@@ -110,14 +110,12 @@ def load_recording(path: Path) -> Timeline:
 
 def live_bus(connect: str, user: str | None, password: str | None, loop: asyncio.AbstractEventLoop) -> Bus:
     """A client session on the run's router; a router that does not answer is one line."""
-    import zenoh
-
-    from .bus import ZenohBus, zenoh_config
+    from .bus import BusError, ZenohBus, zenoh_config
 
     try:
         return ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
-    except zenoh.ZError as exc:
-        raise ViewError(f"--connect {connect}: no Zenoh router answers there ({str(exc).split('!')[0]})") from None
+    except BusError:
+        raise ViewError(f"--connect {connect}: no Zenoh router answers there, or it refused the credentials") from None
 
 
 def run_of(key: str) -> str:

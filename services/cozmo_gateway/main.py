@@ -5,12 +5,15 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import os
 import signal
+import threading
 
 from pcm_lib import topics
 from pcm_lib.messages import Stop
 
-from ..bus import ZenohBus, zenoh_config
+from ..bus import BusError, ZenohBus, open_session, zenoh_config
+from ..node import STOP_GRACE_S
 from .gateway import Gateway
 from .localisation import Localiser
 from .markers import MarkerMap
@@ -44,8 +47,15 @@ async def serve_gateway(robot: RobotDef, run_id: str, connect: str, address: tup
     bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
     service = GatewayService(bus, run_id, robot.body, gateway, robot.pose_hz, until_world_done)
     task = asyncio.ensure_future(service.run())
+
+    def stop() -> None:
+        task.cancel()  # stops the wheels, lets go of the robot
+        hard = threading.Timer(STOP_GRACE_S, os._exit, (143,))
+        hard.daemon = True
+        hard.start()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, task.cancel)
+        loop.add_signal_handler(sig, stop)
     try:
         await task
         return 0
@@ -62,9 +72,7 @@ def estop(connect: str, reason: str = "pcm estop", release: bool = False,
     """Publish an emergency stop (or its release) that every gateway on this router obeys."""
     import time
 
-    import zenoh
-
-    session = zenoh.open(zenoh_config(connect=connect, user=user, password=password))
+    session = open_session(zenoh_config(connect=connect, user=user, password=password))
     try:
         msg = Stop.make(run_id="estop", tick=-1, sender="estop", reason=reason, release=release)
         # a few copies over 100 ms: a subscriber that was just joining still gets one
@@ -89,8 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--connect", required=True)
     ap.add_argument("--robot-address", help="HOST:PORT instead of the file's")
     ap.add_argument("--until-world-done", action="store_true", help="end with the world's final state")
-    ap.add_argument("--user")
-    ap.add_argument("--password")
+    ap.add_argument("--user", help="Zenoh user (default: the file's, or gateway-<body>)")
+    ap.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
@@ -103,5 +111,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     robot = robots[args.robot]
     address = parse_address(args.robot_address or robot.address)
-    return asyncio.run(serve_gateway(robot, args.run_id, args.connect, address, args.user, args.password,
-                                     until_world_done=args.until_world_done))
+    from ..security import CredentialsError, client_credentials
+
+    try:
+        client = client_credentials(args.user, args.credentials, topics.gateway(robot.body))
+        return asyncio.run(serve_gateway(robot, args.run_id, args.connect, address, client["user"], client["password"],
+                                         until_world_done=args.until_world_done))
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}")
+        return 2
