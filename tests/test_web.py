@@ -536,12 +536,15 @@ def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_direc
         open_page(page, f"http://127.0.0.1:{http}/")
         wait_js(page, "document.getElementById('run').textContent.startsWith('waiting for a run')")
         runs.append(start_run(tmp_path, endpoint, "first", "--clock", "realtime", "--period", "0.05", scenario=short))
-        assert runs[0].wait(60) == 0
+        # real time: a tick whose move came after its period is honestly not completed (exit 1); both runs play out
+        assert runs[0].wait(60) in (0, 1)
+        assert json.loads((tmp_path / "run" / "summary.json").read_text())["ticks_completed"] == 8
         runs.append(subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation2", "--seed", "3",
                                       "--connect", endpoint, "--run-id", "second", "--clock", "realtime", "--period",
                                       "0.05", "--out", str(tmp_path / "second")], cwd=ROOT,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        assert runs[1].wait(90) == 0
+        assert runs[1].wait(90) in (0, 1)
+        assert json.loads((tmp_path / "second" / "summary.json").read_text())["ticks_completed"] == 70
         wait_js(page, "window.pcmView.frames === 8")
         assert page.inner_text("#run") == "first (the first run seen)"
         page.evaluate("""() => { const s = document.getElementById('slider'); s.value = 5;
