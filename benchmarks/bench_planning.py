@@ -47,6 +47,12 @@ def median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
     return statistics.median(times) * 1e3
 
 
+def fresh_fast(prob: PlanningProblem):
+    """One decision as a new tick meets it: the scene's geometry memo (of repeated trees) emptied first."""
+    prob.scene.geometry_memo.clear()
+    return plan_fast(prob, np.random.default_rng(0))
+
+
 def crowd_problem(n_agents: int, dp: int, seed: int = 0) -> PlanningProblem:
     """The subject (agent 0) facing its liked cube 2; the others in rings around cube 1, which they like.
 
@@ -93,10 +99,11 @@ def bench_agents(counts: list[int], dp: int, repeats: int, ref_max: int) -> None
     rows = []
     for n in counts:
         prob = crowd_problem(n, dp)
-        fast = median_ms(lambda: plan_fast(prob, np.random.default_rng(0)), repeats)
-        cpu = median_ms(lambda: plan_fast(prob, np.random.default_rng(0)), repeats, time.process_time)
+        fast = median_ms(lambda: fresh_fast(prob), repeats)
+        cpu = median_ms(lambda: fresh_fast(prob), repeats, time.process_time)
+        again = median_ms(lambda: plan_fast(prob, np.random.default_rng(0)), repeats)
         row = {"agents": n, "dp": dp, "fast_ms_median": round(fast, 3), "fast_cpu_ms_median": round(cpu, 3),
-               "repeats": repeats}
+               "fast_repeated_tree_ms_median": round(again, 3), "repeats": repeats}
         if n <= ref_max:
             t = time.perf_counter()
             ref = plan_reference(prob, np.random.default_rng(0))
@@ -118,7 +125,7 @@ def bench_situation3(max_dp: int, repeats: int) -> None:
         spec = base.specs[0]
         spec = type(spec)(spec.name, spec.prefs, spec.ip, spec.im, dp, spec.pred, spec.scb)
         prob = Mind(base.scene, 0, spec, init, base.kinds).problem()
-        fast = median_ms(lambda: plan_fast(prob, np.random.default_rng(0)), repeats)
+        fast = median_ms(lambda: fresh_fast(prob), repeats)
         ref_repeats = max(5, repeats // (2 ** (dp - 1)))
         ref = median_ms(lambda: plan_reference(prob, np.random.default_rng(0)), ref_repeats)
         ok = agree(plan_fast(prob, np.random.default_rng(0)), plan_reference(prob, np.random.default_rng(0)))
