@@ -173,10 +173,13 @@ def classify_placements(verts: np.ndarray, params: ModelParams) -> tuple[np.ndar
     """(inside, outside) masks for mesh placements (P, V, 3) in viewer frames.
 
     Inside: every vertex within the field, so v_p needs no clipping.  Outside:
-    every vertex beyond one side plane, so v_p = 0.  The rest straddle.
+    every vertex beyond one side plane, or every vertex beyond the far plane, so
+    v_p = 0.  The rest straddle.  (A body wholly beyond the far plane must not be
+    clipped: its cones projected onto the far plane cancel only up to rounding,
+    and the quartic root of perceived value turns a 1e-16 residue into 1e-4.)
     """
     ok = (verts @ field_side_normals(params).T) >= 0.0  # (P, V, 4)
-    outside = (~ok).all(axis=1).any(axis=1)
+    outside = (~ok).all(axis=1).any(axis=1) | (verts[..., 2] > params.far_units).all(axis=1)
     inside = ok.all(axis=(1, 2)) & (verts[..., 2] <= params.far_units).all(axis=1)
     return inside, outside
 
@@ -195,8 +198,9 @@ def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams
 def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of mesh placements given as coordinate planes, (xyz, V, P) in viewer frames (units), (P,).
 
-    ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane
-    is 0; the triangles of the others go through ``_corner_volumes``.
+    ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane,
+    or wholly beyond the far plane, is exactly 0 (as in ``classify_placements``);
+    the triangles of the others go through ``_corner_volumes``.
 
     Layout is what makes this fast: numpy loops over the innermost axis, so the
     long axis (placements, triangles) is kept innermost and coordinates, corners
@@ -208,7 +212,8 @@ def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams)
     pts[:3] = verts
     d = pts[3:7]
     np.matmul(field_side_normals(params), verts.reshape(3, -1), out=d.reshape(4, -1))
-    seen = (np.minimum.reduce(np.maximum.reduce(d, axis=1), axis=0) >= 0.0).nonzero()[0]
+    seen = ((np.minimum.reduce(np.maximum.reduce(d, axis=1), axis=0) >= 0.0)
+            & (np.minimum.reduce(verts[2], axis=0) <= params.far_units)).nonzero()[0]
     vol = np.zeros(n)
     if seen.size == 0:
         return vol

@@ -18,9 +18,9 @@ from pcm_lib.planning import fast as fast_module
 from pcm_lib.visibility import Tracks, sightings
 from pcm_lib.world import World
 
-# The planners are compared in a field reaching 4.4 m.  With the default far bound (the arena's,
-# 1 m) a body straddling the far plane in some perspective makes them differ by about 2e-6 in FE
-# (test_planners_differ_when_a_body_straddles_the_far_plane below): a known discrepancy.
+# The planners are compared in a field reaching 4.4 m; the default far bound (the arena's, 1 m),
+# where bodies straddle or lie wholly beyond the far plane, is checked by
+# test_planners_agree_when_a_body_straddles_or_lies_beyond_the_far_plane below.
 PARAMS = ModelParams(far_units=100.0)
 ROBOT, CUBE = cozmo_body(), cube_body()
 
@@ -65,9 +65,14 @@ MANY = [(4, dp, pred, 0.45, seed) for dp in (1, 2, 3) for pred in (False, True) 
        [(8, 2, True, 0.5, 0), (8, 2, False, 0.5, 1), (8, 3, True, 0.55, 2), (8, 3, True, 1.5, 3)]
 
 
-@pytest.mark.xfail(strict=True, reason="known: fast and reference v_p differ for a body straddling the far plane")
-def test_planners_differ_when_a_body_straddles_the_far_plane():
-    """The failing case of the comparison above with the default far bound (1 m); passes once they agree."""
+def test_planners_agree_when_a_body_straddles_or_lies_beyond_the_far_plane():
+    """The comparison above with the default far bound (1 m).
+
+    Once a case where they differed by 2e-6 in FE: cubes wholly beyond the far plane
+    (v_p = 0) were clipped, leaving a +-1e-16 residue that differed between the
+    planners' summation orders and that the quartic root of perceived value turned
+    into 1e-4 of w.  Such bodies are now outside in both (tests/test_volume.py).
+    """
     global PARAMS
     saved, PARAMS = PARAMS, ModelParams()
     try:

@@ -32,7 +32,9 @@ from pcm_lib.bodies import Body, CUBE_EDGE_M, box_body, cube_body
 from pcm_lib.geometry import chart_matrix, projective_chart
 from pcm_lib.params import ModelParams
 from pcm_lib.volume import (
+    _clipped_cone_volume,
     apparent_volume,
+    classify_placements,
     cut_cone_volumes,
     field_volume,
     mesh_chart_volumes,
@@ -345,6 +347,63 @@ def test_closed_form_cuts_match_the_clipping_pass():
             tris = centres + rng.normal(size=(6000, 3, 3)) * spread
             got, ref = cut_cone_volumes(tris, params), triangle_cone_volumes(tris, params)
             np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
+
+
+def _cubes_about_the_far_plane(params: ModelParams, rng, n: int, depth: tuple[float, float]) -> np.ndarray:
+    """n cube placements (n, V, 3) in viewer frames (units), fronts in ``depth`` (units), within the side planes."""
+    fronts = rng.uniform(*depth, n)
+    lefts = rng.uniform(-0.4, 0.4, n) * fronts * params.unit_m * math.tan(params.half_fov_h)
+    out = []
+    for f, l, h in zip(fronts, lefts, rng.uniform(-np.pi, np.pi, n)):
+        pose = relative_pose(VIEWER, f * params.unit_m, l, h)
+        v = to_viewer_frame(place_body(CUBE.vertices, pose), VIEWER, params)
+        assert np.all(np.abs(v[:, 1]) < v[:, 2] * math.tan(params.half_fov_h)), "keep the side planes out"
+        out.append(v)
+    return np.array(out)
+
+
+def test_body_wholly_beyond_the_far_plane_has_exactly_zero_volume():
+    """With the default far bound (1 m) a cube wholly beyond the far plane has v_p = 0 exactly, in both paths.
+
+    Clipped triangle by triangle, its cones projected onto the far plane cancel only up
+    to rounding (+-1e-16 units^3, of a sign that depends on the summation order); the
+    quartic root of perceived value turned that into ~1e-4 of w, and the fast and the
+    reference planner differed by 2e-6 in FE.  Now such placements are outside.
+    """
+    params = ModelParams()
+    zf = params.far_units
+    rng = np.random.default_rng(11)
+    verts = _cubes_about_the_far_plane(params, rng, 400, (zf + 1.0, zf + 4.0))
+    assert (verts[..., 2] > zf).all()
+    fast = mesh_chart_volumes(verts, CUBE.faces, params)
+    inside, outside = classify_placements(verts, params)
+    assert outside.all() and not inside.any()
+    assert (fast == 0.0).all(), np.abs(fast).max()
+    # the reference path's placements (perspective.view_fields) use classify_placements too
+    tris = verts[:, CUBE.faces]
+    assert np.abs(triangle_cone_volumes(tris.reshape(-1, 3, 3), params).reshape(len(verts), -1).sum(axis=1)).max() < 1e-14
+
+
+def test_body_straddling_the_far_plane_matches_the_clipping_oracle():
+    """With the default far bound (1 m): placement_volumes (closed-form cuts) against the clipping pass, cube by cube.
+
+    Not the cause of the old planner disagreement (that was bodies wholly beyond the
+    far plane, above), but the case the fast path's plane codes must route to clipping.
+    """
+    params = ModelParams()
+    zf = params.far_units
+    rng = np.random.default_rng(12)
+    half = math.sqrt(2.0) * CUBE_EDGE_M / 2.0 / params.unit_m
+    verts = _cubes_about_the_far_plane(params, rng, 400, (zf - half, zf + half))
+    verts = verts[(verts[..., 2].min(axis=1) < zf) & (verts[..., 2].max(axis=1) > zf)]
+    assert len(verts) > 100
+    fast = mesh_chart_volumes(verts, CUBE.faces, params)
+    tris = verts[:, CUBE.faces].reshape(-1, 3, 3)
+    oracle = _clipped_cone_volume(tris, params).reshape(len(verts), -1).sum(axis=1)
+    assert (oracle > 0.0).all()
+    # relative to the cube's whole chart volume: a sliver's few 1e-17 of cancellation is rounding
+    whole = np.array([whole_body_chart_volume(v, CUBE.faces, params.c) for v in verts])
+    assert np.abs(fast - oracle).max() <= 1e-12 * whole.min(), np.abs((fast - oracle) / whole).max()
 
 
 # --------------------------------------------------------------------------------------
