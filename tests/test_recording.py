@@ -331,15 +331,17 @@ def test_a_disk_that_fills_mid_run_fails_the_run_and_keeps_the_recording_to_the_
             task = asyncio.ensure_future(launcher.run())
             mcap = spec.out / "run.mcap"
             await wait_for(lambda: mcap.exists() and mcap.stat().st_size > 2 * CHUNK_BYTES, 120)
-            fill(disk / "filler")
             rec = launcher.procs["recorder"].process
-            await wait_for(lambda: rec.returncode is not None, 60)
-            fill(disk / "filler")  # what the recorder gave back when it cut its torn chunk
+            rec.send_signal(signal.SIGSTOP)  # the disk stays full until the recorder meets it: nothing frees room
+            fill(disk / "filler")
             ckpt = spec.out / "checkpoints" / "agent1.json"
+            await asyncio.sleep(0.2)  # a write under way when the disk filled has ended
             tick = json.loads(ckpt.read_text())["mind"]["tick"]
             await asyncio.sleep(1.0)  # ten ticks of the real-time clock with no room for a checkpoint
             assert json.loads(ckpt.read_text())["mind"]["tick"] == tick  # the last checkpoint written is kept
-            (disk / "filler").unlink()  # room for the summary again
+            rec.send_signal(signal.SIGCONT)
+            await wait_for(lambda: rec.returncode is not None, 60)
+            (disk / "filler").unlink()  # room again, before the restarted recorder (a second away) looks
             return await task, launcher.recording_errors
 
         rc, errors = asyncio.run(go())

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,7 @@ from pcm_lib.mind import Mind, mind_state, restore_mind
 from pcm_lib.scenario import Setup
 from pcm_lib.simulation import agent_seeds
 
-from ..base import write_atomic
+from ..base import wait_until, write_atomic
 from ..bus import Bus
 from .port import AgentPort
 
@@ -60,12 +59,12 @@ class AgentService(AgentPort):
             self.valences_said = {int(t): p.encode() for t, p in saved.get("valences_said", {}).items()}
             self.resumed = True
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
-        self._valence_arrived = asyncio.Event()
+        self._news = asyncio.Event()
         self.decisions = 0
 
     def hear(self, agent: str, tick: int, valence: float) -> None:
         self.heard[agent][tick] = valence
-        self._valence_arrived.set()
+        self._news.set()
 
     def _heard_at(self, agent: str, tick: int) -> float:
         """The valence ``agent`` expressed at ``tick``, else its latest before, else 0 (Table 2)."""
@@ -76,18 +75,19 @@ class AgentService(AgentPort):
         return known[max(earlier)] if earlier else 0.0
 
     async def _await_valences(self, peers: list[str], tick: int) -> None:
-        end = time.monotonic() + self.valence_timeout_s
-        while any(tick not in self.heard.get(p, {}) for p in peers):
-            left = end - time.monotonic()
-            if left <= 0:
-                self.log.warning("tick %d: no valence from %s", tick + 1,
-                                 [p for p in peers if tick not in self.heard.get(p, {})])
-                return
-            self._valence_arrived.clear()
-            try:
-                await asyncio.wait_for(self._valence_arrived.wait(), left)
-            except asyncio.TimeoutError:
-                return
+        """Until each peer's valence of ``tick`` is heard, or is never coming: the peer has spoken a later tick
+        (it skipped this one), a newer observation is queued (the world moved on), or the timeout passed."""
+        def settled() -> bool:
+            return not self.queue.empty() or all(
+                any(t >= tick for t in self.heard.get(p, {})) for p in peers)
+
+        if not await wait_until(settled, self._news, self.valence_timeout_s):
+            self.log.warning("tick %d: no valence from %s", tick + 1,
+                             [p for p in peers if tick not in self.heard.get(p, {})])
+
+    def _on_observation(self, key: str, msg: Observation) -> None:
+        super()._on_observation(key, msg)
+        self._news.set()  # a waiting decision re-checks whether the world moved on
 
     def act(self, obs: Observation) -> None:
         """Decide the tick, checkpoint, then say it: valence, move, diagnostics."""
