@@ -29,9 +29,9 @@ sys.path.insert(0, str(ROOT))
 from pcm_lib import topics  # noqa: E402
 from pcm_lib.messages import MoveMsg, Observation, ValenceMsg  # noqa: E402
 from pcm_lib.scenario import build, draw_layout, load_scenario  # noqa: E402
-from services.base import Service  # noqa: E402
-from services.bus import ZenohBus, zenoh_config  # noqa: E402
-from services.launcher import free_port, open_router  # noqa: E402
+from services.runtime.base import Service  # noqa: E402
+from services.runtime.bus import ZenohBus, zenoh_config  # noqa: E402
+from services.runtime.launcher import free_port, open_router  # noqa: E402
 from services.world.service import WorldService  # noqa: E402
 
 

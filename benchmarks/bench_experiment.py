@@ -21,7 +21,7 @@ import time
 
 from pcm_lib import mind as mind_module
 from pcm_lib.scenario import BUILTIN, condition_order, load_scenario
-from services.experiment import run_trial
+from services.science.experiment import run_trial
 
 _spent = {"wall": 0.0, "cpu": 0.0}
 

@@ -162,7 +162,7 @@ def kind_of(key: str) -> str | None:
 
 def senders_of(key: str) -> tuple[str, ...]:
     """Who alone may publish on ``key``: the one fact that the router's access control enforces
-    (``services.security``) and every consumer checks against a message's ``sender``.
+    (``services.runtime.security``) and every consumer checks against a message's ``sender``.
 
     An agent's keys are the agent's; a service's status is the service's; the world state and the
     robots' commands, heartbeat and stop are the world's (or ``pcm replay``'s, which drives robots

@@ -21,9 +21,9 @@ from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
 from .agent.human import HttpPortError
-from .bus import BusError
-from .node import SERVICES, RunSpec, check_run_id, parse_params, resolve, serve
-from .security import CredentialsError, client_credentials, service_user
+from .runtime.bus import BusError
+from .runtime.node import SERVICES, RunSpec, check_run_id, parse_params, resolve, serve
+from .runtime.security import CredentialsError, client_credentials, service_user
 
 
 class Parser(argparse.ArgumentParser):
@@ -110,7 +110,7 @@ def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .launcher import Launcher, new_run_id, run_inproc
+    from .runtime.launcher import Launcher, new_run_id, run_inproc
 
     logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
@@ -165,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup, client: dict) -> int:
     from .cozmo_gateway.main import serve_gateway
     from .cozmo_gateway.robot import parse_address
-    from .node import physical_robots
+    from .runtime.node import physical_robots
 
     robots = physical_robots(spec, setup)
     if args.agent not in robots:
@@ -192,7 +192,7 @@ def cmd_estop(args: argparse.Namespace) -> int:
 
 def _run_direct(setup, initial, spec: RunSpec) -> int:
     """The pure pcm_lib loop (no services, no bus): the oracle of the other transports."""
-    from .launcher import TickTable
+    from .runtime.launcher import TickTable
 
     agents = setup.scene.names[: setup.scene.n_agents]
     print("\n".join(TickTable.header(list(agents))))
@@ -224,7 +224,7 @@ def cmd_human(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from .view import ViewError, ViewService, live_bus, recording_path, replay_setup
+    from .ui.view import ViewError, ViewService, live_bus, recording_path, replay_setup
 
     async def go() -> None:
         if args.replay:
@@ -281,7 +281,7 @@ def cmd_markers(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from .inspect import inspect_table
+    from .tools.inspection import inspect_table
 
     try:
         print(inspect_table(Path(args.recording)))
@@ -292,8 +292,8 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from .analysis import rebuild
-    from .experiment import run_experiment
+    from .science.analysis import rebuild
+    from .science.experiment import run_experiment
 
     try:
         load_scenario(args.scenario)
@@ -312,8 +312,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .analysis import rebuild
-    from .experiment import run_experiment
+    from .science.analysis import rebuild
+    from .science.experiment import run_experiment
     from pcm_lib.scenario import PAPER_SITUATIONS
 
     out = Path(args.out)
@@ -355,7 +355,7 @@ def _print_summary(stats: list[dict]) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .analysis import rebuild
+    from .science.analysis import rebuild
 
     out = Path(args.directory)
     try:
@@ -470,8 +470,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--to", dest="to_tick", type=NATURAL, help="last tick")
     rep.add_argument("--connect", help="a Zenoh router to use instead of an embedded one")
     rep.add_argument("--out", help="where replay.json goes (default: DIR/replay)")
-    rep.set_defaults(func=lambda a: __import__("services.replay", fromlist=["main"]).main(a))
-    # pcm sweep: parameter sweeps on Dask (services/sweep.py, docs/sweeps.md)
+    rep.set_defaults(func=lambda a: __import__("services.tools.replay", fromlist=["main"]).main(a))
+    # pcm sweep: parameter sweeps on Dask (services/science/sweep.py, docs/sweeps.md)
     sw = sub.add_parser("sweep", help="a grid or SALib design over model parameters, each point an experiment, "
                                       "on a Dask cluster; --analyse DIR: sensitivity and heat maps")
     sw.add_argument("spec", nargs="?", help="the sweep's spec (TOML, docs/sweeps.md)")
@@ -479,7 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)")
     sw.add_argument("--workers", type=int, help="workers of the local cluster (default: one per core)")
     sw.add_argument("--analyse", metavar="DIR", help="analyse a sweep's results instead of running one")
-    sw.set_defaults(func=lambda a: __import__("services.sweep", fromlist=["main"]).main(a))
+    sw.set_defaults(func=lambda a: __import__("services.science.sweep", fromlist=["main"]).main(a))
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap (its continuations run.1.mcap, ... follow) or a run directory")
     q.set_defaults(func=cmd_inspect)

@@ -16,10 +16,10 @@ from pcm_lib.messages import MoveMsg, ValenceMsg, WorldState
 from pcm_lib.scenario import builtin_path, build, draw_layout, load_scenario
 from pcm_lib.simulation import run as run_direct
 from services.agent.service import AgentService
-from services.bus import Hub, InProcBus, zenoh_config
-from services.launcher import Launcher, free_port, open_router, run_inproc
-from services.node import RunSpec, layout_rng
-from services.recorder import read_messages
+from services.runtime.bus import Hub, InProcBus, zenoh_config
+from services.runtime.launcher import Launcher, free_port, open_router, run_inproc
+from services.runtime.node import RunSpec, layout_rng
+from services.runtime.recorder import read_messages
 
 
 def short_scenario(tmp_path: Path, name: str, iterations: int) -> str:

@@ -15,11 +15,11 @@ import pytest
 
 from pcm_lib.metrics import joint_attention, mean_joint_attention
 from pcm_lib.scenario import build, builtin_path, draw_layout, load_scenario
-from services.analysis import rebuild
-from services.experiment import columns, metric_rows, run_experiment
-from services.inspect import inspect_table
-from services.launcher import Launcher, TickTable, free_port, open_router
-from services.recorder import read_messages
+from services.science.analysis import rebuild
+from services.science.experiment import columns, metric_rows, run_experiment
+from services.tools.inspection import inspect_table
+from services.runtime.launcher import Launcher, TickTable, free_port, open_router
+from services.runtime.recorder import read_messages
 from test_bus import assert_same_trajectory, direct_trajectory, short_scenario, spec
 
 ROOT = Path(__file__).parent.parent

@@ -11,8 +11,8 @@ import pytest
 from scipy import stats as sps
 
 from pcm_lib.stats import END_WINDOW, end_state, linear_trend, mean_and_se
-from services.analysis import load_metrics, rebuild
-from services.experiment import columns, run_experiment, trial_seed
+from services.science.analysis import load_metrics, rebuild
+from services.science.experiment import columns, run_experiment, trial_seed
 
 
 def test_linear_trend_df_and_two_condition_equivalence():

@@ -23,9 +23,9 @@ import pytest
 from pcm_lib.scenario import build, load_scenario
 from pcm_lib.visibility import Tracks, sightings
 from services.cli import main as pcm_main
-from services.launcher import Launcher, free_port, open_router
-from services.node import RunSpec
-from services.recorder import read_messages, recording_files
+from services.runtime.launcher import Launcher, free_port, open_router
+from services.runtime.node import RunSpec
+from services.runtime.recorder import read_messages, recording_files
 
 from test_bus import direct_trajectory, short_scenario  # noqa: E402
 

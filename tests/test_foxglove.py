@@ -15,11 +15,11 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
 from pcm_lib.scenario import builtin_path
-from services.experiment import metric_rows
-from services.foxglove import published_schemas, valence_colour
-from services.inspect import load_ticks
-from services.launcher import Launcher, run_inproc
-from services.node import RunSpec
+from services.science.experiment import metric_rows
+from services.tools.foxglove import published_schemas, valence_colour
+from services.tools.inspection import load_ticks
+from services.runtime.launcher import Launcher, run_inproc
+from services.runtime.node import RunSpec
 
 LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
 
@@ -205,7 +205,7 @@ def test_a_mesh_body_is_drawn_as_its_triangles(tmp_path):
 
     from pcm_lib.messages import WorldState
     from pcm_lib.scenario import build, load_scenario
-    from services.foxglove import FoxgloveScene
+    from services.tools.foxglove import FoxgloveScene
 
     mesh = tmp_path / "ball.stl"
     trimesh.creation.icosphere(subdivisions=1, radius=0.03).export(mesh)

@@ -17,8 +17,8 @@ from scipy import stats as sps
 from pcm_lib.mechanisms import counterfactuals, first_move_changes, probe_run
 from pcm_lib.simulation import make_minds, run, tick_metrics
 from pcm_lib.stats import pairwise_contrast, t_ratio
-from services.experiment import trial_seed
-from services.node import RunSpec, resolve
+from services.science.experiment import trial_seed
+from services.runtime.node import RunSpec, resolve
 
 SEED = 20261215
 

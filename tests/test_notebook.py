@@ -13,9 +13,9 @@ import pytest
 
 import pcm_lib
 from pcm_lib.scenario import builtin_path
-from services.experiment import metric_rows, run_experiment
-from services.launcher import run_inproc
-from services.node import RunSpec
+from services.science.experiment import metric_rows, run_experiment
+from services.runtime.launcher import run_inproc
+from services.runtime.node import RunSpec
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "notebook.md"
 

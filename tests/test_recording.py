@@ -23,10 +23,10 @@ from mcap.reader import make_reader
 from pcm_lib import topics
 from pcm_lib.messages import Status
 from services.agent.service import write_atomic
-from services.bus import ZenohBus, zenoh_config
-from services.launcher import Launcher, free_port, open_router, run_inproc
-from services.node import RunSpec
-from services.recorder import CHUNK_BYTES, McapLog, read_messages, recording_files, recording_info
+from services.runtime.bus import ZenohBus, zenoh_config
+from services.runtime.launcher import Launcher, free_port, open_router, run_inproc
+from services.runtime.node import RunSpec
+from services.runtime.recorder import CHUNK_BYTES, McapLog, read_messages, recording_files, recording_info
 
 ROOT = Path(__file__).parent.parent
 sys.path.insert(0, str(Path(__file__).parent))

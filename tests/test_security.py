@@ -24,13 +24,13 @@ from pcm_lib import limits, topics
 from pcm_lib.messages import MoveMsg, Observation, Status, ValenceMsg, WorldState
 from pcm_lib.scenario import build, draw_layout, load_scenario
 from pcm_lib.simulation import run as run_direct
-from services.bus import BusError, Hub, InProcBus, ZenohBus, zenoh_config
-from services.launcher import free_port
-from services.node import RunSpec, layout_rng, resolve
+from services.runtime.bus import BusError, Hub, InProcBus, ZenohBus, zenoh_config
+from services.runtime.launcher import free_port
+from services.runtime.node import RunSpec, layout_rng, resolve
 from services.perception.service import PerceptionService
-from services.security import (RunCredentials, read_credentials, router_acl, router_config, run_router_config,
+from services.runtime.security import (RunCredentials, read_credentials, router_acl, router_config, run_router_config,
                                run_users, user_rights)
-from services.recorder import read_messages
+from services.runtime.recorder import read_messages
 
 ROOT = Path(__file__).parent.parent
 AGENTS = ["agent1", "agent2"]
@@ -354,7 +354,7 @@ def test_the_launcher_on_an_authenticated_router_hands_each_service_its_own_line
     authenticates as itself, the run is the direct run; a wrong password is one line, exit 2."""
     run_id = "shared"
     out = tmp_path / "cfg"
-    assert subprocess.run([sys.executable, "-m", "services.security", "--run-id", run_id, "--agents", *AGENTS,
+    assert subprocess.run([sys.executable, "-m", "services.runtime.security", "--run-id", run_id, "--agents", *AGENTS,
                            "--out", str(out)], cwd=ROOT, capture_output=True).returncode == 0
     cfg_json = json.loads((out / "router.json5").read_text())
     port = free_port()
@@ -495,7 +495,7 @@ def test_an_oversized_payload_is_counted_without_being_copied_into_python():
     bus = ZenohBus(zenoh_config(connect=f"tcp/127.0.0.1:{port}"), loop)
     sender = zenoh.open(zenoh_config(connect=f"tcp/127.0.0.1:{port}"))
     try:
-        from services.base import Service
+        from services.runtime.base import Service
 
         svc = Service(bus, "r", "world")
         moves = []
@@ -525,7 +525,7 @@ def test_compose_deployment_matches_the_launcher_and_keeps_secrets_off_command_l
     yaml = pytest.importorskip("yaml")
     compose = yaml.safe_load((ROOT / "compose" / "docker-compose.yml").read_text())
     services = compose["services"]
-    from services.launcher import launched_services
+    from services.runtime.launcher import launched_services
 
     launched = {(agent or kind): kind for _, kind, agent in launched_services(AGENTS)}
     assert set(services) - {"router"} == set(launched)

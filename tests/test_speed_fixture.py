@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.experiment import run_trial
+from services.science.experiment import run_trial
 
 HERE = Path(__file__).parent / "fixtures" / "speed"
 FIXTURE = json.loads((HERE / "trials.json").read_text())
@@ -62,7 +62,7 @@ def test_a_minds_reused_fields_and_plans_equal_the_plain_functions():
     from pcm_lib.simulation import make_minds
     from pcm_lib.visibility import Tracks, sightings
     from pcm_lib.world import World
-    from services.node import layout_rng
+    from services.runtime.node import layout_rng
 
     sc = load_scenario(HERE / "situation3.toml")
     setup = build(sc, "sad", dict(PARAMS))

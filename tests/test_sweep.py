@@ -20,9 +20,9 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from services import cli  # noqa: E402
-from services.analysis import rebuild  # noqa: E402
-from services.experiment import run_experiment  # noqa: E402
-from services.sweep import (SpecError, _sensitivity, analyse, design_points, load_spec, parse_spec,  # noqa: E402
+from services.science.analysis import rebuild  # noqa: E402
+from services.science.experiment import run_experiment  # noqa: E402
+from services.science.sweep import (SpecError, _sensitivity, analyse, design_points, load_spec, parse_spec,  # noqa: E402
                             point_metrics, result_path, run_sweep)
 
 ROOT = Path(__file__).parent.parent

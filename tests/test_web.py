@@ -16,8 +16,8 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, WorldState
 from pcm_lib.params import ModelParams
-from services.bus import zenoh_config
-from services.launcher import free_port, open_router
+from services.runtime.bus import zenoh_config
+from services.runtime.launcher import free_port, open_router
 
 ROOT = Path(__file__).parent.parent
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -255,8 +255,8 @@ def test_a_scripted_human_is_indistinguishable_from_an_agent_making_the_same_mov
     valences.  The world, perception and the other agent see exactly the same messages."""
     import asyncio
 
-    from services.launcher import run_inproc
-    from services.node import RunSpec
+    from services.runtime.launcher import run_inproc
+    from services.runtime.node import RunSpec
 
     def capture():
         seen = []
@@ -497,7 +497,7 @@ def test_after_the_run_the_page_says_finished_with_its_outputs_and_stops_quietly
 
 @pytest.mark.parametrize("case", ["empty dir", "not mcap", "mcap of no run", "dead port", "missing"])
 def test_view_refuses_a_bad_replay_or_a_dead_router_in_one_line(tmp_path, case):
-    from services.recorder import McapLog
+    from services.runtime.recorder import McapLog
 
     (tmp_path / "empty").mkdir()
     (tmp_path / "notes.mcap").write_text("not a recording\n")

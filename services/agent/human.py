@@ -37,8 +37,8 @@ from pcm_lib.messages import Observation
 from pcm_lib.moves import MoveSet, apply_moves, blocked
 from pcm_lib.scenario import Setup
 
-from ..bus import Bus
-from ..web import WebFront
+from ..runtime.bus import Bus
+from ..ui.web import WebFront
 from .port import AgentPort
 
 

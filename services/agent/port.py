@@ -16,8 +16,8 @@ from pcm_lib.beliefs import Sighting
 from pcm_lib.messages import MoveMsg, Observation, ValenceMsg
 from pcm_lib.scenario import Setup
 
-from ..base import Service
-from ..bus import Bus
+from ..runtime.base import Service
+from ..runtime.bus import Bus
 
 
 class AgentPort(Service):

@@ -28,8 +28,8 @@ from pcm_lib.mind import Mind, mind_state, restore_mind
 from pcm_lib.scenario import Setup
 from pcm_lib.simulation import agent_seeds
 
-from ..base import wait_until, write_atomic
-from ..bus import Bus
+from ..runtime.base import wait_until, write_atomic
+from ..runtime.bus import Bus
 from .port import AgentPort
 
 

@@ -12,8 +12,8 @@ import threading
 from pcm_lib import topics
 from pcm_lib.messages import Stop
 
-from ..bus import BusError, ZenohBus, open_session, zenoh_config
-from ..node import STOP_GRACE_S
+from ..runtime.bus import BusError, ZenohBus, open_session, zenoh_config
+from ..runtime.node import STOP_GRACE_S
 from .gateway import Gateway
 from .localisation import Localiser
 from .markers import MarkerMap
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     robot = robots[args.robot]
     address = parse_address(args.robot_address or robot.address)
-    from ..security import CredentialsError, client_credentials
+    from ..runtime.security import CredentialsError, client_credentials
 
     try:
         client = client_credentials(args.user, args.credentials, topics.gateway(robot.body))

@@ -15,8 +15,8 @@ import math
 from pcm_lib import topics
 from pcm_lib.messages import Heartbeat, MessageError, RobotCommand, RobotOutcome, RobotPose, Stop, ValenceMsg, WorldState
 
-from ..base import Service
-from ..bus import Bus
+from ..runtime.base import Service
+from ..runtime.bus import Bus
 from .gateway import Gateway
 
 

@@ -25,8 +25,8 @@ from pcm_lib.messages import Observation, SightingMsg, WorldState
 from pcm_lib.scenario import Setup
 from pcm_lib.visibility import Tracks, sightings
 
-from ..base import Service, write_atomic
-from ..bus import Bus
+from ..runtime.base import Service, write_atomic
+from ..runtime.bus import Bus
 
 
 class PerceptionService(Service):

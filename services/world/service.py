@@ -38,8 +38,8 @@ from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
 
-from ..base import Service, wait_until
-from ..bus import Bus
+from ..runtime.base import Service, wait_until
+from ..runtime.bus import Bus
 
 
 class WorldService(Service):

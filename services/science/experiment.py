@@ -34,7 +34,7 @@ from pcm_lib.scenario import build, condition_order, draw_layout, load_scenario
 
 from pcm_lib.simulation import run as simulate
 
-from .node import RunSpec, layout_rng, resolve
+from ..runtime.node import RunSpec, layout_rng, resolve
 
 SUBJECT = "agent1"
 MECHANISM_TRIALS = 30  # trials per condition probed by default: enough for shares to a few percent
@@ -141,12 +141,12 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
     if transport == "direct":
         rows = direct_rows(spec)
     elif transport == "zenoh":
-        from .launcher import Launcher
+        from ..runtime.launcher import Launcher
 
         rc = asyncio.run(Launcher(spec, quiet=True).run())
         rows = json.loads((spec.out / "trajectory.json").read_text())
     else:
-        from .launcher import run_inproc
+        from ..runtime.launcher import run_inproc
 
         rc, rows = asyncio.run(run_inproc(spec, quiet=True, record=False))
     if transport != "direct" and rc != 0:

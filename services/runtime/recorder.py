@@ -144,7 +144,7 @@ class McapLog:
         self.error: str | None = None
         self.closed = False
         self.taken = False  # the file existed: nothing was written
-        self.derived = None  # (writer, key, payload, log time ns) -> None: derived channels (services.foxglove)
+        self.derived = None  # (writer, key, payload, log time ns) -> None: derived channels (services.tools.foxglove)
         try:
             self._sink = _Sink(self.path, fsync)
         except OSError as exc:

@@ -301,7 +301,7 @@ def router_config(run_id: str, agents: list[str], listen: str = "tcp/0.0.0.0:744
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m services.security --run-id RUN --agents agent1 agent2 --out DIR``: router config + fresh credentials."""
+    """``python -m services.runtime.security --run-id RUN --agents agent1 agent2 --out DIR``: router config + fresh credentials."""
     import argparse
     import json
 

@@ -17,8 +17,8 @@ from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, ValenceMsg, WorldState
 from pcm_lib.scenario import Setup
 
-from .bus import Bus
-from .recorder import read_messages
+from ..runtime.bus import Bus
+from ..runtime.recorder import read_messages
 from .web import WebFront
 
 
@@ -110,7 +110,7 @@ def load_recording(path: Path) -> Timeline:
 
 def live_bus(connect: str, user: str | None, password: str | None, loop: asyncio.AbstractEventLoop) -> Bus:
     """A client session on the run's router; a router that does not answer is one line."""
-    from .bus import BusError, ZenohBus, zenoh_config
+    from ..runtime.bus import BusError, ZenohBus, zenoh_config
 
     try:
         return ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
@@ -187,7 +187,7 @@ class ViewService:
 
 def replay_setup(recording: Path):
     """The scenario of a recording, from the summary.json the launcher leaves beside it."""
-    from .node import RunSpec, resolve
+    from ..runtime.node import RunSpec, resolve
 
     summary = recording.parent / "summary.json"
     if not summary.exists():

@@ -27,16 +27,16 @@ import numpy as np
 from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout, load_scenario
 from pcm_lib.trajectory import layout_rng
 
-from .agent.human import HumanService
-from .agent.service import AgentService
+from ..agent.human import HumanService
+from ..agent.service import AgentService
 from .bus import Bus, ZenohBus, zenoh_config
-from .foxglove import foxglove_tap
-from .perception.service import PerceptionService
+from ..tools.foxglove import foxglove_tap
+from ..perception.service import PerceptionService
 from .recorder import RecorderService
-from .world.service import WorldService
+from ..world.service import WorldService
 
 if TYPE_CHECKING:
-    from .cozmo_gateway.robots_file import RobotDef
+    from ..cozmo_gateway.robots_file import RobotDef
 
 SERVICES = ("world", "perception", "agent", "human", "recorder", "gateway")
 STOP_GRACE_S = 1.0  # a stopped service that has not finished by then exits anyway
@@ -109,7 +109,7 @@ def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
 
 def physical_robots(spec: RunSpec, setup: Setup) -> dict[str, "RobotDef"]:
     """The run's robots by the body they embody: the robots file's, and those the scenario names."""
-    from .cozmo_gateway.robots_file import RobotsFileError, load_robots
+    from ..cozmo_gateway.robots_file import RobotsFileError, load_robots
 
     named = dict(setup.robots)
     if spec.robots is None:

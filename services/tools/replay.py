@@ -28,10 +28,10 @@ from pathlib import Path
 from pcm_lib import topics
 from pcm_lib.messages import Heartbeat, MessageError, RobotCommand, RobotOutcome, RobotPose, Stop
 
-from .base import wait_until
-from .bus import ZenohBus, zenoh_config
-from .cozmo_gateway.robots_file import RobotDef, load_robots
-from .recorder import read_messages
+from ..runtime.base import wait_until
+from ..runtime.bus import ZenohBus, zenoh_config
+from ..cozmo_gateway.robots_file import RobotDef, load_robots
+from ..runtime.recorder import read_messages
 
 
 class ReplayError(ValueError):
@@ -115,8 +115,8 @@ class Replay:
         self.procs.append(await asyncio.create_subprocess_exec(*argv, env=dict(os.environ, PYTHONUNBUFFERED="1")))
 
     async def _start_robots(self, endpoint: str, robots_file: Path) -> None:
-        from .cozmo_gateway.fake_robot import launch_argv
-        from .launcher import free_udp_port
+        from ..cozmo_gateway.fake_robot import launch_argv
+        from ..runtime.launcher import free_udp_port
 
         start = self.states[0][2]
         for body, r in self.robots.items():
@@ -140,7 +140,7 @@ class Replay:
 
     # -- the replay -----------------------------------------------------------------------------
     async def run(self, robots_file: Path, echo=print) -> int:
-        from .launcher import free_port, open_router
+        from ..runtime.launcher import free_port, open_router
 
         self.out.mkdir(parents=True, exist_ok=True)
         router, endpoint = None, self.connect

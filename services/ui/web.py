@@ -18,7 +18,7 @@ log = logging.getLogger("pcm.web")
 
 
 def page(name: str) -> str:
-    return (resources.files("services") / "static" / name).read_text()
+    return (resources.files("services.ui") / "static" / name).read_text()
 
 
 class WebFront:

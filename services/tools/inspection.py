@@ -6,8 +6,8 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-from .launcher import TickTable
-from .recorder import read_messages
+from ..runtime.launcher import TickTable
+from ..runtime.recorder import read_messages
 
 
 def load_ticks(path: Path) -> tuple[list[str], dict[int, dict]]:

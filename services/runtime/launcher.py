@@ -2,7 +2,7 @@
 
 With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
 (nothing to install) that admits only the run's own users, with passwords drawn
-for this run and the run's access control (``services.security``); each child
+for this run and the run's access control (``services.runtime.security``); each child
 is given the path of its own 0600 credentials file, never a password on its
 command line.  With ``--connect ENDPOINT`` the services join that router
 instead (with the credentials of a dictionary file if one is given), after
@@ -36,16 +36,16 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from .agent.human import HumanService, http_port_error
-from .agent.service import AgentService, write_atomic
+from ..agent.human import HumanService, http_port_error
+from ..agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, open_session, zenoh_config
-from .foxglove import foxglove_tap
+from ..tools.foxglove import foxglove_tap
 from .node import RunSpec, parent_death_hook, physical_robots, resolve
-from .perception.service import PerceptionService
+from ..perception.service import PerceptionService
 from .recorder import McapLog, recording_files, recording_info
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
-from .world.service import WorldService
+from ..world.service import WorldService
 
 
 def free_port() -> int:
@@ -289,7 +289,7 @@ class Launcher:
 
     def _fake_robot_argv(self, body: str) -> list[str]:
         """A simulated Cozmo on loopback, put where the scenario starts its body."""
-        from .cozmo_gateway.fake_robot import launch_argv
+        from ..cozmo_gateway.fake_robot import launch_argv
 
         argv, self.robot_addresses[body] = launch_argv(self.robots[body], self.initial[self.agents.index(body)],
                                                        self.spec.out / f"truth-{body}.jsonl", free_udp_port)

@@ -1,0 +1,1 @@
+"""Tools on finished or live runs: inspection, replay, Foxglove export."""
