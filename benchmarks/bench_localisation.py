@@ -25,11 +25,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from services.cozmo_gateway import minigray  # noqa: E402
+from services.cozmo_gateway.geometry import CameraModel, Pose2D  # noqa: E402
 from services.cozmo_gateway.localisation import Localiser  # noqa: E402
 from services.cozmo_gateway.markers import MarkerMap  # noqa: E402
 from services.cozmo_gateway.robots_file import DEFAULT_ARENA  # noqa: E402
-from services.cozmo_gateway.simcamera import CameraModel, Pose2D, SimCamera  # noqa: E402
+from services.cozmo_gateway.sim import minigray  # noqa: E402
+from services.cozmo_gateway.sim.camera import SimCamera  # noqa: E402
 
 
 def main() -> None:

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 from services.cozmo_gateway import calibration as C
+from services.cozmo_gateway.geometry import CameraModel
 from services.cozmo_gateway.localisation import Localiser
 from services.cozmo_gateway.markers import MarkerMap, marker_image
-from services.cozmo_gateway.simcamera import CameraModel, SimCamera
+from services.cozmo_gateway.sim.camera import SimCamera
 
 NOMINAL = CameraModel()
 TRUE = CameraModel(fx=NOMINAL.fx * 1.05, fy=NOMINAL.fx * 1.045, cx=170.0, cy=112.0, dist=(-0.05, 0.02, 0.0, 0.0, 0.0))

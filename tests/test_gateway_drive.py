@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from services.cozmo_gateway.controller import MoveController
-from services.cozmo_gateway.drive import TRACK_M, SimulatedCozmo, integrate
 from services.cozmo_gateway.fusion import PoseFusion, compose, inverse
+from services.cozmo_gateway.geometry import CameraModel, Pose2D
 from services.cozmo_gateway.localisation import Localiser
 from services.cozmo_gateway.markers import MarkerMap
-from services.cozmo_gateway.simcamera import CameraModel, Pose2D, SimCamera
+from services.cozmo_gateway.sim.camera import SimCamera
+from services.cozmo_gateway.sim.drive import TRACK_M, SimulatedCozmo, integrate
 
 CAMERA = CameraModel()
 BOARD = MarkerMap.standing(0.04, [(0, 0.0, 0.045, 0.06, 0.0), (1, 0.0, -0.045, 0.06, 0.0)])

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from services.cozmo_gateway.geometry import CameraModel, Pose2D
 from services.cozmo_gateway.localisation import Fix, Localiser
 from services.cozmo_gateway.markers import MarkerMap, MarkerMapError, MarkerPose, standing_transform
-from services.cozmo_gateway.simcamera import CameraModel, Pose2D, SimCamera
+from services.cozmo_gateway.sim.camera import SimCamera
 
 EXAMPLE_TOML = Path(__file__).resolve().parents[1] / "services" / "cozmo_gateway" / "marker_map.example.toml"
 SIDE = 0.04

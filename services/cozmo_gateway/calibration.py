@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 
 from .markers import DEFAULT_DICTIONARY, MarkerMapError, aruco_dictionary, dictionary_size
-from .simcamera import CameraModel
+from .geometry import CameraModel
 
 INCH_M = 0.0254
 A4_M = (0.210, 0.297)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .simcamera import Pose2D
+from .geometry import Pose2D
 
 
 def wrap(a: float) -> float:

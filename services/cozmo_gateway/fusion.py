@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from .localisation import Fix
-from .simcamera import Pose2D
+from .geometry import Pose2D
 
 
 def compose(a: Pose2D, b: Pose2D) -> Pose2D:

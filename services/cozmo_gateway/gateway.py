@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from .controller import MoveController, Outcome
 from .fusion import FusedPose, PoseFusion, compose
 from .localisation import Localiser
-from .simcamera import Pose2D
+from .geometry import Pose2D
 
 log = logging.getLogger("pcm.gateway")
 

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .markers import MarkerMap, local_corners
-from .simcamera import CameraModel, Pose2D
+from .geometry import CameraModel, Pose2D
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from .localisation import Localiser
 from .markers import MarkerMap
 from .robots_file import RobotDef
 from .service import GatewayService
-from .simcamera import CameraModel
+from .geometry import CameraModel
 
 log = logging.getLogger("pcm.gateway")
 

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .simcamera import Pose2D
+from .geometry import Pose2D
 
 try:
     import pycozmo

@@ -289,7 +289,7 @@ class Launcher:
 
     def _fake_robot_argv(self, body: str) -> list[str]:
         """A simulated Cozmo on loopback, put where the scenario starts its body."""
-        from ..cozmo_gateway.fake_robot import launch_argv
+        from ..cozmo_gateway.sim.fake_robot import launch_argv
 
         argv, self.robot_addresses[body] = launch_argv(self.robots[body], self.initial[self.agents.index(body)],
                                                        self.spec.out / f"truth-{body}.jsonl", free_udp_port)

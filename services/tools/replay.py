@@ -115,7 +115,7 @@ class Replay:
         self.procs.append(await asyncio.create_subprocess_exec(*argv, env=dict(os.environ, PYTHONUNBUFFERED="1")))
 
     async def _start_robots(self, endpoint: str, robots_file: Path) -> None:
-        from ..cozmo_gateway.fake_robot import launch_argv
+        from ..cozmo_gateway.sim.fake_robot import launch_argv
         from ..runtime.launcher import free_udp_port
 
         start = self.states[0][2]

@@ -2,7 +2,7 @@
 
 So the real ``pycozmo.Client`` and the gateway's adapter run end to end without
 a robot.  The body is ``drive.SimulatedCozmo`` (slipping odometry, a head); the
-camera is ``simcamera.SimCamera`` over a marker map, streamed as image chunks in
+camera is ``camera.SimCamera`` over a marker map, streamed as image chunks in
 the robot's own encoding (``minigray``).
 
 What the robot does, as pycozmo's client expects it:
@@ -33,10 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry import Pose2D
+from ..markers import MarkerMap
 from . import minigray
+from .camera import SimCamera
 from .drive import SimulatedCozmo
-from .markers import MarkerMap
-from .simcamera import Pose2D, SimCamera
 
 try:
     from pycozmo import protocol_encoder as pe
@@ -309,7 +310,7 @@ class FakeCozmo:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m services.cozmo_gateway.fake_robot --map MAP --pose X,Y,THETA_DEG --port P``."""
+    """``python -m services.cozmo_gateway.sim.fake_robot --map MAP --pose X,Y,THETA_DEG --port P``."""
     ap = argparse.ArgumentParser(prog="fake-cozmo", description=__doc__.splitlines()[0])
     ap.add_argument("--map", required=True, help="marker map TOML the camera sees")
     ap.add_argument("--pose", default="0,0,0", help="true start pose x_m,y_m,heading_deg")
@@ -344,7 +345,7 @@ def launch_argv(robot, pose, truth_log: Path, free_port) -> tuple[list[str], str
     host, _, port = robot.address.rpartition(":")
     port = int(port) or free_port()
     x, y, th = (float(v) for v in pose)
-    argv = [sys.executable, "-m", "services.cozmo_gateway.fake_robot", "--map", str(robot.marker_map),
+    argv = [sys.executable, "-m", "services.cozmo_gateway.sim.fake_robot", "--map", str(robot.marker_map),
             f"--pose={x!r},{y!r},{math.degrees(th)!r}", "--host", host, "--port", str(port),
             "--seed", str(robot.seed), "--truth-log", str(truth_log)]
     return argv, f"{host}:{port}"

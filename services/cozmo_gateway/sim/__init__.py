@@ -1,0 +1,1 @@
+"""A simulated Cozmo: its body (``drive``), its camera (``camera``), its image encoding (``minigray``) and the robot's side of pycozmo's UDP protocol on loopback (``fake_robot``); it depends on the robot core, never the reverse."""
