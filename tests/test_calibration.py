@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import struct
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -244,6 +245,14 @@ def test_save_load_round_trip(result, tmp_path):
         assert key in text
     assert C.load_camera(None) == NOMINAL  # no file: Cozmo's nominal intrinsics
     assert math.degrees(2 * math.atan(160 / NOMINAL.fx)) == pytest.approx(58.0)
+
+
+
+def test_a_non_finite_value_is_refused_and_no_file_written(result, tmp_path):
+    path = tmp_path / "camera.toml"
+    with pytest.raises(C.CalibrationError, match="non-finite"):
+        C.save_calibration(path, replace(result, fx=float("nan")))
+    assert not path.exists()
 
 
 GOOD = """width = 320
