@@ -13,10 +13,8 @@ What the robot does, as pycozmo's client expects it:
   backpack lights) arrive in sequence and are acknowledged in every frame sent;
 - events (robot state, image chunks) and ping replies go OUT OF BAND: a frame
   whose packets take no sequence number.  pycozmo's own ``Connection(server=True)``
-  puts them in its reliable window instead, and its client then rejects them.
-
-Sequence numbers follow ``pycozmo.frame``: a frame's ``seq`` is the last
-in-sequence packet it carries (for an out-of-band frame: the last one sent).
+  puts them in its reliable window instead, and its client then rejects them
+  (the framing, sequence numbers and resends: ``link.EngineLink``).
 """
 
 from __future__ import annotations
@@ -25,7 +23,6 @@ import argparse
 import json
 import math
 import select
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -38,11 +35,10 @@ from ..markers import MarkerMap
 from . import minigray
 from .camera import SimCamera
 from .drive import SimulatedCozmo
+from .link import EngineLink
 
 try:
     from pycozmo import protocol_encoder as pe
-    from pycozmo.frame import Frame
-    from pycozmo.protocol_declaration import FrameType, MAX_SEQ, OOB_SEQ
     from pycozmo.robot import RobotStatusFlag
 except ImportError as exc:  # pragma: no cover - the 'cozmo' extra
     raise ImportError("the fake Cozmo speaks pycozmo's protocol: pip install 'pcm[cozmo]'") from exc
@@ -58,7 +54,6 @@ class Recorded:
     wheels: list[tuple[float, float, float]] = field(default_factory=list)  # (t, left m/s, right m/s)
     lights: list[tuple[float, tuple[int, ...]]] = field(default_factory=list)  # (t, centre light colours)
     connects: int = 0
-    frames_sent: int = 0
     state_sent: int = 0
     images_sent: int = 0
 
@@ -74,8 +69,29 @@ class Recorded:
         return t
 
 
+@dataclass
+class Session:
+    """What the robot keeps of one connection: what it streams, its pose origin, its clock's zero."""
+
+    streaming_state: bool = False
+    streaming_camera: bool = False
+    body_info_sent: bool = False
+    origin: tuple[int, int] = (0, 1)  # pose_frame_id, pose_origin_id
+    image_id: int = 0
+    t0: float = field(default_factory=time.monotonic)
+
+    def stamp_ms(self, now: float) -> int:
+        """The robot's clock (milliseconds since the connection, wrapped to 32 bits)."""
+        return int((now - self.t0) * 1000) % 2**32
+
+
 class FakeCozmo:
-    """The robot: ``start()`` binds a loopback UDP port and runs the protocol and physics in a thread."""
+    """The robot: ``start()`` binds a loopback UDP port and runs the protocol and physics in a thread.
+
+    Its parts: ``body`` (the simulated drive and head, under ``lock``), ``link`` (pycozmo's
+    frames with the engine), ``session`` (the connection's streams and origin), ``camera``
+    (what it sees), ``record`` (what it was told).
+    """
 
     def __init__(self, marker_map: MarkerMap, pose: Pose2D, seed: int = 0, host: str = "127.0.0.1",
                  port: int = 0, state_hz: float = 30.0, camera_fps: float = 15.0, physics_hz: float = 200.0,
@@ -89,47 +105,31 @@ class FakeCozmo:
         self.camera = SimCamera()
         self.scene = scene
         self._cam_rng = np.random.default_rng(np.random.SeedSequence([seed, 0xCA]))
-        self.addr = (host, port)
+        self.link = EngineLink(host, port)
+        self.session = Session()
         self.state_dt, self.image_dt, self.physics_dt = 1.0 / state_hz, 1.0 / camera_fps, 1.0 / physics_hz
         self.truth_log = truth_log
         self.record = Recorded()
         self.lock = threading.Lock()  # body state, shared with a test
-        self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._reset_link()
 
-    # -- link state -------------------------------------------------------------------------
-    def _reset_link(self) -> None:
-        self.engine = None  # the engine's address, once it has sent RESET
-        self.next_seq = 0  # our next in-sequence packet
-        self.unacked: dict[int, object] = {}  # seq -> packet, resent until the engine acks it
-        self.last_resend = 0.0
-        self.expected = 0  # the engine's next in-sequence packet
-        self.ack = OOB_SEQ  # last in-sequence packet of the engine we received
-        self.streaming_state = False
-        self.streaming_camera = False
-        self.body_info_sent = False
-        self.origin = (0, 1)  # pose_frame_id, pose_origin_id
-        self.image_id = 0
-        self.t0 = time.monotonic()
+    @property
+    def addr(self) -> tuple[str, int]:
+        return self.link.addr
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> tuple[str, int]:
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind(self.addr)
-        self._sock.setblocking(False)
-        self.addr = self._sock.getsockname()
+        addr = self.link.open()
         self._thread = threading.Thread(target=self._run, name="fake-cozmo", daemon=True)
         self._thread.start()
-        return self.addr
+        return addr
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(5.0)
-        if self._sock is not None:
-            self._sock.close()
+        self.link.close()
 
     def true_pose(self) -> Pose2D:
         with self.lock:
@@ -148,87 +148,52 @@ class FakeCozmo:
         log = self.truth_log.open("a", buffering=1) if self.truth_log else None
         try:
             while not self._stop.is_set():
-                ready, _, _ = select.select([self._sock], [], [], self.physics_dt)
+                ready, _, _ = select.select([self.link.sock], [], [], self.physics_dt)
                 if ready:
-                    self._drain()
+                    self.link.drain(self._connected, self._handle)
                 now = time.monotonic()
                 with self.lock:
                     while now - last >= self.physics_dt:
                         self.body.step(self.physics_dt)
                         last += self.physics_dt
-                if self.engine is None:
+                if self.link.engine is None:
                     continue
-                if self.unacked and now - self.last_resend > 0.1:
-                    self._send_reliable([], resend=True)
-                if self.streaming_state and now >= next_state:
+                self.link.resend_if_due(now)
+                if self.session.streaming_state and now >= next_state:
                     next_state = max(next_state + self.state_dt, now - self.state_dt)
-                    self._send_oob([self._robot_state(now)])
-                    self.record.state_sent += 1
+                    self._send_state(now)
                     if log is not None:
                         p = self.true_pose()
                         log.write(json.dumps({"t": now, "x": p.x, "y": p.y, "theta": p.theta}) + "\n")
-                if self.streaming_camera and now >= next_image:
+                if self.session.streaming_camera and now >= next_image:
                     next_image = max(next_image + self.image_dt, now - self.image_dt)
                     self._send_image(now)
         finally:
             if log is not None:
                 log.close()
 
-    def _drain(self) -> None:
-        while True:
-            try:
-                raw, addr = self._sock.recvfrom(4096)
-            except (BlockingIOError, InterruptedError):
-                return
-            try:
-                frame = Frame.from_bytes(raw)
-            except Exception:  # noqa: BLE001 - a robot ignores what it cannot parse
-                continue
-            if frame.type == FrameType.RESET:
-                self._reset_link()
-                self.engine = addr
-                self.record.connects += 1
-                self._send_reliable([pe.Connect(), pe.HardwareInfo(serial_number_head=0xFA4E0001),
-                                     pe.FirmwareSignature(signature=json.dumps(FIRMWARE))])
-                continue
-            if addr != self.engine:
-                continue
-            if frame.type == FrameType.PING:
-                self._send_raw(Frame(FrameType.PING, OOB_SEQ, OOB_SEQ, self.ack, frame.pkts).to_bytes())
-                continue
-            if frame.type not in (FrameType.ENGINE, FrameType.ENGINE_ACT):
-                continue
-            self._acknowledged(frame.ack)
-            for pkt in frame.pkts:
-                if not pkt.is_oob():
-                    if pkt.seq != self.expected:
-                        continue  # a resend we already have, or a gap the engine will fill
-                    self.expected = (self.expected + 1) % MAX_SEQ
-                    self.ack = pkt.seq
-                self._handle(pkt)
-            self._send_oob([])  # carry the ack at once
-
-    def _acknowledged(self, ack: int) -> None:
-        if ack == OOB_SEQ:
-            return
-        for seq in list(self.unacked):
-            if (ack - seq) % MAX_SEQ < MAX_SEQ // 2:
-                del self.unacked[seq]
+    def _connected(self, engine: tuple[str, int]) -> None:
+        """An engine sent RESET: a new session, and the robot introduces itself."""
+        self.session = Session()
+        self.record.connects += 1
+        self.link.send_reliable([pe.Connect(), pe.HardwareInfo(serial_number_head=0xFA4E0001),
+                                 pe.FirmwareSignature(signature=json.dumps(FIRMWARE))])
 
     # -- commands --------------------------------------------------------------------------
     def _handle(self, pkt) -> None:
         now = time.monotonic()
         if isinstance(pkt, pe.Disconnect):
             self._set_wheels(now, 0.0, 0.0)
-            self._reset_link()
+            self.link.reset()
+            self.session = Session()
         elif isinstance(pkt, pe.Enable):
-            if not self.body_info_sent:
-                self.body_info_sent = True
-                self._send_reliable([pe.BodyInfo(serial_number=0x0FA4E001, body_hw_version=5, body_color=1)])
+            if not self.session.body_info_sent:
+                self.session.body_info_sent = True
+                self.link.send_reliable([pe.BodyInfo(serial_number=0x0FA4E001, body_hw_version=5, body_color=1)])
         elif isinstance(pkt, pe.SyncTime):
-            self.streaming_state = True
+            self.session.streaming_state = True
         elif isinstance(pkt, pe.SetOrigin):
-            self.origin = (pkt.pose_frame_id, pkt.pose_origin_id)
+            self.session.origin = (pkt.pose_frame_id, pkt.pose_origin_id)
             with self.lock:
                 self.body.reset_odometry()
         elif isinstance(pkt, pe.DriveWheels):
@@ -239,7 +204,7 @@ class FakeCozmo:
             with self.lock:
                 self.body.set_head_angle(pkt.angle_rad)
         elif isinstance(pkt, pe.EnableCamera):
-            self.streaming_camera = pkt.image_send_mode != pe.ImageSendMode.Off
+            self.session.streaming_camera = pkt.image_send_mode != pe.ImageSendMode.Off
         elif isinstance(pkt, pe.LightStateCenter):
             self.record.lights.append((now, tuple(int(s.on_color) for s in pkt.states)))
 
@@ -249,18 +214,13 @@ class FakeCozmo:
         self.record.wheels.append((now, left, right))
 
     # -- events ----------------------------------------------------------------------------
-    def _robot_state(self, now: float):
+    def _send_state(self, now: float) -> None:
         with self.lock:
             b = self.body
             odo, head, lifted = b.odometry, b.head_angle, b.lifted
-            wl, wr = b._wheels
-        status = (RobotStatusFlag.IS_MOVING if (wl or wr) else 0) | (RobotStatusFlag.IS_PICKED_UP if lifted else 0)
-        return pe.RobotState(
-            timestamp=int((now - self.t0) * 1000) % 2**32, pose_frame_id=self.origin[0],
-            pose_origin_id=self.origin[1], pose_x=odo.x * 1000.0, pose_y=odo.y * 1000.0, pose_z=0.0,
-            pose_angle_rad=math.atan2(math.sin(odo.theta), math.cos(odo.theta)), pose_pitch_rad=0.0,
-            lwheel_speed_mmps=wl * 1000.0, rwheel_speed_mmps=wr * 1000.0, head_angle_rad=head,
-            lift_height_mm=32.0, accel_z=9810.0, battery_voltage=4.0, status=status, cliff_data_raw=(200,) * 4)
+            wheels = b._wheels
+        self.link.send_oob([robot_state(self.session, now, odo, head, lifted, wheels)])
+        self.record.state_sent += 1
 
     def _send_image(self, now: float) -> None:
         with self.lock:
@@ -269,44 +229,31 @@ class FakeCozmo:
             frame = self.scene(pose, head, self._cam_rng)
         else:
             frame = self.camera.render(self.map, pose, head, self._cam_rng, jpeg_quality=None)
-        data = minigray.encode(frame)
-        chunks = [data[i: i + CHUNK_BYTES] for i in range(0, len(data), CHUNK_BYTES)]
-        self.image_id = (self.image_id + 1) % 2**32
-        stamp = int((now - self.t0) * 1000) % 2**32
-        for k, chunk in enumerate(chunks):
-            self._send_oob([pe.ImageChunk(
-                frame_timestamp=stamp, image_id=self.image_id, image_encoding=pe.ImageEncoding.JPEGMinimizedGray,
-                image_resolution=pe.ImageResolution.QVGA, image_chunk_count=len(chunks), chunk_id=k, data=chunk)])
+        self.session.image_id = (self.session.image_id + 1) % 2**32
+        for chunk in image_chunks(minigray.encode(frame), self.session.image_id, self.session.stamp_ms(now)):
+            self.link.send_oob([chunk])
         self.record.images_sent += 1
 
-    # -- frames ----------------------------------------------------------------------------
-    def _send_reliable(self, pkts: list, resend: bool = False) -> None:
-        if resend:
-            seqs = sorted(self.unacked, key=lambda s: (s - self.next_seq) % MAX_SEQ)
-            first, items = (seqs[0] if seqs else self.next_seq), [self.unacked[s] for s in seqs]
-        else:
-            first, items = self.next_seq, pkts
-            for p in pkts:
-                self.unacked[self.next_seq] = p
-                self.next_seq = (self.next_seq + 1) % MAX_SEQ
-        if not items:
-            return
-        last = (first + len(items) - 1) % MAX_SEQ
-        self.last_resend = time.monotonic()
-        self._send_raw(Frame(FrameType.ROBOT, first, last, self.ack, items).to_bytes())
 
-    def _send_oob(self, pkts: list) -> None:
-        last_sent = (self.next_seq - 1) % MAX_SEQ if self.next_seq else OOB_SEQ
-        self._send_raw(Frame(FrameType.ROBOT, self.next_seq, last_sent, self.ack, pkts).to_bytes())
+def robot_state(session: Session, now: float, odo: Pose2D, head: float, lifted: bool,
+                wheels: tuple[float, float]):
+    """The robot's ``RobotState`` packet: odometry in mm, wheel speeds in mm/s, the moving and picked-up flags."""
+    wl, wr = wheels
+    status = (RobotStatusFlag.IS_MOVING if (wl or wr) else 0) | (RobotStatusFlag.IS_PICKED_UP if lifted else 0)
+    return pe.RobotState(
+        timestamp=session.stamp_ms(now), pose_frame_id=session.origin[0],
+        pose_origin_id=session.origin[1], pose_x=odo.x * 1000.0, pose_y=odo.y * 1000.0, pose_z=0.0,
+        pose_angle_rad=math.atan2(math.sin(odo.theta), math.cos(odo.theta)), pose_pitch_rad=0.0,
+        lwheel_speed_mmps=wl * 1000.0, rwheel_speed_mmps=wr * 1000.0, head_angle_rad=head,
+        lift_height_mm=32.0, accel_z=9810.0, battery_voltage=4.0, status=status, cliff_data_raw=(200,) * 4)
 
-    def _send_raw(self, raw: bytes) -> None:
-        if self.engine is None:
-            return
-        try:
-            self._sock.sendto(raw, self.engine)
-            self.record.frames_sent += 1
-        except OSError:
-            pass
+
+def image_chunks(data: bytes, image_id: int, stamp_ms: int) -> list:
+    """One encoded frame as ``ImageChunk`` packets of at most ``CHUNK_BYTES`` each."""
+    chunks = [data[i: i + CHUNK_BYTES] for i in range(0, len(data), CHUNK_BYTES)]
+    return [pe.ImageChunk(frame_timestamp=stamp_ms, image_id=image_id, image_encoding=pe.ImageEncoding.JPEGMinimizedGray,
+                          image_resolution=pe.ImageResolution.QVGA, image_chunk_count=len(chunks), chunk_id=k, data=chunk)
+            for k, chunk in enumerate(chunks)]
 
 
 def main(argv: list[str] | None = None) -> int:
