@@ -18,9 +18,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-HEAD_MIN_RAD = math.radians(-25.0)  # the head's travel: down to -25 degrees, up to 44.5
-HEAD_MAX_RAD = math.radians(44.5)
-
 
 class Pose2D(NamedTuple):
     """A robot on the floor: position (metres) and heading (radians), in some frame."""

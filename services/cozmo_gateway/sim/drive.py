@@ -14,10 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import HEAD_MAX_RAD, HEAD_MIN_RAD, Pose2D
+from ..geometry import Pose2D
 
 TRACK_M = 0.045
 TOP_SPEED_MPS = 0.200
+HEAD_MIN_RAD, HEAD_MAX_RAD = math.radians(-25.0), math.radians(44.5)  # the head's travel
 
 
 def integrate(pose: Pose2D, left_m: float, right_m: float, track_m: float = TRACK_M) -> Pose2D:
