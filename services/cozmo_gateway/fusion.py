@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .localisation import Fix
 from .geometry import Pose2D
+from .localisation import Fix
 
 
 def compose(a: Pose2D, b: Pose2D) -> Pose2D:

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 from .controller import MoveController, Outcome
 from .fusion import FusedPose, PoseFusion, compose
-from .localisation import Localiser
 from .geometry import Pose2D
+from .localisation import Localiser
 
 log = logging.getLogger("pcm.gateway")
 

@@ -15,11 +15,11 @@ from pcm_lib.messages import Stop
 from ..runtime.bus import BusError, ZenohBus, open_session, zenoh_config
 from ..runtime.node import STOP_GRACE_S
 from .gateway import Gateway
+from .geometry import CameraModel
 from .localisation import Localiser
 from .markers import MarkerMap
 from .robots_file import RobotDef
 from .service import GatewayService
-from .geometry import CameraModel
 
 log = logging.getLogger("pcm.gateway")
 
