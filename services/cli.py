@@ -1,7 +1,18 @@
-"""The ``pcm`` command: run, a single service, inspect.
+"""The ``pcm`` command and its subcommands.
 
-Bad input is refused before any work, with one line ``error: ...`` naming the
-argument or field, and exit code 2.
+- ``run``: a run of a scenario, every service in its own process over Zenoh
+  (or ``--transport inproc`` / ``direct``), or one service alone (``--service``);
+- ``human``: a person in an agent's place on a running bus, from a web page;
+- ``view``: a spectator's page of a run, live or from a recording;
+- ``inspect``: a per-tick table of a recording;
+- ``experiment``, ``reproduce``, ``report``: trials over conditions, the
+  paper's four situations, statistics and figures (services/science);
+- ``sweep``: designs over model parameters on Dask (services/science/sweep.py);
+- ``estop``, ``calibrate``, ``markers``, ``replay``: physical robots (docs/robots.md).
+
+Every command that joins a router takes the same connection options
+(``bus.connection_args``).  Bad input is refused before any work, with one
+line ``error: ...`` naming the argument or field, and exit code 2.
 """
 
 from __future__ import annotations
@@ -21,8 +32,8 @@ from pcm_lib.scenario import ScenarioError, load_scenario
 from pcm_lib.simulation import run as run_direct
 
 from .agent.human import HttpPortError
-from .runtime.bus import BusError
-from .runtime.node import SERVICES, RunSpec, check_run_id, parse_params, resolve, serve
+from .runtime.bus import BusError, connection_args
+from .runtime.node import SERVICES, RunSpec, check_run_id, gateway_robot, parse_params, resolve, serve_on
 from .runtime.security import CredentialsError, client_credentials, service_user
 
 
@@ -118,6 +129,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         setup, initial = resolve(spec)
         if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
+        if args.service == "gateway":
+            gateway_robot(spec, setup, args.agent)
         if args.service or args.connect:
             own = "launcher" if not args.service else (
                 service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
@@ -131,9 +144,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             print("error: --service needs --connect ENDPOINT (the router to join)", file=sys.stderr)
             return 2
         try:
-            if args.service == "gateway":
-                return _serve_gateway(args, spec, setup, client)
-            return asyncio.run(serve(args.service, spec, args.connect, args.agent, client["user"], client["password"]))
+            return asyncio.run(serve_on(args.service, spec, args.connect, args.agent, client["user"],
+                                        client["password"], robot_address=getattr(args, "robot_address", None)))
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -160,21 +172,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
           f"recording and summary in {spec.out}", flush=True)
     return rc
-
-
-def _serve_gateway(args: argparse.Namespace, spec: RunSpec, setup, client: dict) -> int:
-    from .cozmo_gateway.main import serve_gateway
-    from .cozmo_gateway.robot import parse_address
-    from .runtime.node import physical_robots
-
-    robots = physical_robots(spec, setup)
-    if args.agent not in robots:
-        print(f"error: --service gateway needs --agent BODY, one of the robots' bodies: {', '.join(robots) or 'none'}",
-              file=sys.stderr)
-        return 2
-    robot = robots[args.agent]
-    address = parse_address(args.robot_address or robot.address)
-    return asyncio.run(serve_gateway(robot, spec.run_id, args.connect, address, client["user"], client["password"]))
 
 
 def cmd_estop(args: argparse.Namespace) -> int:
@@ -236,11 +233,8 @@ def cmd_view(args: argparse.Namespace) -> int:
             raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
         setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
         client = client_credentials(args.user, args.credentials, "view")
-        bus = live_bus(args.connect, client["user"], client["password"], asyncio.get_running_loop())
-        try:
+        with live_bus(args.connect, client["user"], client["password"], asyncio.get_running_loop()) as bus:
             await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
-        finally:
-            bus.close()
 
     try:
         asyncio.run(go())
@@ -379,11 +373,6 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
 
 
-def _credential_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--user", help="Zenoh user name (password: --credentials or $PCM_PASSWORD)")
-    p.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines")
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="pcm", description="Projective Consciousness Model agents")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -392,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--condition", help="condition name (default: the scenario's first)")
     p.add_argument("--seed", type=NATURAL, default=0)
     p.add_argument("--out", help="directory for run.mcap, summary.json, trajectory.json")
-    p.add_argument("--connect", help="join this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of an embedded one")
+    connection_args(p, connect_help="join this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of an embedded one")
     p.add_argument("--transport", choices=["zenoh", "inproc", "direct"], default="zenoh",
                    help="zenoh: a process per service; inproc: the same services in one process; "
                         "direct: the pure pcm_lib loop")
@@ -403,10 +392,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
     p.add_argument("--agent", help="the agent id, with --service agent")
     p.add_argument("--run-id", help="run id shared by every service of a run")
-    p.add_argument("--user", help="Zenoh user name, for a router with authentication (password: --credentials "
-                                   "or $PCM_PASSWORD)")
-    p.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines (never a password "
-                                                         "on the command line)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
     p.add_argument("--http-port", type=PORT, default=0, help="port of a human's page (loopback)")
@@ -414,22 +399,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot-address", help="with --service gateway: the robot's HOST:PORT instead of the file's")
     p.set_defaults(func=cmd_run)
     es = sub.add_parser("estop", help="stop every robot on a router now (latched until --release)")
-    es.add_argument("--connect", required=True, help="the Zenoh router the gateways are on")
+    connection_args(es, required=True, connect_help="the Zenoh router the gateways are on")
     es.add_argument("--reason", default="pcm estop")
     es.add_argument("--release", action="store_true", help="lift the emergency stop")
-    _credential_args(es)
     es.set_defaults(func=cmd_estop)
     h = sub.add_parser("human", help="take an agent's place on a running bus, from a web page")
     h.add_argument("scenario")
     h.add_argument("--agent", required=True)
-    h.add_argument("--connect", required=True, help="the run's Zenoh router")
+    connection_args(h, required=True, connect_help="the run's Zenoh router")
     h.add_argument("--run-id", required=True)
     h.add_argument("--condition")
     h.add_argument("--seed", type=NATURAL, default=0)
     h.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
     h.add_argument("--deadline", type=SECONDS, default=10.0)
     h.add_argument("--http-port", type=PORT, default=0)
-    _credential_args(h)
     h.set_defaults(func=cmd_human)
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
     e.add_argument("scenario")
@@ -443,13 +426,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_report)
     v = sub.add_parser("view", help="a spectator's page of a run, live or replayed")
     v.add_argument("scenario", nargs="?", help="the run's scenario (for the bodies' shapes)")
-    v.add_argument("--connect", help="the run's Zenoh router")
+    connection_args(v, connect_help="the run's Zenoh router")
     v.add_argument("--run-id", help="the run to watch (default: any)")
     v.add_argument("--replay", help="a run.mcap to play back")
     v.add_argument("--condition")
     v.add_argument("--seed", type=NATURAL, default=0)
     v.add_argument("--http-port", type=PORT, default=0)
-    _credential_args(v)
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
                    param=None, human=None)
     mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")
@@ -468,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--step", action="store_true", help="wait for Enter before each tick")
     rep.add_argument("--from", dest="from_tick", type=NATURAL, default=0, help="first tick")
     rep.add_argument("--to", dest="to_tick", type=NATURAL, help="last tick")
-    rep.add_argument("--connect", help="a Zenoh router to use instead of an embedded one")
+    connection_args(rep, connect_help="a Zenoh router to use instead of an embedded one")
     rep.add_argument("--out", help="where replay.json goes (default: DIR/replay)")
     rep.set_defaults(func=lambda a: __import__("services.tools.replay", fromlist=["main"]).main(a))
     # pcm sweep: parameter sweeps on Dask (services/science/sweep.py, docs/sweeps.md)

@@ -96,8 +96,11 @@ def move_outcome(move: str | None, before: np.ndarray, after: np.ndarray, moves:
 class HumanService(AgentPort):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, agent: str, initial: np.ndarray,
                  clock: str = "lockstep", deadline_s: float = 10.0, script: list[tuple[str, float]] | None = None,
-                 out: Path | None = None):
+                 out: Path | None = None, http_port: int = 0):
+        """``script``: (move, valence) per tick instead of a person (no page); ``http_port``: the page's
+        port on 127.0.0.1 (0: any free port); ``out``: the run's directory, offered on the page at the end."""
         super().__init__(bus, run_id, setup, agent)
+        self.http_port = http_port
         sc = setup.scene
         self.moves = MoveSet.from_params(sc.params)
         self.beliefs = Beliefs.initial(self.index, sc.n_agents, setup.kinds, initial)
@@ -120,7 +123,6 @@ class HumanService(AgentPort):
         self.finished: dict | None = None
         self.last_view: list[dict] = []
         self.web = WebFront("human.html", self.command, self.snapshot, on_connect=self.person_connected)
-        self.done = asyncio.Event()
         self._static = self._scene_facts()
 
     def _scene_facts(self) -> dict:
@@ -257,12 +259,12 @@ class HumanService(AgentPort):
                    "replay": f"pcm view --replay {self.out}"}
         self.finished = {"ticks": obs.tick, "run_id": self.run_id, "outcomes": counts, "outputs": out}
 
-    async def run(self, http_port: int = 0) -> None:
+    async def run(self) -> int:
         if self.script is None:  # the page's port first: nobody is told we are alive before it is ours
             try:
-                url = await self.web.start("127.0.0.1", http_port)
+                url = await self.web.start("127.0.0.1", self.http_port)
             except OSError as exc:
-                raise http_port_error(http_port, exc) from None
+                raise http_port_error(self.http_port, exc) from None
         self.declare()
         if self.script is None:
             print(f"# {self.name}: open {url}", flush=True)
@@ -309,3 +311,4 @@ class HumanService(AgentPort):
         finally:
             await self.web.stop("run finished" if self.finished else "")
         self.status("done", self.tick)
+        return 0

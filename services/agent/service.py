@@ -42,7 +42,6 @@ class AgentService(AgentPort):
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
         self.checkpoint_failing = False
-        self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
         self.said: list[tuple[str, bytes]] = []  # (key, payload) of the last decision, said again on request
@@ -57,7 +56,6 @@ class AgentService(AgentPort):
                 self.heard[a] = {int(t): float(x) for t, x in v.items()}
             self.said = [(k, p.encode()) for k, p in saved.get("said", [])]
             self.valences_said = {int(t): p.encode() for t, p in saved.get("valences_said", {}).items()}
-            self.resumed = True
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
         self._news = asyncio.Event()
         self.decisions = 0
@@ -132,7 +130,7 @@ class AgentService(AgentPort):
         for key, payload in self.said[1:]:
             self.bus.publish(key, payload)
 
-    async def run(self) -> None:
+    async def run(self) -> int:
         self.declare()
         while True:
             obs = await self.queue.get()
@@ -147,3 +145,4 @@ class AgentService(AgentPort):
             await self._await_valences(obs.peers, obs.tick - 1)
             self.act(obs)
         self.status("done", self.mind.tick)
+        return 0

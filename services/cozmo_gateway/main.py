@@ -1,19 +1,24 @@
-"""The gateway process (``python -m services.cozmo_gateway``, or ``pcm run --service gateway``) and the emergency stop (``pcm estop``)."""
+"""The gateway's process and the emergency stop.
+
+``gateway_service`` opens one robot (the pycozmo driver, its localiser and its
+camera model) and puts it on the bus; ``node.serve`` runs it, in a launched
+run (``pcm run --service gateway``) or alone (``python -m
+services.cozmo_gateway``, which ``pcm replay`` starts).  ``estop`` is ``pcm
+estop``: a stop (or its release) that every gateway on the router obeys.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import logging
 import math
-import os
-import signal
-import threading
+import time
 
 from pcm_lib import topics
 from pcm_lib.messages import Stop
 
-from ..runtime.bus import BusError, ZenohBus, open_session, zenoh_config
-from ..runtime.node import STOP_GRACE_S
+from ..runtime.bus import Bus, BusError, ZenohBus, connection_args, zenoh_config
+from ..runtime.node import serve
 from .gateway import Gateway
 from .localisation import Localiser
 from .markers import MarkerMap
@@ -40,65 +45,39 @@ def open_gateway(robot: RobotDef, address: tuple[str, int]) -> Gateway:
     return Gateway(link, Localiser(camera_model(robot), MarkerMap.from_toml(robot.marker_map)))
 
 
-async def serve_gateway(robot: RobotDef, run_id: str, connect: str, address: tuple[str, int],
-                        user: str | None = None, password: str | None = None, until_world_done: bool = True) -> int:
-    loop = asyncio.get_running_loop()
-    gateway = await asyncio.to_thread(open_gateway, robot, address)
-    bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
-    service = GatewayService(bus, run_id, robot.body, gateway, robot.pose_hz, until_world_done)
-    task = asyncio.ensure_future(service.run())
+def gateway_service(bus: Bus, run_id: str, robot: RobotDef, address: str,
+                    until_world_done: bool = True) -> GatewayService:
+    """The gateway of ``robot`` (reached at ``address``, HOST:PORT) on ``bus``: it has connected to the robot."""
+    from .robot import parse_address
 
-    def stop() -> None:
-        task.cancel()  # stops the wheels, lets go of the robot
-        hard = threading.Timer(STOP_GRACE_S, os._exit, (143,))
-        hard.daemon = True
-        hard.start()
-
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, stop)
-    try:
-        await task
-        return 0
-    except asyncio.CancelledError:
-        return 143
-    finally:
-        gateway.close()
-        await asyncio.to_thread(gateway.robot.close)
-        bus.close()
+    return GatewayService(bus, run_id, robot.body, open_gateway(robot, parse_address(address)), robot.pose_hz,
+                          until_world_done)
 
 
 def estop(connect: str, reason: str = "pcm estop", release: bool = False,
           user: str | None = None, password: str | None = None) -> None:
     """Publish an emergency stop (or its release) that every gateway on this router obeys."""
-    import time
-
-    session = open_session(zenoh_config(connect=connect, user=user, password=password))
-    try:
-        msg = Stop.make(run_id="estop", tick=-1, sender="estop", reason=reason, release=release)
+    msg = Stop.make(run_id="estop", tick=-1, sender="estop", reason=reason, release=release)
+    with ZenohBus(zenoh_config(connect=connect, user=user, password=password)) as bus:
         # a few copies over 100 ms: a subscriber that was just joining still gets one
         for _ in range(3):
-            session.put(topics.ESTOP, msg.encode())
+            bus.publish(topics.ESTOP, msg.encode())
             time.sleep(0.05)
-    finally:
-        session.close()
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m services.cozmo_gateway``: one robot's gateway, outside a launched run (replay)."""
     import argparse
 
-    from .robot import parse_address
     from .robots_file import RobotsFileError, load_robots
 
     ap = argparse.ArgumentParser(prog="pcm-gateway", description="one robot's gateway on a Zenoh router")
     ap.add_argument("--robots", required=True)
     ap.add_argument("--robot", required=True, help="robot name in the robots file")
     ap.add_argument("--run-id", required=True)
-    ap.add_argument("--connect", required=True)
+    connection_args(ap, required=True)  # --user defaults to the file's one line, or gateway-<body>
     ap.add_argument("--robot-address", help="HOST:PORT instead of the file's")
     ap.add_argument("--until-world-done", action="store_true", help="end with the world's final state")
-    ap.add_argument("--user", help="Zenoh user (default: the file's, or gateway-<body>)")
-    ap.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
@@ -110,13 +89,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: no robot {args.robot!r} in {args.robots} ({', '.join(robots)})")
         return 2
     robot = robots[args.robot]
-    address = parse_address(args.robot_address or robot.address)
     from ..runtime.security import CredentialsError, client_credentials
 
+    async def go(client: dict) -> int:
+        with ZenohBus(zenoh_config(connect=args.connect, **client)) as bus:
+            return await serve(gateway_service(bus, args.run_id, robot, args.robot_address or robot.address,
+                                               until_world_done=args.until_world_done))
+
     try:
-        client = client_credentials(args.user, args.credentials, topics.gateway(robot.body))
-        return asyncio.run(serve_gateway(robot, args.run_id, args.connect, address, client["user"], client["password"],
-                                         until_world_done=args.until_world_done))
+        return asyncio.run(go(client_credentials(args.user, args.credentials, topics.gateway(robot.body))))
     except (CredentialsError, BusError) as exc:
         print(f"error: {exc}")
         return 2

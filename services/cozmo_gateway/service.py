@@ -4,7 +4,9 @@ Listens to its body's ``RobotCommand`` and valence, the run's heartbeat and
 stop, and the run-independent emergency stop; publishes the measured pose at
 ``pose_hz`` and one ``RobotOutcome`` per command.  Moves run one after the
 other, each in a worker thread (``Gateway.execute``).  The service ends when
-the world publishes its final state (a launched run) or on SIGTERM.
+the world publishes its final state (a launched run) or when it is stopped
+(SIGTERM, ``node.serve``), latching a stop of the wheels either way;
+``close`` lets go of the robot.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class GatewayService(Service):
         self.done = asyncio.Event()
         self.outcomes = 0
         self._last_id = -1
+        self._closed = False
 
     # -- handlers (on the loop) ---------------------------------------------------------------
     def _on_command(self, key: str, msg: RobotCommand) -> None:
@@ -118,3 +121,11 @@ class GatewayService(Service):
             self.gateway.latch_stop("gateway ending")
             self.status("done", detail=f"outcomes: {self.outcomes}, safety stops: {self.gateway.safety_stops}")
         return 0
+
+    def close(self) -> None:
+        """Stop the gateway's threads and disconnect from the robot (once)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.gateway.close()
+        self.gateway.robot.close()

@@ -107,9 +107,10 @@ class PerceptionService(Service):
             ))
         return out
 
-    async def run(self) -> None:
+    async def run(self) -> int:
         self.on(topics.world_state(self.run_id), WorldState, self._on_state, forward=True,
                 max_tick=self.setup.iterations)
         self.announce()
         await self.done.wait()
         self.status("done", self.last_tick)
+        return 0

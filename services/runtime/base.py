@@ -1,4 +1,12 @@
-"""What every service shares: strict decoding with counted rejections, status, liveliness.
+"""What every service shares: one lifecycle, strict decoding with counted rejections, status, liveliness.
+
+Every service has the same lifecycle: ``await service.run()`` plays its part
+and returns the process's exit code; ``service.close()`` lets go of what it
+holds (a file, a robot), and may be called whether ``run`` finished, failed or
+was stopped.  To stop a service, cancel the task running ``run``
+(``node.serve`` does so on SIGTERM): a service whose stop is its normal end
+(the recorder) returns its exit code then; any other ends with the
+cancellation, which ``serve`` reports as ``STOPPED``.
 
 A subscription (``Service.on``) rejects and counts, before its handler sees it:
 a payload above its topic's size limit (``pcm_lib.limits``, dropped before it is
@@ -60,6 +68,9 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+STOPPED = 143  # the exit code of a service stopped before it finished (128 + SIGTERM)
+
+
 class Service:
     """A named participant of one run on a bus."""
 
@@ -69,6 +80,13 @@ class Service:
         self.name = topics.check_id(name)
         self.rejected: Counter[str] = Counter()
         self.log = logging.getLogger(f"pcm.{name}")
+
+    async def run(self) -> int:
+        """Play the service's part until it is over; the exit code (0: it did its part)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Let go of what the service holds; idempotent (nothing, unless a service holds something)."""
 
     def on(self, keyexpr: str, schema: type[Message], handler: Callable[[str, Message], None],
            forward: bool = False, max_tick: int | None = None) -> None:

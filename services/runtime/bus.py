@@ -5,10 +5,21 @@ event loop (Zenoh calls back from its own threads, so samples are handed over
 with ``call_soon_threadsafe``).  ``InProcBus`` runs the very same services in
 one process with no sockets, for fast batch runs and as the oracle of the
 distributed run.
+
+Every entry point opens its bus as a context manager, as the zenoh-python
+examples open their session (``with zenoh.open(conf) as session:``)::
+
+    with ZenohBus(zenoh_config(connect=endpoint, user=user, password=password)) as bus:
+        ...
+
+``open_router`` opens a router session (the embedded router of a run or of a
+replay) the same way, and ``connection_args`` declares the options that say
+which router to join and as whom, for every command that joins one.
 """
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import json
 import logging
@@ -55,8 +66,34 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
                        f"{why}") from None
 
 
+def open_router(config: zenoh.Config | int) -> zenoh.Session:
+    """A Zenoh router session: ``config``, or an open router (no access control) on ``tcp/127.0.0.1:PORT``.
+
+    A ``zenoh.Session``: close it, or use it as a context manager."""
+    if isinstance(config, int):
+        config = zenoh_config(listen=f"tcp/127.0.0.1:{config}", mode="router")
+    return open_session(config)
+
+
+def connection_args(parser: argparse.ArgumentParser, required: bool = False,
+                    connect_help: str = "the Zenoh router to join, e.g. tcp/10.0.0.5:7447") -> None:
+    """Declare ``--connect ENDPOINT``, ``--user`` and ``--credentials FILE`` on ``parser``: which router to
+    join and as whom (``security.client_credentials`` reads them; a password never on the command line)."""
+    parser.add_argument("--connect", required=required, metavar="ENDPOINT", help=connect_help)
+    parser.add_argument("--user", help="Zenoh user name, for a router with authentication (password: "
+                                       "--credentials or $PCM_PASSWORD)")
+    parser.add_argument("--credentials", metavar="FILE", help="0600 file of user:password lines (never a "
+                                                              "password on the command line)")
+
+
 class Bus:
-    """The interface every service uses."""
+    """The interface every service uses; a context manager that closes the bus on exit."""
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def publish(self, key: str, payload: bytes) -> None:
         raise NotImplementedError
@@ -82,7 +119,9 @@ class ZenohBus(Bus):
     Python-callback subscriber at exit would hang the interpreter)."""
 
     def __init__(self, config: zenoh.Config, loop: asyncio.AbstractEventLoop | None = None):
-        self.loop = loop or asyncio.get_event_loop()
+        """``loop``: where callbacks run (default: the running loop when the first subscription is made;
+        a bus that only publishes needs none)."""
+        self._loop = loop
         self.session = open_session(config)
         self._entities: list = []
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -98,6 +137,12 @@ class ZenohBus(Bus):
     def _deliver(self, callback: Callback, key: str, payload: bytes) -> None:
         if not self._closed:
             callback(key, payload)
+
+    @property
+    def loop(self) -> asyncio.AbstractEventLoop:
+        if self._loop is None:
+            self._loop = asyncio.get_running_loop()
+        return self._loop
 
     def subscribe(self, keyexpr: str, callback: Callback, limit: Limit | None = None,
                   oversize: Oversize | None = None) -> None:
@@ -135,6 +180,11 @@ class ZenohBus(Bus):
     def _deliver_alive(self, callback: AliveCallback, key: str, alive: bool) -> None:
         if not self._closed:
             callback(key, alive)
+
+    def alive_now(self, keyexpr: str, timeout_s: float = 2.0) -> list[str]:
+        """The keys of the liveliness tokens matching ``keyexpr`` on the router now (a blocking query)."""
+        replies = self.session.liveliness().get(keyexpr, timeout=timeout_s)
+        return sorted({str(r.ok.key_expr) for r in replies if r.ok is not None})
 
     def close(self) -> None:
         if self._closed:

@@ -14,13 +14,14 @@ a process cannot come back (no restart left, or it died before joining),
 stops everything cleanly on Ctrl-C, prints each tick as it completes, and
 writes ``summary.json`` beside the recording: per tick, which agent had no
 decision of its own and which service was down, and why.  Its children die
-with it (Linux parent-death signal).  ``inproc`` runs the same services as
-tasks of one process on an in-process bus.
+with it (Linux parent-death signal, ``procs.spawn``).  ``inproc`` runs the
+same services as tasks of one process on an in-process bus.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import signal
@@ -30,28 +31,20 @@ import time
 import uuid
 from dataclasses import dataclass, field
 
-
-import zenoh
-
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
 from ..agent.human import HumanService, http_port_error
 from ..agent.service import AgentService, write_atomic
-from .bus import Hub, InProcBus, ZenohBus, open_session, zenoh_config
+from .bus import Hub, InProcBus, ZenohBus, open_router, zenoh_config
 from ..tools.foxglove import foxglove_tap
-from .node import RunSpec, parent_death_hook, physical_robots, resolve
+from .node import RunSpec, physical_robots, resolve
 from ..perception.service import PerceptionService
+from .procs import free_port, free_udp_port, reap, spawn
 from .recorder import McapLog, recording_files, recording_info
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from ..world.service import WorldService
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def check_http_port(port: int) -> None:
@@ -66,10 +59,6 @@ def check_http_port(port: int) -> None:
             raise http_port_error(port, exc) from None
 
 
-def open_router(port: int) -> zenoh.Session:
-    return zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
-
-
 def launched_services(agents: list[str], humans: tuple[str, ...] = (),
                       physical: tuple[str, ...] = ()) -> list[tuple[str, str, str | None]]:
     """(process name, service kind, agent id) of every process a run starts, in start order.
@@ -82,12 +71,6 @@ def launched_services(agents: list[str], humans: tuple[str, ...] = (),
             + [(f"gateway:{b}", "gateway", b) for b in agents if b in physical]
             + [(f"{'human' if a in humans else 'agent'}:{a}", "human" if a in humans else "agent", a)
                for a in agents] + [("world", "world", None)])
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class TickTable:
@@ -230,9 +213,8 @@ def token_name(proc_name: str) -> str | None:
 def live_services(endpoint: str, run_id: str, client: dict | None = None, timeout_s: float = 2.0) -> list[str]:
     """The services of ``run_id`` whose liveliness token is on the router at ``endpoint``
     (``client``: the launcher's ``user``/``password``, for a router that asks for them)."""
-    with open_session(zenoh_config(connect=endpoint, **(client or {}))) as session:
-        replies = session.liveliness().get(topics.all_alive(run_id), timeout=timeout_s)
-        return sorted({str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None})
+    with ZenohBus(zenoh_config(connect=endpoint, **(client or {}))) as bus:
+        return sorted({key.rsplit("/", 1)[-1] for key in bus.alive_now(topics.all_alive(run_id), timeout_s)})
 
 
 class Launcher:
@@ -296,14 +278,10 @@ class Launcher:
         return argv
 
     async def _start(self, p: Proc) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
         p.token = token_name(p.name)
         p.joined = p.token is None
-        # Forked from the event loop's thread: the parent-death signal follows the thread that forked.
-        # SIGKILL ends a child at once whatever it is doing (even stopped); a gateway gets SIGTERM, on
-        # which it stops its robot's wheels before it exits.
-        death = signal.SIGTERM if p.name.startswith("gateway:") else signal.SIGKILL
-        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env, preexec_fn=parent_death_hook(death))
+        # a gateway dies of SIGTERM with the launcher, on which it stops its robot's wheels before it exits
+        p.process = await spawn(p.argv, signal.SIGTERM if p.name.startswith("gateway:") else signal.SIGKILL)
         p.pids.append(p.process.pid)
 
     def _on_alive(self, key: str, up: bool) -> None:
@@ -398,7 +376,6 @@ class Launcher:
         s = self.spec
         if self.humans and len(self.humans) == 1:
             check_http_port(s.http_port)
-        router = None
         endpoint = self.connect
         cred_dir = s.out / "credentials"
         if endpoint is not None:
@@ -412,31 +389,47 @@ class Launcher:
             stale.unlink()
         for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
             stale.unlink()
-        if endpoint is None:
-            port = free_port()
-            self.creds = RunCredentials.generate(cred_dir, self.agents, list(self.robots))
-            router = zenoh.open(run_router_config(f"tcp/127.0.0.1:{port}", s.run_id, self.agents, list(self.robots),
-                                                  self.creds.files["router"]))
-            endpoint = f"tcp/127.0.0.1:{port}"
-        elif self.credentials is not None and len(dictionary_users(self.credentials)) > 1:
-            self.creds = RunCredentials.from_dictionary(cred_dir, self.credentials)
-        if not self.quiet:
-            view = self.creds.file("view") if self.creds is not None else None
-            print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id {s.run_id}"
-                  + (f" --credentials {view}" if view else ""), flush=True)
-            estop = self.creds.file("estop") if self.creds is not None else None
-            if self.robots and estop:
-                print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
+        with contextlib.ExitStack() as stack:  # closed in reverse: the bus, the router, the credentials files
+            if endpoint is None:
+                port = free_port()
+                self.creds = RunCredentials.generate(cred_dir, self.agents, list(self.robots))
+                stack.callback(self.creds.remove)
+                stack.enter_context(open_router(run_router_config(f"tcp/127.0.0.1:{port}", s.run_id, self.agents,
+                                                                  list(self.robots), self.creds.files["router"])))
+                endpoint = f"tcp/127.0.0.1:{port}"
+            elif self.credentials is not None and len(dictionary_users(self.credentials)) > 1:
+                self.creds = RunCredentials.from_dictionary(cred_dir, self.credentials)
+                stack.callback(self.creds.remove)
+            if not self.quiet:
+                view = self.creds.file("view") if self.creds is not None else None
+                print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id "
+                      f"{s.run_id}" + (f" --credentials {view}" if view else ""), flush=True)
+                estop = self.creds.file("estop") if self.creds is not None else None
+                if self.robots and estop:
+                    print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
+            client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
+            bus = stack.enter_context(ZenohBus(zenoh_config(connect=endpoint, **client)))
+            table, started, world_rc = await self._run_services(bus, endpoint)
+        ticks = self._ticks(table)
+        incidents = self._incidents(table)
+        completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
+                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
+                     and not self.recording_errors)
+        for why in self.recording_errors:
+            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+        if not self._write_summary(started, ticks, completed, endpoint, table, incidents):
+            completed = False
+        if self.interrupted:
+            return 130
+        if not completed and self.failure is None and not self.quiet:
+            print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
+        return 0 if completed else 1
+
+    async def _run_services(self, bus: ZenohBus, endpoint: str) -> tuple[TickTable, float, int | None]:
+        """Start every process, supervise them until the world ends (or the run fails or is stopped), then
+        stop them: the tick table, the start time and the world's exit code (None: it did not end)."""
+        s = self.spec
         loop = asyncio.get_running_loop()
-        client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
-        try:
-            bus = ZenohBus(zenoh_config(connect=endpoint, **client), loop)
-        except Exception:
-            if router is not None:
-                router.close()
-            if self.creds is not None:
-                self.creds.remove()
-            raise
         self.alive: set[str] = set()
         table = TickTable(self.agents, self.quiet, self.humans)
         bus.watch_alive(topics.all_alive(s.run_id), self._on_alive)
@@ -470,25 +463,7 @@ class Launcher:
             table.finish()
         finally:
             await self._shutdown()
-            bus.close()
-            if router is not None:
-                router.close()
-            if self.creds is not None:
-                self.creds.remove()
-        ticks = self._ticks(table)
-        incidents = self._incidents(table)
-        completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
-                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
-                     and not self.recording_errors)
-        for why in self.recording_errors:
-            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
-        if not self._write_summary(started, ticks, completed, endpoint, table, incidents):
-            completed = False
-        if self.interrupted:
-            return 130
-        if not completed and self.failure is None and not self.quiet:
-            print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
-        return 0 if completed else 1
+        return table, started, world_rc
 
     def _on_status(self, key: str, payload: bytes) -> None:
         try:
@@ -537,19 +512,12 @@ class Launcher:
             await self._reap([rec], grace=0.0)
 
     async def _reap(self, procs: list[Proc], grace: float) -> None:
+        """Give ``procs`` ``grace`` s in all to end on their own, then stop each (procs.reap)."""
         end = time.monotonic() + grace
         for p in procs:
             if p.process is None:
                 continue
-            while p.process.returncode is None and time.monotonic() < end:
-                await asyncio.sleep(0.05)
-            if p.process.returncode is None:
-                p.process.send_signal(signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(p.process.wait(), 5.0)
-                except asyncio.TimeoutError:
-                    p.process.kill()
-                    await p.process.wait()
+            await reap(p.process, max(0.0, end - time.monotonic()))
             if len(p.exits) < len(p.pids):
                 p.exits.append(p.process.returncode)
 
@@ -672,9 +640,12 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     try:
         tasks = [asyncio.ensure_future(sv.run()) for sv in services]
         await asyncio.sleep(0)
-        ticks = await world.run()
+        await world.run()
+        ticks = world.ticks_done
         await asyncio.wait_for(asyncio.gather(*tasks), 10.0)
     finally:
+        for sv in [world, *services]:
+            sv.close()
         for b in buses:
             b.close()
         if mcap is not None:

@@ -1,19 +1,20 @@
-"""One service in one process: ``pcm run --service KIND ...``.
+"""One service in one process: ``pcm run --service KIND ...``, and ``serve``, which every process runs.
 
 Every process rebuilds the run's setup from the scenario, the condition and
 the seed (the initial layout is part of the experiment's design, known to
 every participant as its prior), then joins the bus and plays its part.
 
-A process started by the launcher dies with it: ``parent_death_hook`` (run in
-the child between fork and exec) asks Linux for a signal when the launcher's
-thread that started it ends.  ``serve`` makes a SIGTERM end the process within
-``STOP_GRACE_S`` even when a clean stop hangs.
+``serve(service)`` is the one lifecycle of a service process (base.Service):
+it awaits ``service.run()`` and returns its exit code; SIGTERM or SIGINT
+cancels it (exit ``STOPPED``, 143, unless the service's stop is its normal end,
+as the recorder's is), and ends the process within ``STOP_GRACE_S`` even when
+a clean stop hangs; ``service.close()`` runs in every case.  A process started
+by the launcher dies with it (``procs.spawn``).
 """
 
 from __future__ import annotations
 
 import asyncio
-import ctypes
 import logging
 import os
 import signal
@@ -29,6 +30,7 @@ from pcm_lib.trajectory import layout_rng
 
 from ..agent.human import HumanService
 from ..agent.service import AgentService
+from .base import STOPPED, Service
 from .bus import Bus, ZenohBus, zenoh_config
 from ..tools.foxglove import foxglove_tap
 from ..perception.service import PerceptionService
@@ -40,29 +42,6 @@ if TYPE_CHECKING:
 
 SERVICES = ("world", "perception", "agent", "human", "recorder", "gateway")
 STOP_GRACE_S = 1.0  # a stopped service that has not finished by then exits anyway
-PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def parent_death_hook(signum: int = signal.SIGKILL):
-    """A ``preexec_fn`` making the child receive ``signum`` when the thread that forked it ends.
-
-    Linux ties the parent-death signal to the forking thread, so the launcher
-    starts its children from its event loop's (main) thread.  If the parent is
-    already gone when the child runs the hook, the child exits at once.  Off
-    Linux the hook does nothing.
-    """
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved here, not in the forked child
-    except (OSError, AttributeError):
-        return None
-    parent = os.getpid()
-
-    def hook() -> None:
-        prctl(PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
-        if os.getppid() != parent:
-            os._exit(1)
-
-    return hook
 
 
 @dataclass(frozen=True)
@@ -178,7 +157,19 @@ def checkpoint_path(spec: RunSpec, service: str) -> Path:
     return path
 
 
-def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
+def gateway_robot(spec: RunSpec, setup: Setup, body: str | None) -> "RobotDef":
+    """The robot of ``body`` (``--agent`` of ``--service gateway``), else a ScenarioError naming the bodies."""
+    robots = physical_robots(spec, setup)
+    if body not in robots:
+        raise ScenarioError(f"--service gateway needs --agent BODY, one of the robots' bodies: "
+                            f"{', '.join(robots) or 'none'}")
+    return robots[body]
+
+
+def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None,
+                 robot_address: str | None = None) -> Service:
+    """The service ``kind`` of the run ``spec`` on ``bus`` (``robot_address``: a gateway's robot, HOST:PORT
+    instead of the robots file's)."""
     setup, initial = resolve(spec)
     if kind == "world":
         return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s,
@@ -194,42 +185,53 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None):
     if kind == "human":
         if agent is None:
             raise ValueError("--service human needs --agent ID")
-        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s, out=spec.out)
+        return HumanService(bus, spec.run_id, setup, agent, initial, spec.clock, spec.deadline_s, out=spec.out,
+                            http_port=spec.http_port)
     if kind == "recorder":
         spec.out.mkdir(parents=True, exist_ok=True)
         recorder = RecorderService(bus, spec.run_id, spec.out / "run.mcap")
         recorder.log_file.derived = foxglove_tap(setup)
         return recorder
+    if kind == "gateway":
+        from ..cozmo_gateway.main import gateway_service  # pycozmo: the 'cozmo' extra
+
+        robot = gateway_robot(spec, setup, agent)
+        return gateway_service(bus, spec.run_id, robot, robot_address or robot.address)
     raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
 
 
-async def serve(kind: str, spec: RunSpec, connect: str, agent: str | None = None,
-                user: str | None = None, password: str | None = None) -> int:
-    """Run one service against a Zenoh router until it finishes or is told to stop."""
+async def serve(service: Service) -> int:
+    """Run ``service`` until it finishes or SIGTERM / SIGINT stops it; the process's exit code.
+
+    A stop cancels ``service.run()``: its exit code if it returns one (a
+    recorder's stop is its normal end), else ``STOPPED``.  Whatever happens
+    the process ends within ``STOP_GRACE_S`` of the stop, and
+    ``service.close()`` runs before ``serve`` returns or raises.
+    """
     loop = asyncio.get_running_loop()
-    bus = ZenohBus(zenoh_config(connect=connect, user=user, password=password), loop)
+    task = asyncio.ensure_future(service.run())
+
+    def stop() -> None:
+        task.cancel()
+        hard = threading.Timer(STOP_GRACE_S, os._exit, (STOPPED,))
+        hard.daemon = True
+        hard.start()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop)
     try:
-        service = make_service(kind, bus, spec, agent)
-        task = asyncio.ensure_future(service.run(spec.http_port) if kind == "human" else service.run())
-
-        def stop() -> None:
-            if isinstance(service, RecorderService):
-                service.stop.set()
-            else:
-                task.cancel()
-            hard = threading.Timer(STOP_GRACE_S, os._exit, (143,))
-            hard.daemon = True
-            hard.start()
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, stop)
-        try:
-            await task
-        except asyncio.CancelledError:
-            logging.getLogger("pcm").info("%s stopped", kind)
-            return 143
-        return getattr(service, "exit_code", 0)
+        return await task
+    except asyncio.CancelledError:
+        logging.getLogger("pcm").info("%s stopped", service.name)
+        return STOPPED
     finally:
-        if kind == "recorder" and "service" in locals():
-            service.log_file.close()
-        bus.close()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.remove_signal_handler(sig)
+        service.close()
+
+
+async def serve_on(kind: str, spec: RunSpec, connect: str, agent: str | None = None, user: str | None = None,
+                   password: str | None = None, robot_address: str | None = None) -> int:
+    """The service ``kind`` of the run, in this process, on the Zenoh router at ``connect``: its exit code."""
+    with ZenohBus(zenoh_config(connect=connect, user=user, password=password)) as bus:
+        return await serve(make_service(kind, bus, spec, agent, robot_address))

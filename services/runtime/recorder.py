@@ -260,20 +260,22 @@ class RecorderService(Service):
 
     Its Status names its file: ``recording`` after each chunk written (detail
     ``FILE: N messages on disk``), ``done`` at a clean stop, ``failed`` with the
-    reason when the file cannot be written (it then stops and ``exit_code`` is 1).
+    reason when the file cannot be written (it then ends, and ``run`` returns 1).
+    A stop (its task cancelled) is a recorder's normal end: it closes its file
+    whole and ``run`` returns 0.
     """
 
     def __init__(self, bus: Bus, run_id: str, path: Path, flush_s: float = FLUSH_S, fsync: bool = False):
         super().__init__(bus, run_id, "recorder")
         self.log_file = McapLog.next_in_set(path, flush_s=flush_s, fsync=fsync, on_flush=self._report)
-        self.stop = asyncio.Event()
-        self.exit_code = 0
+        self._failed = asyncio.Event()  # a write failed: the recording ends
+        self._reported_end = False
 
     def _on_any(self, key: str, payload: bytes) -> None:
         if not self.log_file.closed:
             self.log_file.write(key, payload)
             if self.log_file.error:
-                self.stop.set()
+                self._failed.set()
 
     def _report(self, log: McapLog) -> None:
         if log.error:
@@ -284,23 +286,34 @@ class RecorderService(Service):
         else:
             self.status("recording", detail=f"{log.path.name}: {log.flushed} messages on disk")
 
-    async def run(self) -> None:
+    async def run(self) -> int:
         log = self.log_file
         if log.error is None:
             self.subscribe_raw(topics.everything(self.run_id), self._on_any)  # size limits: pcm_lib.limits
             self.announce()
             self._report(log)
-        while not self.stop.is_set() and log.error is None:
-            try:
-                await asyncio.wait_for(self.stop.wait(), log.flush_s)
-            except asyncio.TimeoutError:
-                log.tick()
-        log.close()
-        self._report(log)
+        try:
+            while log.error is None:
+                try:
+                    await asyncio.wait_for(self._failed.wait(), log.flush_s)
+                except asyncio.TimeoutError:
+                    log.tick()
+        except asyncio.CancelledError:
+            pass  # stopped: the recorder's normal end
+        self.close()
         if log.error:
             self.log.error("recording stopped: %s; %s", log.error, f"{log.flushed} messages readable in {log.path}"
                            if log.path.exists() else "no file written")
-            self.exit_code = 1
+            return 1
+        return 0
+
+    def close(self) -> None:
+        """The file closed whole (the last chunk, the summary, the footer), and the final Status said once."""
+        if self._reported_end:
+            return
+        self._reported_end = True
+        self.log_file.close()
+        self._report(self.log_file)
 
 
 # --- reading ------------------------------------------------------------------------

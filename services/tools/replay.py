@@ -9,29 +9,31 @@ accumulate.  Ticks follow the recording's own timing divided by ``speed``
 (a robot slower than that makes the tick longer), plus ``pause`` seconds
 after each; ``step`` waits for Enter instead.  The gateways are started here
 (and a simulated Cozmo for a robot with ``fake = true``), on an embedded
-router unless ``--connect`` is given.  ``replay.json`` in ``--out`` holds,
-per tick and robot, the recorded and the measured pose.
+router unless ``--connect`` is given (then as ``--user`` with
+``--credentials``); they die with the replay (``runtime.procs``).  The robots
+are driven through ``world.robots.RobotBodies``, as the world drives them in a
+run: the same commands, heartbeat and stop.  ``replay.json`` in ``--out``
+holds, per tick and robot, the recorded and the measured pose.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
-import os
 import signal
 import sys
 import time
 import uuid
 from pathlib import Path
 
-from pcm_lib import topics
-from pcm_lib.messages import Heartbeat, MessageError, RobotCommand, RobotOutcome, RobotPose, Stop
-
-from ..runtime.base import wait_until
-from ..runtime.bus import ZenohBus, zenoh_config
-from ..cozmo_gateway.robots_file import RobotDef, load_robots
+from ..runtime.base import Service, wait_until
+from ..runtime.bus import BusError, ZenohBus, open_router, zenoh_config
+from ..runtime.procs import free_port, free_udp_port, reap, spawn
 from ..runtime.recorder import read_messages
+from ..cozmo_gateway.robots_file import RobotDef, load_robots
+from ..world.robots import RobotBodies
 
 
 class ReplayError(ValueError):
@@ -61,7 +63,10 @@ def move_between(measured: tuple[float, float, float], target: tuple[float, floa
 class Replay:
     def __init__(self, recording: Path, robots: dict[str, RobotDef], out: Path, connect: str | None = None,
                  speed: float = 1.0, pause_s: float = 0.0, step: bool = False, first: int = 0,
-                 last: int | None = None, min_forward_m: float = 0.01, min_turn_rad: float = math.radians(3.0)):
+                 last: int | None = None, min_forward_m: float = 0.01, min_turn_rad: float = math.radians(3.0),
+                 user: str | None = None, password: str | None = None, credentials: str | None = None):
+        """``connect``: a router to use instead of an embedded one, as ``user`` / ``password``;
+        ``credentials``: the file the gateways started here take their own line from."""
         if speed <= 0:
             raise ReplayError("--speed must be positive")
         self.states = [s for s in recorded_states(recording) if s[0] >= first and (last is None or s[0] <= last)]
@@ -72,115 +77,79 @@ class Replay:
         for b in self.robots:
             if b not in bodies:
                 raise ReplayError(f"robots file: body {b!r} is not in the recording ({', '.join(sorted(bodies))})")
-        self.out, self.connect = out, connect
+        self.out, self.connect, self.client = out, connect, {"user": user, "password": password}
+        self.credentials = credentials
         self.speed, self.pause_s, self.step = speed, pause_s, step
         self.min_forward_m, self.min_turn_rad = min_forward_m, min_turn_rad
         self.run_id = "replay-" + uuid.uuid4().hex[:8]
-        self.poses: dict[str, RobotPose] = {}
-        self.outcomes: dict[tuple[str, int], RobotOutcome] = {}
         self.procs: list[asyncio.subprocess.Process] = []
         self.rows: list[dict] = []
         self._changed = asyncio.Event()
 
-    # -- bus ------------------------------------------------------------------------------------
-    def _on_pose(self, key: str, payload: bytes) -> None:
-        try:
-            msg = RobotPose.decode(payload)
-        except MessageError:
-            return
-        if msg.run_id == self.run_id and msg.sender == topics.gateway(msg.body):
-            self.poses[msg.body] = msg
-            self._changed.set()
-
-    def _on_outcome(self, key: str, payload: bytes) -> None:
-        try:
-            msg = RobotOutcome.decode(payload)
-        except MessageError:
-            return
-        if msg.run_id == self.run_id and msg.sender == topics.gateway(msg.body):
-            self.outcomes[(msg.body, msg.move_id)] = msg
-            self._changed.set()
-
     async def _until(self, predicate, timeout: float) -> bool:
         return await wait_until(predicate, self._changed, timeout)
 
-    async def _beat(self, bus) -> None:
-        while True:
-            bus.publish(topics.robot_heartbeat(self.run_id), Heartbeat.make(
-                run_id=self.run_id, tick=-1, sender="replay").encode())
-            await asyncio.sleep(0.03)
-
     # -- processes ------------------------------------------------------------------------------
-    async def _spawn(self, argv: list[str]) -> None:
-        self.procs.append(await asyncio.create_subprocess_exec(*argv, env=dict(os.environ, PYTHONUNBUFFERED="1")))
-
     async def _start_robots(self, endpoint: str, robots_file: Path) -> None:
         from ..cozmo_gateway.fake_robot import launch_argv
-        from ..runtime.launcher import free_udp_port
 
         start = self.states[0][2]
         for body, r in self.robots.items():
             address = r.address
             if r.fake:
                 argv, address = launch_argv(r, start[body], self.out / f"truth-{body}.jsonl", free_udp_port)
-                await self._spawn(argv)
-            await self._spawn([sys.executable, "-m", "services.cozmo_gateway", "--robots", str(robots_file),
-                               "--robot", r.name, "--run-id", self.run_id, "--connect", endpoint,
-                               "--robot-address", address])
+                self.procs.append(await spawn(argv))
+            # a gateway dies of SIGTERM with the replay, on which it stops its robot's wheels first
+            self.procs.append(await spawn([sys.executable, "-m", "services.cozmo_gateway", "--robots",
+                                           str(robots_file), "--robot", r.name, "--run-id", self.run_id,
+                                           "--connect", endpoint, "--robot-address", address]
+                                          + (["--credentials", str(self.credentials)] if self.credentials else []),
+                                          signal.SIGTERM))
 
     async def _stop_processes(self) -> None:
         for p in reversed(self.procs):  # gateways first (they stop their robot), then the fake robots
-            if p.returncode is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(p.wait(), 10.0)
-                except asyncio.TimeoutError:
-                    p.kill()
-                    await p.wait()
+            await reap(p, term_timeout_s=10.0)
 
     # -- the replay -----------------------------------------------------------------------------
     async def run(self, robots_file: Path, echo=print) -> int:
-        from ..runtime.launcher import free_port, open_router
-
         self.out.mkdir(parents=True, exist_ok=True)
-        router, endpoint = None, self.connect
-        if endpoint is None:
-            port = free_port()
-            router, endpoint = open_router(port), f"tcp/127.0.0.1:{port}"
-        bus = ZenohBus(zenoh_config(connect=endpoint), asyncio.get_running_loop())
-        for body in self.robots:
-            bus.subscribe(topics.robot_pose(self.run_id, body), self._on_pose)
-            bus.subscribe(topics.robot_outcome(self.run_id, body), self._on_outcome)
-        beat = asyncio.ensure_future(self._beat(bus))
+        with contextlib.ExitStack() as stack:  # closed in reverse: the bus, then the router
+            endpoint = self.connect
+            if endpoint is None:
+                port = free_port()
+                stack.enter_context(open_router(port))
+                endpoint = f"tcp/127.0.0.1:{port}"
+            bus = stack.enter_context(ZenohBus(zenoh_config(connect=endpoint, **self.client)))
+            return await self._replay(Service(bus, self.run_id, "replay"), endpoint, robots_file, echo)
+
+    async def _replay(self, driver: Service, endpoint: str, robots_file: Path, echo) -> int:
+        bodies = RobotBodies(driver, tuple(self.robots), self._changed)
+        bodies.watch()
+        bodies.start()
         try:
             await self._start_robots(endpoint, robots_file)
-            if not await self._until(lambda: all(b in self.poses and self.poses[b].position_sigma_m < 0.05
-                                                 for b in self.robots), 60.0):
-                missing = [b for b in self.robots if b not in self.poses]
+            if not await self._until(lambda: all(bodies.localised(b, 0.05) for b in self.robots), 60.0):
+                missing = [b for b in self.robots if b not in bodies.poses]
                 raise ReplayError(f"no localised pose from the robot(s) of {', '.join(missing) or 'every body'}")
             echo(f"# replaying {len(self.states) - 1} ticks on {', '.join(self.robots)} (speed x{self.speed:g})")
-            move_id = 0
             for (t0, at0, _), (t1, at1, poses1) in zip(self.states, self.states[1:]):
                 if self.step:
                     await asyncio.to_thread(input, f"tick {t0}: Enter to play it ")
                 started = time.monotonic()
-                sent = {}
+                sent = []
                 for body in self.robots:
-                    fwd, turn = move_between(self.poses[body].pose, poses1[body])
+                    fwd, turn = move_between(bodies.poses[body].pose, poses1[body])
                     if abs(fwd) < self.min_forward_m and abs(turn) < self.min_turn_rad:
                         continue
-                    move_id += 1
-                    sent[body] = move_id
-                    bus.publish(topics.robot_command(self.run_id, body), RobotCommand.make(
-                        run_id=self.run_id, tick=t0, sender="replay", body=body, move_id=move_id,
-                        forward_m=max(-0.5, min(0.5, fwd)), turn_rad=turn, target=poses1[body]).encode())
-                if not await self._until(lambda: all((b, i) in self.outcomes for b, i in sent.items()), 20.0):
-                    echo(f"# tick {t0}: no outcome from {[b for b, i in sent.items() if (b, i) not in self.outcomes]}")
+                    sent.append(body)
+                    bodies.command(body, t0, max(-0.5, min(0.5, fwd)), turn, poses1[body])
+                if not await self._until(lambda: all(bodies.outcome(b) for b in sent), 20.0):
+                    echo(f"# tick {t0}: no outcome from {[b for b in sent if not bodies.outcome(b)]}")
                 await asyncio.sleep(0.15)  # a fresh pose after the move
                 row = {"tick": t1, "seconds": None}
                 for body in self.robots:
-                    meas = self.poses[body].pose
-                    out = self.outcomes.get((body, sent.get(body, -1)))
+                    meas = bodies.poses[body].pose
+                    out = bodies.outcome(body) if body in sent else None
                     err = math.hypot(meas[0] - poses1[body][0], meas[1] - poses1[body][1])
                     row[body] = {"recorded": poses1[body], "measured": meas, "error_m": err,
                                  "status": out.status if out else ("stay" if body not in sent else "lost"),
@@ -198,28 +167,30 @@ class Replay:
                 {"run_id": self.run_id, "speed": self.speed, "pause_s": self.pause_s, "ticks": self.rows}, indent=1))
             return 0
         finally:
-            beat.cancel()
-            bus.publish(topics.robot_stop(self.run_id), Stop.make(run_id=self.run_id, tick=-1, sender="replay",
-                                                                  reason="replay finished").encode())
+            bodies.stop(-1, "replay finished")
             await asyncio.sleep(0.1)
             await self._stop_processes()
-            bus.close()
-            if router is not None:
-                router.close()
 
 
 def main(args) -> int:
+    """``pcm replay`` (services/cli.py declares its options)."""
+    from ..runtime.security import client_credentials
+
     recording = Path(args.recording)
     try:
         robots = load_robots(args.robots)
         out = Path(args.out) if args.out else recording.parent / "replay"
+        client = client_credentials(args.user, args.credentials, "replay") if args.connect else {}
         replay = Replay(recording, robots, out, args.connect, args.speed, args.pause, args.step, args.from_tick,
-                        args.to_tick)
-    except (ValueError, OSError) as exc:
+                        args.to_tick, credentials=args.credentials if args.connect else None, **client)
+    except (ValueError, OSError) as exc:  # a bad recording, robots file or credentials file
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
         return asyncio.run(replay.run(Path(args.robots)))
+    except BusError as exc:
+        print(f"error: {exc} at {args.connect or 'the embedded router'}", file=sys.stderr)
+        return 2
     except ReplayError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -22,7 +22,7 @@ the gateway as a closed-loop motion and the tick ends when it is done or has
 failed.  The model's own collision check comes first: a move the model blocks
 (say, into a simulated cube) is sent without its translation.  Simulated
 moves are applied first, then the robots move together.  While the run lasts
-the world sends a heartbeat; silence stops the robots.
+the world sends a heartbeat; silence stops the robots (``robots.RobotBodies``).
 """
 
 from __future__ import annotations
@@ -33,13 +33,14 @@ import time
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Status, Stop, WorldState
+from pcm_lib.messages import MoveMsg, Status, WorldState
 from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 from pcm_lib.world import World
 
 from ..runtime.base import Service, wait_until
 from ..runtime.bus import Bus
+from .robots import RobotBodies
 
 
 class WorldService(Service):
@@ -73,44 +74,16 @@ class WorldService(Service):
                 raise ValueError(f"physical body {b!r} is not an agent of the scene ({', '.join(self.agents)})")
         self.physical = tuple(physical)
         self.services = tuple(services) + tuple(topics.gateway(b) for b in self.physical)
-        self.move_timeout_s, self.heartbeat_s, self.stop_after_s = move_timeout_s, heartbeat_s, stop_after_s
+        self.move_timeout_s = move_timeout_s
         self.start_sigma_m = start_sigma_m  # a robot's pose must be this certain before the run starts
-        self.robot_poses: dict[str, RobotPose] = {}
-        self.outcomes: dict[str, RobotOutcome] = {}
-        self._sent: dict[str, int] = {}
-        self._move_ids = 0
-        self.robot_log: list[dict] = []
+        self.bodies = RobotBodies(self, self.physical, self._arrived, heartbeat_s, stop_after_s)
 
     # -- physical bodies ----------------------------------------------------------------------
-    def _on_robot_pose(self, key: str, msg: RobotPose) -> None:
-        if msg.body in self.physical and msg.sender == topics.gateway(msg.body):
-            self.robot_poses[msg.body] = msg
-            self._arrived.set()
-        else:
-            self.reject(RobotPose.SCHEMA, f"pose of {msg.body!r} from {msg.sender!r}")
-
-    def _on_robot_outcome(self, key: str, msg: RobotOutcome) -> None:
-        if msg.body not in self.physical or msg.sender != topics.gateway(msg.body):
-            self.reject(RobotOutcome.SCHEMA, f"outcome of {msg.body!r} from {msg.sender!r}")
-            return
-        if self._sent.get(msg.body) == msg.move_id:
-            self.outcomes[msg.body] = msg
-            self._arrived.set()
-
-    def _localised(self, body: str) -> bool:
-        p = self.robot_poses.get(body)
-        return p is not None and p.source != "none" and p.position_sigma_m <= self.start_sigma_m
-
     def _take_robot_poses(self) -> None:
         for b in self.physical:
-            if b in self.robot_poses and self.robot_poses[b].source != "none":
-                self.world.poses[self.agents.index(b)] = self.robot_poses[b].pose
-
-    async def _heartbeats(self) -> None:
-        while True:
-            self.publish(topics.robot_heartbeat(self.run_id), Heartbeat.make(
-                run_id=self.run_id, tick=self.tick, sender=self.name, stop_after_s=self.stop_after_s))
-            await asyncio.sleep(self.heartbeat_s)
+            pose = self.bodies.measured(b)
+            if pose is not None:
+                self.world.poses[self.agents.index(b)] = pose
 
     async def _move_robots(self, moves: dict[str, str]) -> tuple[list[str], list[str]]:
         """Send the physical agents' moves, wait for their outcomes: (acted, blocked)."""
@@ -127,20 +100,13 @@ class WorldService(Service):
                 fwd = 0.0
             if fwd == 0.0 and turn == 0.0:
                 continue
-            self._move_ids += 1
-            self._sent[b] = self._move_ids
-            self.outcomes.pop(b, None)
-            self.publish(topics.robot_command(self.run_id, b), RobotCommand.make(
-                run_id=self.run_id, tick=self.tick - 1, sender=self.name, body=b, move_id=self._move_ids,
-                forward_m=fwd, turn_rad=turn, target=tuple(map(float, model.pose))))
+            self.bodies.command(b, self.tick - 1, fwd, turn, tuple(map(float, model.pose)))
             waiting.append(b)
-        if waiting and not await self._wait_for(lambda: all(b in self.outcomes for b in waiting), self.move_timeout_s):
-            self.log.warning("no outcome from %s", sorted(b for b in waiting if b not in self.outcomes))
+        outcome = self.bodies.outcome
+        if waiting and not await self._wait_for(lambda: all(outcome(b) for b in waiting), self.move_timeout_s):
+            self.log.warning("no outcome from %s", sorted(b for b in waiting if not outcome(b)))
         for b in waiting:
-            out = self.outcomes.get(b)
-            self.robot_log.append({"tick": self.tick - 1, "body": b, "move": moves[b],
-                                   "status": out.status if out else "lost", "reason": out.reason if out else "",
-                                   "seconds": out.seconds if out else None})
+            out = outcome(b)
             if out is not None:
                 self.world.poses[self.agents.index(b)] = out.pose
                 if out.status == "failed" and b not in blocked:
@@ -198,27 +164,27 @@ class WorldService(Service):
         return await wait_until(predicate, self._arrived, timeout)
 
     async def run(self) -> int:
-        """Play every iteration; returns the number of ticks completed."""
+        """Play every iteration (``ticks_done`` counts those completed); exit code 0."""
         self.watch()
         needed = set(self.agents) | set(self.services)
         if not await self._wait_for(lambda: needed <= self.live, self.start_timeout_s):
             self.log.warning("starting without %s", sorted(needed - self.live))
         if self.physical:
-            beat = asyncio.ensure_future(self._heartbeats())
-            if not await self._wait_for(lambda: all(self._localised(b) for b in self.physical), self.start_timeout_s):
-                beat.cancel()
-                lost = [b for b in self.physical if not self._localised(b)]
+            self.bodies.start(lambda: self.tick)
+            localised = lambda b: self.bodies.localised(b, self.start_sigma_m)  # noqa: E731
+            if not await self._wait_for(lambda: all(localised(b) for b in self.physical), self.start_timeout_s):
+                self.bodies.stop(self.tick, "robots not localised")
+                lost = [b for b in self.physical if not localised(b)]
                 self.status("failed", -1, f"robots not localised: {lost}")
                 raise RuntimeError(f"no localised pose from the robot of {', '.join(lost)}: "
                                    "is its gateway up, and does its camera see the markers?")
             self._take_robot_poses()
         try:
-            return await self._play()
+            await self._play()
         finally:
             if self.physical:
-                beat.cancel()
-                self.publish(topics.robot_stop(self.run_id), Stop.make(
-                    run_id=self.run_id, tick=self.tick, sender=self.name, reason="run finished"))
+                self.bodies.stop(self.tick, "run finished")
+        return 0
 
     def _tick_complete(self) -> bool:
         """Lockstep: every agent of the run has moved and every awaited service is live."""
@@ -283,8 +249,6 @@ class WorldService(Service):
     def watch(self) -> None:
         self.on(topics.all_moves(self.run_id), MoveMsg, self._on_move)
         self.on(f"{topics.root(self.run_id)}/status/*", Status, self._on_status)
-        for b in self.physical:
-            self.on(topics.robot_pose(self.run_id, b), RobotPose, self._on_robot_pose)
-            self.on(topics.robot_outcome(self.run_id, b), RobotOutcome, self._on_robot_outcome)
+        self.bodies.watch()
         self.bus.watch_alive(topics.all_alive(self.run_id), self._on_alive)
         self.announce()
