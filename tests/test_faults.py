@@ -192,6 +192,9 @@ def test_a_process_that_crashes_on_restart_fails_the_run_at_once(tmp_path, scena
     async def fault(launcher: Launcher) -> None:
         victim = launcher.procs["agent:agent1"].process
         victim.send_signal(signal.SIGSTOP)  # so it cannot write its checkpoint again
+        # kill() returns before the victim has stopped: a thread inside a syscall (the rename that
+        # installs a fresh checkpoint) finishes it first, and could put a good checkpoint back over ours
+        await _until(lambda: _stopped(victim.pid))
         (s.out / "checkpoints" / "agent1.json").write_text("{not json")
         victim.send_signal(signal.SIGKILL)
 
@@ -200,6 +203,17 @@ def test_a_process_that_crashes_on_restart_fails_the_run_at_once(tmp_path, scena
     assert summary["failure"].startswith("agent:agent1 exited with 1 before joining the run")
     assert summary["processes"]["agent:agent1"]["restarts"] == 1
     assert summary["ticks_completed"] <= 6
+
+
+def _stopped(pid: int) -> bool:
+    """Every thread of ``pid`` is stopped (state T in /proc): it runs no more code, finishes no more syscall."""
+    states = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            states.append((task / "stat").read_text().rsplit(")", 1)[1].split()[0])
+        except FileNotFoundError:  # a thread that has just ended
+            pass
+    return bool(states) and all(st in ("T", "t") for st in states)
 
 
 def _children(pid: int) -> list[int]:
