@@ -225,9 +225,7 @@ async def serve(service: Service) -> int:
         logging.getLogger("pcm").info("%s stopped", service.name)
         return STOPPED
     finally:
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.remove_signal_handler(sig)
-        service.close()
+        service.close()  # the handlers stay until the loop closes: a later signal only re-arms the hard exit
 
 
 async def serve_on(kind: str, spec: RunSpec, connect: str, agent: str | None = None, user: str | None = None,
