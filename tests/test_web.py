@@ -589,3 +589,49 @@ def test_move_outcome_names_what_a_move_did_from_the_poses_alone():
     assert outcome(None, start)["result"] == "timed out"
     assert outcome("forward", [0.5, 0.5, 1.0])["result"] == "moved by the scene"
     assert outcome("stay", start)["result"] == "stayed"
+
+
+# --- the terminal table: what a person expressed ----------------------------------------------------
+
+
+def test_the_tick_table_prints_what_a_person_expressed_in_whatever_order_it_arrives(capsys):
+    """A person's move may arrive before its valence (two subscriptions): the line waits for both;
+    a person that sent nothing in time is "timed out", with '-' for the valence it never expressed."""
+    from pcm_lib.messages import MoveMsg, ValenceMsg
+    from services.runtime.launcher import TickTable
+
+    table = TickTable(["agent1", "agent2"], humans=("agent1",))
+    run = "tt"
+    poses = {"agent1": (0.0, 0.0, 0.0), "agent2": (0.5, 0.0, 3.14), "cube1": (0.2, 0.2, 0.0)}
+
+    def state(t, acted):
+        table.feed(topics.world_state(run), WorldState.make(run_id=run, tick=t, sender="world", poses=poses,
+                                                            acted=acted).encode())
+
+    def agent2(t):
+        table.feed(topics.diagnostics(run, "agent2"), Diagnostics.make(
+            run_id=run, tick=t, sender="agent2", agent="agent2", fe=14.25, plan_fe=14.0, valence=-0.125, e_pos=0.0,
+            e_neg=0.125, move="left", mu=[0.5] * 3, sigma=[0.5] * 3, prefs=[[0.5] * 3] * 2,
+            believed=poses).encode())
+
+    def person(t, move=None, valence=None):
+        common = dict(run_id=run, tick=t, sender="agent1", agent="agent1")
+        if move is not None:
+            table.feed(topics.move(run, "agent1"), MoveMsg.make(**common, move=move).encode())
+        if valence is not None:
+            table.feed(topics.valence(run, "agent1"), ValenceMsg.make(**common, valence=valence).encode())
+
+    capsys.readouterr()
+    state(0, [])
+    agent2(0)
+    person(0, move="forward")  # the move first: the line must wait for the valence
+    assert table.printed == -1
+    person(0, valence=0.35)
+    line0 = capsys.readouterr().out.split()
+    assert line0[:4] == ["0", "(human)", "0.350000", "forward"], line0
+    state(1, ["agent1", "agent2"])
+    agent2(1)
+    state(2, ["agent2"])  # the person timed out at tick 1: nothing expressed
+    line1 = capsys.readouterr().out.split()
+    assert line1[:5] == ["1", "(human)", "-", "timed", "out"], line1
+    assert table.rows[0]["agent1"] == {"fe": None, "valence": 0.35, "move": "forward"}

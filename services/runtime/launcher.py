@@ -96,7 +96,8 @@ class TickTable:
     Up to ``WIDE_UP_TO`` agents, five columns each (fe, valence, move, x, y); beyond,
     a compact form: one 9-character cell per agent, its move's initial and its
     valence (a line of 5 + 10 N characters: 65 for six agents, 165 for sixteen;
-    ``trajectory.json`` keeps every value).
+    ``trajectory.json`` keeps every value).  A person's line waits for its move
+    and the valence it expressed with it; a valence that never came is '-'.
     """
 
     WIDE_UP_TO = 4
@@ -122,7 +123,7 @@ class TickTable:
             head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y")]
             return [" ".join(f"{h:>13}" for h in head)]
         legend = ("# each cell: the agent's move (s stay, f forward, l left, r right, b back; "
-                  "- no diagnostics) and its valence")
+                  "t a person's move timed out, - no diagnostics) and its valence ('-' none expressed)")
         return [legend, " ".join([f"{'tick':>5}"] + [f"{a[-cls.CELL:]:>{cls.CELL}}" for a in agents])]
 
     @classmethod
@@ -134,7 +135,8 @@ class TickTable:
                 if move == "absent":
                     out += [f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
                 elif fe is None:  # a person: no free energy, only what it expressed and did
-                    out += [f"{'(human)':>13}", f"{valence or 0.0:13.6f}", f"{move:>13}"]
+                    out += [f"{'(human)':>13}", f"{'-':>13}" if valence is None else f"{valence:13.6f}",
+                            f"{move:>13}"]
                 else:
                     out += [f"{fe:13.6f}", f"{valence:13.6f}", f"{move:>13}"]
                 out += [f"{x:13.4f}", f"{y:13.4f}"]
@@ -142,7 +144,8 @@ class TickTable:
         out = [f"{tick:5d}"]
         for fe, valence, move, _, _ in cells:
             out.append(f"{'-':>{cls.CELL}}" if move == "absent" else
-                       f"{move[:1]}{(valence or 0.0):+{cls.CELL - 2}.3f}".rjust(cls.CELL))
+                       f"{move[:1]}{'-':>{cls.CELL - 2}}".rjust(cls.CELL) if valence is None else
+                       f"{move[:1]}{valence:+{cls.CELL - 2}.3f}".rjust(cls.CELL))
         return " ".join(out)
 
     def feed(self, key: str, payload: bytes) -> None:
@@ -172,9 +175,11 @@ class TickTable:
                 return
             have = self.diag.get(t, {})
             moved = self.moves.get(t, {})
-            # an agent that acted at t has its diagnostics (a person: its move) of t on the way
+            said = self.valences.get(t, {})
+            # an agent that acted at t has its diagnostics (a person: its valence and move) of t on the way
             expected = set(nxt.acted) if nxt is not None else set(self.agents)
-            if not force and not all((a in moved) if a in self.humans else (a in have) for a in expected):
+            if not force and not all((a in moved and a in said) if a in self.humans else (a in have)
+                                     for a in expected):
                 return
             row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
                    "entities": {n: list(p) for n, p in st.poses.items()}}
@@ -183,11 +188,14 @@ class TickTable:
                 d = have.get(a)
                 x, y, _ = st.poses[a]
                 if d is None and a in moved:  # a person: no free energy, only what it expressed and did
-                    v = self.valences.get(t, {}).get(a)
+                    v = said.get(a)
                     row[a] = {"fe": None, "valence": v.valence if v else None, "move": moved[a].move}
                     cells.append((None, row[a]["valence"], moved[a].move, x, y))
                 else:
                     row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
+                    if d is None and a in self.humans:  # a person who sent no move in time
+                        cells.append((None, said[a].valence if a in said else None, "timed out", x, y))
+                        continue
                     cells.append((d.fe, d.valence, d.move, x, y) if d else (None, None, "absent", x, y))
             self.rows.append(row)
             if not self.quiet:
