@@ -17,6 +17,7 @@ MAX_PAYLOAD: dict[str, int] = {
     "world/state": 64 * KIB,
     "agent/observation": 64 * KIB,
     "agent/diagnostics": 256 * KIB,
+    "agent/mind": 256 * KIB,
     "agent/move": 4 * KIB,
     "agent/valence": 4 * KIB,
     "status": 16 * KIB,

@@ -147,6 +147,46 @@ class Diagnostics(Message):
     heard: dict[str, Finite] = Field(default_factory=dict, description="the others' valence this tick used")
 
 
+class MindStep(BaseModel):
+    """One imagined step of the best path: the subject's move, the others' predicted moves, the state, its cost."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    move: str = Field(min_length=1, max_length=32, description="the subject's imagined move m^k")
+    predicted: dict[str, str] = Field(default_factory=dict,
+                                      description="each other agent's predicted move at this step (Pred; empty without)")
+    poses: dict[str, Pose] = Field(description="every agent's imagined pose after the step (x m, y m, theta rad)")
+    cost: Finite = Field(description="C_s of the imagined state")
+    fe: Finite = Field(description="the step's share of the path's FE: a_k C_s = C_s / dp")
+    terms: list[list[Finite]] = Field(description="(A, E): a_k omega_{s,b,e} D_KL of perspective b on entity e; "
+                                                  "they sum to fe")
+
+
+class MindMsg(Message):
+    """What an agent imagined and attributes at a tick, for recorders and spectators (agent -> recorders, view).
+
+    Rows of ``prefs``, ``certainty`` and ``terms`` are agents (perspectives), columns
+    entities, both in the order of ``entities``.
+    """
+
+    SCHEMA: ClassVar[str] = "pcm.Mind"
+    agent: str
+    entities: list[str] = Field(description="every entity, agents first: the order of rows and columns")
+    planned: bool = Field(description="False when the agent was held in place: no plan, path and first moves empty")
+    dp: int = Field(ge=1)
+    moves: list[str] = Field(description="the move set, in the order of first_move_fe")
+    first_move_fe: list[Finite] = Field(description="(M,) FE of the best path under each first move")
+    chosen: str = Field(min_length=1, max_length=32, description="the move made")
+    fe: Finite = Field(description="FE of the chosen path (the sum of its steps' fe)")
+    margin: Finite | None = Field(description="best FE among the other first moves minus fe (None if not planned)")
+    own: dict[str, Pose] = Field(description="the subject's world model: every entity's believed pose")
+    path: list[MindStep] = Field(description="(dp,) the best path under the chosen first move")
+    attributed: dict[str, dict[str, Pose]] = Field(
+        description="for each other agent, the objects' poses in the world the subject attributes to it")
+    prefs: list[list[Finite]] = Field(description="(A, E) p_{s,a,e} the plan used")
+    certainty: list[list[Finite]] = Field(description="(A, E) c_{s,a,e} of the last update of row a (0: never)")
+    certainty_tick: list[int] = Field(description="(A,) the tick of row a's last update (-1: never)")
+
+
 class Status(Message):
     """A service's health: rejected-message counts and state."""
 
@@ -214,6 +254,6 @@ class Stop(Message):
     release: bool = Field(False, description="lift an earlier emergency stop")
 
 
-ALL_MESSAGES: tuple[type[Message], ...] = (WorldState, Observation, MoveMsg, ValenceMsg, Diagnostics, Status,
-                                           RobotCommand, RobotOutcome, RobotPose, Heartbeat, Stop)
+ALL_MESSAGES: tuple[type[Message], ...] = (WorldState, Observation, MoveMsg, ValenceMsg, Diagnostics, MindMsg,
+                                           Status, RobotCommand, RobotOutcome, RobotPose, Heartbeat, Stop)
 

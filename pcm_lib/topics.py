@@ -5,6 +5,7 @@
     pcm/<run>/agent/<id>/move           MoveMsg        agent <id> -> world
     pcm/<run>/agent/<id>/valence        ValenceMsg     agent <id> -> other agents, recorders
     pcm/<run>/agent/<id>/diagnostics    Diagnostics    agent <id> -> recorders only
+    pcm/<run>/agent/<id>/mind           MindMsg        agent <id> -> recorders, spectators
     pcm/<run>/status/<service>          Status         any service -> launcher, recorders
     pcm/<run>/alive/<service>           liveliness token of each live service
     pcm/<run>/robot/<body>/command      RobotCommand   world or replay -> the body's gateway
@@ -64,6 +65,14 @@ def valence(run: str, agent: str) -> str:
 
 def diagnostics(run: str, agent: str) -> str:
     return f"{root(run)}/agent/{check_id(agent)}/diagnostics"
+
+
+def mind(run: str, agent: str) -> str:
+    return f"{root(run)}/agent/{check_id(agent)}/mind"
+
+
+def all_minds(run: str) -> str:
+    return f"{root(run)}/agent/*/mind"
 
 
 def status(run: str, service: str) -> str:
@@ -149,7 +158,7 @@ def kind_of(key: str) -> str | None:
     rest = parts[2:]
     if rest == ["world", "state"]:
         return "world/state"
-    if len(rest) == 3 and rest[0] == "agent" and rest[2] in ("observation", "move", "valence", "diagnostics"):
+    if len(rest) == 3 and rest[0] == "agent" and rest[2] in ("observation", "move", "valence", "diagnostics", "mind"):
         return f"agent/{rest[2]}"
     if len(rest) == 2 and rest[0] in ("status", "alive"):
         return rest[0]

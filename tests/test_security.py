@@ -58,7 +58,8 @@ def assert_same_trajectory(run: list[dict], oracle: list[dict]) -> None:
 
 def every_key(run: str, robots: list[str]) -> list[str]:
     keys = [topics.world_state(run), topics.robot_heartbeat(run), topics.robot_stop(run), topics.ESTOP]
-    keys += [f(run, a) for a in AGENTS for f in (topics.observation, topics.move, topics.valence, topics.diagnostics)]
+    keys += [f(run, a) for a in AGENTS for f in (topics.observation, topics.move, topics.valence, topics.diagnostics,
+                                                 topics.mind)]
     keys += [f(run, b) for b in robots for f in (topics.robot_command, topics.robot_outcome, topics.robot_pose)]
     keys += [topics.status(run, u) for u in run_users(AGENTS, robots) if u not in ("view", "estop")]
     return keys
@@ -154,7 +155,8 @@ def test_each_credential_publishes_only_its_own_keys_of_its_own_run(tmp_path):
         assert not any(u == "view" for _, u in seen)
         assert {k for k, u in seen if u == "estop"} == {topics.ESTOP}
         assert {k for k, u in seen if u == "agent1"} == {topics.move(run, "agent1"), topics.valence(run, "agent1"),
-                                                         topics.diagnostics(run, "agent1"), topics.status(run, "agent1")}
+                                                         topics.diagnostics(run, "agent1"), topics.mind(run, "agent1"),
+                                                         topics.status(run, "agent1")}
         for _, _, pub in pubs:
             pub.undeclare()
         for sub in subs:

@@ -271,8 +271,8 @@ def test_a_scripted_human_is_indistinguishable_from_an_agent_making_the_same_mov
     b, tap_b = capture()
     assert asyncio.run(run_inproc(spec, quiet=True, record=False, scripts={"agent1": script}, taps=[tap_b]))[0] == 0
 
-    def heard_by_others(msgs):  # everything but agent1's diagnostics (only recorders read those)
-        return [(k, p) for k, p in msgs if k != topics.diagnostics("same", "agent1")]
+    def heard_by_others(msgs):  # everything but agent1's diagnostics and mind (only recorders and spectators read those)
+        return [(k, p) for k, p in msgs if k not in (topics.diagnostics("same", "agent1"), topics.mind("same", "agent1"))]
 
     assert heard_by_others(a) == heard_by_others(b)
     assert any(k == topics.diagnostics("same", "agent2") for k, _ in b)

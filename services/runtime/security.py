@@ -13,11 +13,11 @@ token; it may hear what its service subscribes to and nothing else:
 - ``launcher``: hears the world state, moves, valences, diagnostics and statuses
   (its table and summary); publishes its status and token.
 - each agent ``<id>`` (a mind or a person in its place): publishes its move,
-  valence and diagnostics; hears its own observation and every valence.
+  valence, diagnostics and mind; hears its own observation and every valence.
 - each gateway ``gateway-<body>``: publishes its body's pose and outcomes; hears
   its body's commands and valence, the heartbeat, both stops and the world state.
-- ``view``: a spectator; hears the world state, valences and diagnostics and
-  publishes nothing at all.
+- ``view``: a spectator; hears the world state, valences, diagnostics and minds
+  and publishes nothing at all.
 - ``estop``: publishes the emergency stop ``pcm/estop`` and nothing else.
 
 Every user but ``estop`` may watch the run's liveliness tokens; the launcher
@@ -91,11 +91,13 @@ def user_rights(run_id: str, user: str, agents: list[str], robots: list[str] = (
                 f"{topics.root(r)}/status/*"]
     elif user == VIEW_USER:
         own, pubs = [], []
-        subs = [topics.world_state(r), topics.all_valences(r), f"{topics.root(r)}/agent/*/diagnostics"]
+        subs = [topics.world_state(r), topics.all_valences(r), f"{topics.root(r)}/agent/*/diagnostics",
+                topics.all_minds(r)]
     elif user == ESTOP_USER:
         pubs, subs = [topics.ESTOP], []
     elif user in agents:
-        pubs = [topics.move(r, user), topics.valence(r, user), topics.diagnostics(r, user)]  # not its observation
+        pubs = [topics.move(r, user), topics.valence(r, user), topics.diagnostics(r, user),
+                topics.mind(r, user)]  # not its observation
         subs = topics.agent_subscriptions(r, user)
     elif user in (topics.gateway(b) for b in robots):
         body = user.removeprefix("gateway-")
