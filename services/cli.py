@@ -150,7 +150,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         rc, _ = asyncio.run(run_inproc(spec))
     else:
         try:
-            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials).run())
+            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials,
+                                      view_port=getattr(args, "view_port", None)).run())
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -410,6 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
     p.add_argument("--http-port", type=PORT, default=0, help="port of a human's page (loopback)")
+    p.add_argument("--view-port", type=PORT, help="serve the live view of this run on this loopback port (0: any)")
     p.add_argument("--robots", help="robots.toml: bodies played by (physical or simulated) Cozmo robots")
     p.add_argument("--robot-address", help="with --service gateway: the robot's HOST:PORT instead of the file's")
     p.set_defaults(func=cmd_run)

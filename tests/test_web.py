@@ -86,10 +86,11 @@ def wait_js(page, expr, timeout=30000):
     try:
         page.wait_for_function(expr, timeout=timeout)
     except Exception:
-        raise AssertionError(f"{expr} never held; page state {page.evaluate('window.pcmHuman && window.pcmHuman.state')}")
+        state = page.evaluate("window.pcmHuman ? window.pcmHuman.state : window.pcmView && window.pcmView.statusText")
+        raise AssertionError(f"{expr} never held; page state {state}")
 
 
-def open_page(page, url, timeout=30.0):
+def open_page(page, url, timeout=90.0):
     """Go to a service's page, waiting for its server to come up."""
     end = time.monotonic() + timeout
     while True:
@@ -635,3 +636,277 @@ def test_the_tick_table_prints_what_a_person_expressed_in_whatever_order_it_arri
     line1 = capsys.readouterr().out.split()
     assert line1[:5] == ["1", "(human)", "-", "timed", "out"], line1
     assert table.rows[0]["agent1"] == {"fe": None, "valence": 0.35, "move": "forward"}
+
+
+# --- the view: colours by preference, whole ticks, time courses, replay, trails, --view-port ------------
+
+
+def record_inproc(tmp_path, scenario, condition, seed=0):
+    """A recorded run (run.mcap and summary.json) of the services on the in-process bus; its directory."""
+    import asyncio
+
+    from services.runtime.launcher import run_inproc
+    from services.runtime.node import RunSpec
+
+    out = tmp_path / f"{scenario}-{condition}"
+    assert asyncio.run(run_inproc(RunSpec(scenario, condition, seed, f"rec{seed}", out), quiet=True))[0] == 0
+    return out
+
+
+def recorded(out, suffix):
+    """Every message of a recording whose key ends with ``suffix``, decoded as JSON."""
+    from services.runtime.recorder import read_messages
+
+    return [json.loads(data) for key, _, _, data in read_messages(out / "run.mcap") if key.endswith(suffix)]
+
+
+def open_replay(page, out, http):
+    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay", str(out), "--http-port",
+                             str(http)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    open_page(page, f"http://127.0.0.1:{http}/")
+    wait_js(page, "window.pcmView.frames > 0")
+    return view
+
+
+def scrub(page, index):
+    page.evaluate(f"""() => {{ const s = document.getElementById('slider'); s.value = {index};
+                              s.dispatchEvent(new Event('input')); }}""")
+
+
+def rgb(hex_colour):
+    return [int(hex_colour[k:k + 2], 16) for k in (1, 3, 5)]
+
+
+def test_view_colours_bodies_by_the_chosen_agents_preferences_with_a_legend(tmp_path):
+    """Situation 2: the subject likes cube 2 (0.9) and dislikes cube 1 (0.3); the other likes cube 1.
+    Colouring by name (cube1 green, cube2 red) would fail every pixel check here."""
+    out = record_inproc(tmp_path, "situation2", "no_tom")
+    diag = {(d["agent"], d["tick"]): d for d in recorded(out, "/diagnostics")}
+    assert diag[("agent1", 20)]["prefs"][0] == [0.5, 0.5, 0.3, 0.9]  # no_tom: the subject's own q stays put
+    pw, b = browser()
+    view = None
+    try:
+        page = b.new_page(viewport={"width": 1500, "height": 1000})
+        view = open_replay(page, out, free_port())
+        scrub(page, 20)
+        assert page.evaluate("window.pcmView.subject") == "agent1"
+        green, red, grey = rgb("#22a05a"), rgb("#d03a2a"), rgb("#8a8a8a")
+        drawn = page.evaluate("window.pcmView.drawn")
+        assert pixel(page, "arena", *drawn["cube2"]["px"])[:3] == green
+        assert pixel(page, "arena", *drawn["cube1"]["px"])[:3] == red
+        legend = page.inner_text("#prefs")
+        assert "cube2\t0.90\tagent1 likes a lot" in legend and "cube1\t0.30\tagent1 dislikes" in legend, legend
+        # the other agent's eyes: it likes cube 1 and is neutral to cube 2
+        page.select_option("#subject", "agent2")
+        wait_js(page, "window.pcmView.subject === 'agent2'")
+        assert pixel(page, "arena", *drawn["cube1"]["px"])[:3] == green
+        assert pixel(page, "arena", *drawn["cube2"]["px"])[:3] == grey
+        assert "cube1\t0.90\tagent2 likes a lot" in page.inner_text("#prefs")
+        # its field of consciousness, coloured the same way
+        wait_js(page, "window.pcmView.field && window.pcmView.field.agent === 'agent2' && window.pcmView.field.tick === 20")
+        field = page.evaluate("window.pcmView.field")
+        assert field["faces"] > 0 and field["colours"].get("cube1") == "#22a05a", field
+    finally:
+        b.close()
+        pw.stop()
+        if view is not None:
+            view.terminate()
+            view.wait(30)
+
+
+def test_view_time_courses_have_axes_and_a_cursor_replay_plays_and_trails_break_at_teleports(tmp_path):
+    out = record_inproc(tmp_path, "situation4", "fb")
+    states = {s["tick"]: s for s in recorded(out, "/world/state") if not s["done"]}
+    assert "swap" in states[30]["events"] and "reset" in states[28]["events"]
+    # the agent the reset at 28 moves furthest
+    jump = {a: math.dist(states[27]["poses"][a][:2], states[28]["poses"][a][:2]) for a in ("agent1", "agent2")}
+    agent = max(jump, key=jump.get)
+    assert jump[agent] > 0.1, jump
+    pw, b = browser()
+    view = None
+    try:
+        page = b.new_page(viewport={"width": 1500, "height": 1000})
+        view = open_replay(page, out, free_port())
+        wait_js(page, "window.pcmView.frames === 70")
+        assert page.evaluate("window.pcmView.tick") == 0  # a replay opens at its first tick
+        # play, pause, step
+        page.click("#play")
+        wait_js(page, "window.pcmView.tick >= 4")
+        page.click("#play")
+        assert page.evaluate("window.pcmView.playing") is False
+        paused = page.evaluate("window.pcmView.tick")
+        page.click("#fwd")
+        assert page.evaluate("window.pcmView.tick") == paused + 1
+        page.click("#back")
+        page.click("#back")
+        assert page.evaluate("window.pcmView.tick") == paused - 1
+        # the plots: a tick axis, units, the events, and a cursor at the shown tick that scrubbing moves
+        scrub(page, 10)
+        fe10 = page.evaluate("window.pcmView.plots.fe")
+        assert fe10["cursorTick"] == 10 and fe10["title"] == "free energy (nats)"
+        assert fe10["xTicks"][:3] == [0, 10, 20] and 28 in fe10["events"] and 30 in fe10["events"]
+        mid = fe10["top"] + fe10["height"] // 2
+        assert pixel(page, "fe", fe10["cursorX"] - 1, mid)[:3] == rgb("#e0a000")
+        scrub(page, 50)
+        fe50 = page.evaluate("window.pcmView.plots.fe")
+        assert fe50["cursorX"] > fe10["cursorX"] and (fe50["lo"], fe50["hi"]) == (fe10["lo"], fe10["hi"])  # no rescale
+        assert pixel(page, "fe", fe50["cursorX"] - 1, mid)[:3] == rgb("#e0a000")
+        assert pixel(page, "fe", fe10["cursorX"] - 1, mid)[:3] != rgb("#e0a000")
+        assert page.evaluate("window.pcmView.plots.val")["title"].startswith("valence")
+        fe = [d["fe"] for d in recorded(out, "/diagnostics")]
+        assert fe50["lo"] <= min(fe) and max(fe) <= fe50["hi"]
+        # trails break where the scene teleported the agent (the resets at 28 and 30), nowhere else
+        scrub(page, 35)
+        trails = page.evaluate("window.pcmView.trails")
+        assert trails[agent] == [list(range(0, 28)), [28, 29], list(range(30, 36))], trails[agent]
+        p27, p28 = states[27]["poses"][agent], states[28]["poses"][agent]
+        x, y = page.evaluate(f"window.pcmView.px({(p27[0] + p28[0]) / 2}, {(p27[1] + p28[1]) / 2})")
+        trail = page.evaluate(f"window.pcmView.trailColours['{agent}']")
+        assert pixel(page, "arena", x, y)[:3] != trail
+        # and a segment it did walk is drawn, in that colour, where no body lies on it
+        drawn = page.evaluate("window.pcmView.drawn")
+        walked = []
+        for t in range(3, 27):
+            a0, a1 = states[t]["poses"][agent], states[t + 1]["poses"][agent]
+            px = page.evaluate(f"window.pcmView.px({(a0[0] + a1[0]) / 2}, {(a0[1] + a1[1]) / 2})")
+            if math.dist(a0[:2], a1[:2]) > 0.03 and all(math.dist(px, d["px"]) > 90 for d in drawn.values()):
+                walked.append(px)
+        assert walked and pixel(page, "arena", *walked[0])[:3] == trail
+    finally:
+        b.close()
+        pw.stop()
+        if view is not None:
+            view.terminate()
+            view.wait(30)
+
+
+def behind_centre(page, pose, metres=0.025):
+    """The arena pixel ``metres`` behind an agent's centre (inside its body, off its heading line)."""
+    x, y, th = pose
+    return page.evaluate(f"window.pcmView.px({x - metres * math.cos(th)}, {y - metres * math.sin(th)})")
+
+
+def page_rgb(page, expr):
+    text = page.evaluate(expr)
+    return [int(v) for v in text[text.index("(") + 1:text.index(")")].split(",")]
+
+
+def test_live_view_draws_a_tick_once_whole_and_says_in_words_what_is_missing(tmp_path):
+    """A person plays agent1: at tick 3 the world waits for its move, while agent2 has decided.  The
+    view keeps drawing tick 2 (whole), says tick 3 waits for agent1, and draws tick 3 once it is whole."""
+    port, http, vport = free_port(), free_port(), free_port()
+    router = open_router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watch = BusWatch(endpoint, "whole")
+    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "situation1", "--connect", endpoint,
+                             "--run-id", "whole", "--http-port", str(vport)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = start_run(tmp_path, endpoint, "whole", "--human", "agent1", "--http-port", str(http), "--deadline", "120")
+    pw = b = None
+    try:
+        pw, b = browser()
+        human = b.new_page(viewport={"width": 1200, "height": 900})
+        open_page(human, f"http://127.0.0.1:{http}/")
+        wait_tick(human, watch, 3)
+        watch.wait(lambda: ("agent2", 3) in watch.diag)
+        vp = b.new_page(viewport={"width": 1500, "height": 1000})
+        open_page(vp, f"http://127.0.0.1:{vport}/")
+        wait_js(vp, "window.pcmView.frames === 4")
+        wait_js(vp, "window.pcmView.statusText.includes('agent1: no valence or move yet')")
+        assert vp.evaluate("window.pcmView.tick") == 2 and vp.evaluate("window.pcmView.whole") is True
+        assert "Tick 3 is arriving (agent1: no valence or move yet)" in vp.inner_text("#status")
+        # scrubbed to the partial tick, it says so in words and draws agent1 as not arrived
+        scrub(vp, 3)
+        assert vp.inner_text("#status") == "Tick 3 is partial — agent1: no valence or move yet"
+        drawn = vp.evaluate("window.pcmView.drawn")
+        assert drawn["agent1"]["valence"] is None and drawn["agent1"]["label"] == "agent1 (move not in yet)"
+        assert drawn["agent2"]["move"] == watch.diag[("agent2", 3)].move
+        assert pixel(vp, "arena", *behind_centre(vp, watch.states[3].poses["agent1"]))[:3] == [255, 255, 255]
+        # the person speaks and moves: tick 3 is whole, drawn with what agent1 expressed and did
+        human.keyboard.press("+")
+        wait_js(human, "Math.abs(window.pcmHuman.state.valence - 0.1) < 1e-9")
+        human.keyboard.press("ArrowUp")
+        vp.check("#follow")
+        wait_js(vp, "window.pcmView.tick === 3")
+        drawn = vp.evaluate("window.pcmView.drawn")
+        assert drawn["agent1"]["valence"] == pytest.approx(0.1) and drawn["agent1"]["label"] == "agent1 forward"
+        assert pixel(vp, "arena", *behind_centre(vp, watch.states[3].poses["agent1"]))[:3] == \
+            page_rgb(vp, "valenceColour(0.1)")
+        assert page_rgb(vp, "valenceColour(0)") == [212, 212, 212]  # zero valence is neutral grey
+        check_drawn(vp, watch.states[3].poses)
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        for p in (run, view):
+            p.terminate()
+            p.wait(30)
+        watch.close()
+        router.close()
+
+
+class Lines:
+    """The lines a process prints, read on a thread as they come."""
+
+    def __init__(self, stream):
+        import threading
+
+        self.lines: list[str] = []
+        self.thread = threading.Thread(target=lambda: [self.lines.append(x) for x in stream], daemon=True)
+        self.thread.start()
+
+    def wait(self, predicate, timeout=120.0):
+        end = time.monotonic() + timeout
+        while not any(predicate(x) for x in self.lines):
+            assert time.monotonic() < end, f"no such line in {self.lines}"
+            time.sleep(0.05)
+        return next(x for x in self.lines if predicate(x))
+
+
+def test_pcm_run_serves_the_live_view_of_that_very_run_on_view_port(tmp_path):
+    vport = free_port()
+    run = subprocess.Popen([sys.executable, "-m", "services.cli", "run", str(short_situation1(tmp_path, 30)),
+                            "--condition", "dp1", "--view-port", str(vport), "--clock", "realtime", "--period", "0.2",
+                            "--out", str(tmp_path / "run")], cwd=ROOT, stdout=subprocess.PIPE,
+                           stderr=subprocess.DEVNULL, text=True)
+    out = Lines(run.stdout)
+    pw = b = None
+    try:
+        line = out.wait(lambda x: x.startswith("# view: open"))
+        assert line.strip() == f"# view: open http://127.0.0.1:{vport}/ (the live view of this run)"
+        pw, b = browser()
+        page = b.new_page(viewport={"width": 1500, "height": 1000})
+        open_page(page, f"http://127.0.0.1:{vport}/")
+        wait_js(page, "window.pcmView.frames >= 5", timeout=120000)
+        assert page.inner_text("#run").endswith("(this run)")
+        tick, drawn = page.evaluate("[window.pcmView.tick, window.pcmView.drawn]")
+        # after the run: the page says so, with the command that replays it, and did not try to reconnect
+        wait_js(page, "document.getElementById('status').textContent.startsWith('Run finished')", timeout=120000)
+        assert f"pcm view --replay {tmp_path / 'run'}" in page.inner_text("#status")
+        assert run.wait(60) in (0, 1)  # real time: a tick whose move came after its period is not completed
+        rows = json.loads((tmp_path / "run" / "trajectory.json").read_text())
+        truth = next(r for r in rows if r["tick"] == tick)["entities"]
+        assert set(drawn) == set(truth)
+        for name, d in drawn.items():
+            assert d["world"] == pytest.approx(truth[name], abs=1e-12), name
+    finally:
+        if b is not None:
+            b.close()
+            pw.stop()
+        if run.poll() is None:
+            run.terminate()
+            run.wait(30)
+
+
+def test_a_busy_view_port_fails_the_run_at_start_with_one_line(tmp_path):
+    import socket
+
+    port = free_port()
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", port))
+        busy.listen()
+        r = subprocess.run([sys.executable, "-m", "services.cli", "run", "situation1", "--view-port", str(port),
+                            "--out", str(tmp_path / "run")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == f"error: --view-port {port}: 127.0.0.1:{port} is already in use"
+    assert not (tmp_path / "run" / "summary.json").exists() and not (tmp_path / "run" / "run.mcap").exists()

@@ -32,12 +32,13 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib.beliefs import Beliefs, Sighting
-from pcm_lib.geometry import body_vertices_world, projective_chart, world_to_local, wrap_angle
+from pcm_lib.geometry import wrap_angle
 from pcm_lib.messages import Observation
 from pcm_lib.moves import MoveSet, apply_moves, blocked
 from pcm_lib.scenario import Setup
 
 from ..runtime.bus import Bus
+from ..ui.chart import chart_facts, chart_triangles
 from ..ui.web import WebFront
 from .port import AgentPort
 
@@ -128,20 +129,12 @@ class HumanService(AgentPort):
         sc, p = self.setup.scene, self.setup.scene.params
         q = self.setup.specs[self.index].prefs[self.index]
         prefs = {n: float(q[i]) for i, n in enumerate(self.names) if i != self.index}
-        floor = []
-        for d_m in (0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0):  # floor lines this far ahead, through the chart
-            half = d_m * math.tan(p.half_fov_h) * 1.5
-            pts = np.array([[0.0, -half, d_m], [0.0, half, d_m]])  # (z, right, front) in metres, z = floor
-            local = np.stack([pts[:, 0] - p.eye_height_m, pts[:, 1], pts[:, 2]], axis=-1) / p.unit_m
-            ch = projective_chart(local, p.c)
-            floor.append({"label": f"{d_m * 100:.0f} cm", "pts": np.round(ch[:, [1, 0]], 5).tolist()})
         return {
             "scenario": self.setup.scenario, "condition": self.setup.condition, "q_n": p.q_n, "prefs": prefs,
             "kinds": {n: ("you" if i == self.index else "agent" if i < sc.n_agents else "object")
                       for i, n in enumerate(self.names)},
-            "moves": list(self.moves.names), "fov_h_deg": p.fov_h_deg,
-            "chart_extent": [math.tan(p.half_fov_h) / p.c, math.tan(p.half_fov_v) / p.c],
-            "floor": floor, "step_m": p.step_m, "turn_deg": p.turn_deg,
+            "moves": list(self.moves.names), "fov_h_deg": p.fov_h_deg, **chart_facts(p),
+            "step_m": p.step_m, "turn_deg": p.turn_deg,
         }
 
     def hear(self, agent: str, tick: int, valence: float) -> None:
@@ -200,20 +193,11 @@ class HumanService(AgentPort):
 
     def field_view(self, own_pose: np.ndarray, sightings: list[Sighting]) -> list[dict]:
         """The bodies seen, through the agent's chart: triangles in (right', up', z')."""
-        sc = self.setup.scene
-        p = sc.params
-        out = []
+        entries = []
         for s in sightings:
             e = s.entity if s.entity is not None else next(i for i, k in enumerate(self.setup.kinds) if k == s.kind)
-            body = sc.bodies[e]
-            local = world_to_local(body_vertices_world(body.vertices, s.pose), own_pose, p)
-            tris = local[body.faces]
-            keep = (tris[..., 2] > 1e-3).all(axis=1)
-            chart = projective_chart(tris[keep], p.c)
-            name = self.names[s.entity] if s.entity is not None else f"{s.kind}?"
-            out.append({"name": name, "entity": self.names[e],
-                        "tris": np.round(chart[..., [1, 0, 2]], 5).tolist()})
-        return out
+            entries.append((self.names[s.entity] if s.entity is not None else f"{s.kind}?", e, s.pose))
+        return chart_triangles(self.setup.scene, own_pose, entries)
 
     def _outcome_of(self, prev: Observation, obs: Observation) -> dict:
         """What the move of tick ``prev.tick`` did, seen at ``obs``."""

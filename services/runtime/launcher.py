@@ -36,7 +36,7 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from ..agent.human import HumanService, http_port_error
+from ..agent.human import HttpPortError, HumanService, http_port_error
 from ..agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, open_session, zenoh_config
 from ..tools.foxglove import foxglove_tap
@@ -54,8 +54,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def check_http_port(port: int) -> None:
-    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+def check_http_port(port: int, option: str = "--http-port") -> None:
+    """Fail now, before anything starts, if a page cannot have ``port`` (0: any port will do);
+    ``option`` names the port's option in the one line."""
     if not port:
         return
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -63,7 +64,12 @@ def check_http_port(port: int) -> None:
         try:
             s.bind(("127.0.0.1", port))
         except OSError as exc:
-            raise http_port_error(port, exc) from None
+            raise port_error(port, exc, option) from None
+
+
+def port_error(port: int, exc: OSError, option: str) -> HttpPortError:
+    """The one line of a page's port that cannot be listened on, naming its option."""
+    return HttpPortError(str(http_port_error(port, exc)).replace("--http-port", option, 1))
 
 
 def open_router(port: int) -> zenoh.Session:
@@ -245,10 +251,12 @@ def live_services(endpoint: str, run_id: str, client: dict | None = None, timeou
 
 class Launcher:
     def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False,
-                 user: str | None = None, credentials: str | None = None):
+                 user: str | None = None, credentials: str | None = None, view_port: int | None = None):
         """``credentials`` (with ``connect``): a ``user:password`` file for the launcher (``user``,
-        default 'launcher'); when it holds the other users too, each child gets its own line."""
+        default 'launcher'); when it holds the other users too, each child gets its own line.
+        ``view_port``: serve the live view of this run there (0: any free port), as a spectator."""
         self.spec = spec
+        self.view_port = view_port
         self.connect = connect
         self.credentials = credentials
         # the launcher's own user and password (None: an anonymous client of an open router)
@@ -257,6 +265,7 @@ class Launcher:
         self.max_restarts = max_restarts
         self.quiet = quiet
         setup, self.initial = resolve(spec)  # refuse a bad scenario before starting anything
+        self.setup = setup
         self.robots = physical_robots(spec, setup)
         self.robot_addresses: dict[str, str] = {}
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
@@ -406,6 +415,8 @@ class Launcher:
         s = self.spec
         if self.humans and len(self.humans) == 1:
             check_http_port(s.http_port)
+        if self.view_port:
+            check_http_port(self.view_port, "--view-port")
         router = None
         endpoint = self.connect
         cred_dir = s.out / "credentials"
@@ -455,6 +466,7 @@ class Launcher:
             bus.subscribe(topics.all_moves(s.run_id), table.feed)
             bus.subscribe(topics.all_valences(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/status/*", self._on_status)
+        view = await self._start_view(endpoint, client, loop) if self.view_port is not None else None
         stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, lambda: (setattr(self, "interrupted", True), stop.set()))
@@ -478,6 +490,9 @@ class Launcher:
             table.finish()
         finally:
             await self._shutdown()
+            if view is not None:
+                await view[0].stop()
+                view[1].close()
             bus.close()
             if router is not None:
                 router.close()
@@ -497,6 +512,24 @@ class Launcher:
         if not completed and self.failure is None and not self.quiet:
             print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
         return 0 if completed else 1
+
+    async def _start_view(self, endpoint: str, client: dict, loop) -> tuple:
+        """The live view of this run on ``view_port``, listening as the spectator (the 'view' user
+        when the run has credentials); (the view, its bus)."""
+        from ..ui.view import ViewService
+
+        who = self.creds.client("view") if self.creds is not None and self.creds.file("view") else client
+        vbus = ZenohBus(zenoh_config(connect=endpoint, **who), loop)
+        view = ViewService(vbus, self.spec.run_id, self.setup, chosen_by="this run",
+                           minds=[a for a in self.agents if a not in self.humans])
+        view.replay_dir = str(self.spec.out)
+        try:
+            url = await view.start(self.view_port)
+        except OSError as exc:
+            vbus.close()
+            raise port_error(self.view_port, exc, "--view-port") from None
+        print(f"# view: open {url} (the live view of this run)", flush=True)
+        return view, vbus
 
     def _on_status(self, key: str, payload: bytes) -> None:
         try:

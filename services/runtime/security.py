@@ -16,8 +16,8 @@ token; it may hear what its service subscribes to and nothing else:
   valence, diagnostics and mind; hears its own observation and every valence.
 - each gateway ``gateway-<body>``: publishes its body's pose and outcomes; hears
   its body's commands and valence, the heartbeat, both stops and the world state.
-- ``view``: a spectator; hears the world state, valences, diagnostics and minds
-  and publishes nothing at all.
+- ``view``: a spectator; hears the world state, moves, valences, diagnostics and
+  minds and publishes nothing at all.
 - ``estop``: publishes the emergency stop ``pcm/estop`` and nothing else.
 
 Every user but ``estop`` may watch the run's liveliness tokens; the launcher
@@ -91,8 +91,8 @@ def user_rights(run_id: str, user: str, agents: list[str], robots: list[str] = (
                 f"{topics.root(r)}/status/*"]
     elif user == VIEW_USER:
         own, pubs = [], []
-        subs = [topics.world_state(r), topics.all_valences(r), f"{topics.root(r)}/agent/*/diagnostics",
-                topics.all_minds(r)]
+        subs = [topics.world_state(r), topics.all_moves(r), topics.all_valences(r),
+                f"{topics.root(r)}/agent/*/diagnostics", topics.all_minds(r)]
     elif user == ESTOP_USER:
         pubs, subs = [topics.ESTOP], []
     elif user in agents:

@@ -1,10 +1,20 @@
 """``pcm view``: a spectator's page of a run, live from the bus or replayed from run.mcap.
 
-It reads the same topics as the recorder (world states, valences, diagnostics)
-and draws the arena from above: every body at its true pose, each agent's field
-of view, its expressed valence as a colour, its trail, and running plots of FE
-and valence per agent.  A time slider scrubs through the ticks seen so far (or
-the whole recording).  Live, it follows one run at a time.
+It reads what the recorder reads of the agents and the world (world states,
+moves, valences, diagnostics, minds) and draws the arena from above: every body
+at its true pose, objects coloured by the preferences of a chosen agent, each
+agent's field of view, its expressed valence as a colour, its trail (broken
+where the scene teleports a body), and plots of FE and valence per agent with
+tick axes, the scripted events and a cursor at the shown tick.  For the chosen
+agent it also draws its mind: its imagined path as ghost poses, the others'
+paths as it predicts them, where it believes each body is (and, for each other
+agent, where it believes that agent believes the objects are), the FE margin of
+its choice, and its field of consciousness through its projective chart.
+
+A tick is drawn once it is whole: every agent's valence and move (and a mind's
+diagnostics) of that tick are in, or the world has moved on without them, and
+the page says which is missing.  Live, it follows one run at a time; a replay
+plays, pauses and steps like a player.
 """
 
 from __future__ import annotations
@@ -13,25 +23,43 @@ import asyncio
 import json
 from pathlib import Path
 
+import numpy as np
+from aiohttp import web
+
 from pcm_lib import topics
-from pcm_lib.messages import Diagnostics, MessageError, ValenceMsg, WorldState
+from pcm_lib.messages import Diagnostics, MessageError, MindMsg, MoveMsg, ValenceMsg, WorldState
 from pcm_lib.scenario import Setup
+from pcm_lib.visibility import visible
 
 from ..runtime.bus import Bus
 from ..runtime.recorder import read_messages
+from .chart import chart_facts, chart_triangles
 from .web import WebFront
+
+TELEPORTS = ("swap", "reset")  # events that move a body's position without a move of its own
 
 
 class Timeline:
-    """Per tick: poses of every entity, and per agent its valence, FE and move."""
+    """Per tick: poses of every entity and the scene's events; per agent its valence, move, FE,
+    own preferences and mind.
 
-    def __init__(self) -> None:
+    ``agents`` come from the scenario when it is known, else from what is heard; ``minds`` (the
+    agents that send diagnostics, i.e. not played by a person) from whoever knows who plays
+    each agent (the launcher), else they are the agents whose diagnostics have been heard.
+    """
+
+    def __init__(self, agents: list[str] | None = None, minds: list[str] | None = None) -> None:
         self.ticks: dict[int, dict] = {}
         self.run_id: str | None = None
         self.done = False
+        self.agents = list(agents) if agents else None
+        self.minds = set(minds) if minds is not None else None
+        self.speakers: set[str] = set()
+        self.diagnosed: set[str] = set()
 
     def _tick(self, t: int) -> dict:
-        return self.ticks.setdefault(t, {"tick": t, "poses": {}, "valence": {}, "fe": {}, "move": {}})
+        return self.ticks.setdefault(t, {"tick": t, "poses": {}, "events": [], "valence": {}, "fe": {}, "move": {},
+                                         "prefs": {}, "mind": {}})
 
     def feed(self, key: str, payload: bytes) -> bool:
         try:
@@ -43,40 +71,112 @@ class Timeline:
                 if st.done:
                     self.done = True
                 else:
-                    self._tick(st.tick)["poses"] = {n: list(p) for n, p in st.poses.items()}
-            elif key.endswith("/valence"):
-                v = ValenceMsg.decode(payload)
-                if not v.agent == v.sender == topics.agent_of(key):
-                    return False
-                self._tick(v.tick)["valence"][v.agent] = v.valence
-            elif key.endswith("/diagnostics"):
-                d = Diagnostics.decode(payload)
-                if not d.agent == d.sender == topics.agent_of(key):
-                    return False
-                row = self._tick(d.tick)
-                row["fe"][d.agent] = d.fe
-                row["move"][d.agent] = d.move
-            else:
+                    row = self._tick(st.tick)
+                    row["poses"] = {n: list(p) for n, p in st.poses.items()}
+                    row["events"] = list(st.events)
+                    row["acted"] = list(st.acted)
+                return True
+            kind = key.rsplit("/", 1)[-1]
+            cls = {"valence": ValenceMsg, "move": MoveMsg, "diagnostics": Diagnostics, "mind": MindMsg}.get(kind)
+            if cls is None:
+                return False
+            m = cls.decode(payload)
+            if not m.agent == m.sender == topics.agent_of(key):
                 return False
         except MessageError:
             return False
+        row = self._tick(m.tick)
+        self.speakers.add(m.agent)
+        if kind == "valence":
+            row["valence"][m.agent] = m.valence
+        elif kind == "move":
+            row["move"][m.agent] = m.move
+        elif kind == "diagnostics":
+            self.diagnosed.add(m.agent)
+            row["fe"][m.agent] = m.fe
+            row["move"][m.agent] = m.move
+            names = list(m.believed)
+            if m.agent in names and names.index(m.agent) < len(m.prefs):
+                own = m.prefs[names.index(m.agent)]
+                row["prefs"][m.agent] = {n: q for n, q in zip(names, own) if n != m.agent}
+        else:
+            row["mind"][m.agent] = mind_summary(m)
         return True
 
+    def agents_of(self, poses: dict) -> list[str]:
+        if self.agents:
+            return self.agents
+        return [n for n in poses if n in self.speakers or n.startswith("agent")]
+
+    def _missing(self, t: int, row: dict, nxt: dict | None) -> dict[str, list[str]]:
+        """What has not arrived of tick ``t``, per agent (after the tick: what never came)."""
+        minds = self.minds if self.minds is not None else self.diagnosed
+        out = {}
+        for a in self.agents_of(row["poses"]):
+            gone = [what for what, have in (("valence", a in row["valence"]), ("move", a in row["move"]),
+                                            ("diagnostics", a not in minds or a in row["fe"])) if not have]
+            if nxt is not None and a not in nxt.get("acted", [a]):
+                gone = [g if g != "move" else "move (none in time)" for g in gone]
+            if gone:
+                out[a] = gone
+        return out
+
     def frames(self) -> list[dict]:
-        return [self.ticks[t] for t in sorted(self.ticks) if self.ticks[t]["poses"]]
+        ts = [t for t in sorted(self.ticks) if self.ticks[t]["poses"]]
+        out = []
+        for t in ts:
+            row = self.ticks[t]
+            nxt = self.ticks.get(t + 1) if t + 1 in self.ticks and self.ticks[t + 1]["poses"] else None
+            missing = self._missing(t, row, nxt)
+            over = nxt is not None or self.done
+            out.append({**row, "missing": missing, "over": over, "whole": not missing or over})
+        return out
+
+
+def mind_summary(m: MindMsg) -> dict:
+    """What the page draws of a mind: its path's poses and moves, the others' predicted moves,
+    the first moves' FE and the margin, and the worlds it believes and attributes."""
+    return {"planned": m.planned, "dp": m.dp, "chosen": m.chosen, "fe": m.fe, "margin": m.margin,
+            "moves": list(m.moves), "first_move_fe": list(m.first_move_fe),
+            "own": {n: list(p) for n, p in m.own.items()},
+            "attributed": {a: {n: list(p) for n, p in w.items()} for a, w in m.attributed.items()},
+            "path": [{"move": s.move, "predicted": dict(s.predicted), "fe": s.fe,
+                      "poses": {n: list(p) for n, p in s.poses.items()}} for s in m.path]}
 
 
 def scene_info(setup: Setup | None) -> dict:
-    """Footprints (length, width) of every body and the field of view, for drawing."""
+    """What the page needs of the scenario: footprints (length, width) of every body, the field of
+    view, the agents and their own preferences as the scenario starts them, the scripted events
+    (tick, action, entities), and the projective chart's bounds and floor lines."""
     if setup is None:
-        return {"bodies": {}, "fov_h_deg": 90.0, "agents": []}
+        return {"bodies": {}, "fov_h_deg": 90.0, "agents": [], "prefs": {}, "q_n": 0.5, "events": [],
+                "iterations": None, "humans": [], "kinds": {}}
     sc = setup.scene
     bodies = {}
     for name, body in zip(sc.names, sc.bodies):
         lo, hi = body.vertices.min(axis=0), body.vertices.max(axis=0)
         bodies[name] = [float(hi[0] - lo[0]), float(hi[1] - lo[1])]
-    return {"bodies": bodies, "fov_h_deg": sc.params.fov_h_deg, "agents": list(sc.names[: sc.n_agents]),
-            "view_range_m": min(1.0, sc.params.far_units * sc.params.unit_m)}
+    agents = list(sc.names[: sc.n_agents])
+    prefs = {a: {n: float(q) for n, q in zip(sc.names, setup.specs[i].prefs[i]) if n != a}
+             for i, a in enumerate(agents)}
+    events = [{"at": ev.at, "action": ev.action, "entities": [sc.names[i] for i in ev.entities]}
+              for ev in setup.events if not (ev.action == "hold" and ev.at == 0)]  # the first ticks' hold is no news
+    return {"bodies": bodies, "fov_h_deg": sc.params.fov_h_deg, "agents": agents,
+            "view_range_m": min(1.0, sc.params.far_units * sc.params.unit_m), "prefs": prefs,
+            "q_n": sc.params.q_n, "events": events, "iterations": setup.iterations, "humans": list(setup.humans),
+            "kinds": {n: ("agent" if i < sc.n_agents else "object") for i, n in enumerate(sc.names)},
+            **chart_facts(sc.params)}
+
+
+def field_of(setup: Setup, poses: dict, agent: str) -> list[dict]:
+    """The bodies ``agent`` sees at the true ``poses``, through its projective chart (as perception
+    gives them to it: a look-alike by its kind only)."""
+    sc = setup.scene
+    i = list(sc.names).index(agent)
+    arr = np.array([poses[n] for n in sc.names], dtype=float)
+    seen = np.flatnonzero(visible(sc, arr, i))
+    entries = [(sc.names[e] if setup.kinds[e] is None else f"{setup.kinds[e]}?", int(e), arr[e]) for e in seen]
+    return chart_triangles(sc, arr[i], entries)
 
 
 class ViewError(Exception):
@@ -95,14 +195,15 @@ def recording_path(arg: str) -> Path:
     return path
 
 
-def load_recording(path: Path) -> Timeline:
+def load_recording(path: Path, timeline: Timeline | None = None) -> Timeline:
     """Every tick of a recording; a file that is not a pcm recording is refused."""
-    timeline = Timeline()
+    timeline = timeline or Timeline()
     try:
         for key, _, _, data in read_messages(path):
             timeline.feed(key, data)
     except Exception as exc:  # whatever the mcap reader makes of a file that is no mcap
         raise ViewError(f"--replay {path}: not a pcm recording (not MCAP: {exc})") from None
+    timeline.done = True  # a recording is the whole of what was heard
     if not timeline.frames():
         raise ViewError(f"--replay {path}: not a pcm recording (no world state in it)")
     return timeline
@@ -127,20 +228,32 @@ class ViewService:
     """Not a participant: it only listens (live) or reads a file (replay).
 
     Live, it follows one run: the one named (``run_id``) or, with ``run_id``
-    '*', the first whose world state it sees; it says which, and that it is
-    waiting until that run's first state arrives.  Other runs on the same
-    router are ignored.
+    '*', the first whose world state it sees; it says which (``chosen_by``: how
+    the named run was chosen), and that it is waiting until that run's first
+    state arrives.  Other runs on the same router are ignored.  ``minds``: the
+    agents that are not played by a person, when known (see ``Timeline``).
     """
 
-    def __init__(self, bus: Bus | None, run_id: str, setup: Setup | None, replay: Path | None = None):
+    SUFFIXES = ("world/state", "agent/*/move", "agent/*/valence", "agent/*/diagnostics", "agent/*/mind")
+
+    def __init__(self, bus: Bus | None, run_id: str, setup: Setup | None, replay: Path | None = None,
+                 chosen_by: str = "named by --run-id", minds: list[str] | None = None):
         self.bus = bus
         self.run_id = run_id
+        self.setup = setup
         self.following = None if run_id == "*" else run_id
+        self.chosen_by = chosen_by
         self.others: set[str] = set()
-        self.timeline = load_recording(replay) if replay is not None else Timeline()
+        agents = list(setup.scene.names[: setup.scene.n_agents]) if setup is not None else None
+        self.timeline = Timeline(agents, minds)
+        if replay is not None:
+            load_recording(replay, self.timeline)
         self.info = scene_info(setup)
         self.replay = replay
         self.web = WebFront("view.html", None, self.snapshot)
+        self.web.app.router.add_get("/field", self._field)
+        self._pending = False
+        self.replay_dir: str | None = None  # where the followed run's recording is (the launcher knows it)
 
     def _label(self) -> str:
         """What the page shows as the run: its id, how it was chosen, or that it is awaited."""
@@ -148,15 +261,41 @@ class ViewService:
             return self.timeline.run_id or self.run_id
         if self.following is None:
             return "waiting for a run to start (the first one seen will be followed)"
-        how = "named by --run-id" if self.run_id != "*" else "the first run seen"
+        how = self.chosen_by if self.run_id != "*" else "the first run seen"
         if not self.timeline.frames():
             return f"{self.following} ({how}; waiting for it to start)"
         return f"{self.following} ({how})"
 
     def snapshot(self) -> dict:
-        return {"info": self.info, "frames": self.timeline.frames(), "live": self.replay is None,
+        frames = self.timeline.frames()
+        return {"info": self.info, "frames": frames, "live": self.replay is None,
                 "done": self.timeline.done, "run_id": self._label(), "following": self.following,
-                "waiting": self.replay is None and not self.timeline.frames(), "other_runs": sorted(self.others)}
+                "waiting": self.replay is None and not frames, "other_runs": sorted(self.others),
+                "replay_command": (f"pcm view --replay {self.replay_dir}" if self.replay_dir else None)}
+
+    async def _field(self, request: web.Request) -> web.Response:
+        """GET /field?agent=A&tick=T: A's field of consciousness at tick T, from the true poses."""
+        agent, tick = request.query.get("agent", ""), request.query.get("tick", "")
+        if self.setup is None:
+            return web.json_response({"error": "the scenario is not known: start pcm view with it "
+                                               "(pcm view SCENARIO ...) to see fields of consciousness"})
+        row = self.timeline.ticks.get(int(tick)) if tick.lstrip("-").isdigit() else None
+        if row is None or not row["poses"] or agent not in self.info["agents"]:
+            return web.json_response({"error": f"no tick {tick!r} of agent {agent!r}"}, status=404)
+        return web.json_response({"agent": agent, "tick": int(tick), "view": field_of(self.setup, row["poses"], agent)})
+
+    def _broadcast_soon(self) -> None:
+        """One push for a burst of messages (a tick's valences, moves, diagnostics and minds)."""
+        if self._pending:
+            return
+        self._pending = True
+
+        async def push() -> None:
+            await asyncio.sleep(0.03)
+            self._pending = False
+            await self.web.broadcast(self.snapshot())
+
+        asyncio.get_running_loop().create_task(push())
 
     def _on_any(self, key: str, payload: bytes) -> None:
         run = run_of(key)
@@ -168,21 +307,29 @@ class ViewService:
         if run != self.following:
             self.others.add(run)
             return
-        if self.timeline.feed(key, payload) and key.endswith("/world/state"):
-            asyncio.get_running_loop().create_task(self.web.broadcast(self.snapshot()))
+        if self.timeline.feed(key, payload):
+            self._broadcast_soon()
 
-    async def run(self, http_port: int = 0, until_done: bool = False) -> None:
+    async def start(self, http_port: int = 0) -> str:
+        """Listen (live) and serve the page; its URL."""
         if self.replay is None:
             root = topics.root(self.run_id) if self.run_id != "*" else "pcm/*"
-            for suffix in ("world/state", "agent/*/valence", "agent/*/diagnostics"):
+            for suffix in self.SUFFIXES:
                 self.bus.subscribe(f"{root}/{suffix}", self._on_any)
-        url = await self.web.start("127.0.0.1", http_port)
+        return await self.web.start("127.0.0.1", http_port)
+
+    async def stop(self) -> None:
+        await self.web.broadcast(self.snapshot())
+        await self.web.stop("run finished" if self.timeline.done else "")
+
+    async def run(self, http_port: int = 0, until_done: bool = False) -> None:
+        url = await self.start(http_port)
         print(f"# view: open {url}", flush=True)
         try:
             while not (until_done and self.timeline.done):
                 await asyncio.sleep(0.2)
         finally:
-            await self.web.stop()
+            await self.stop()
 
 
 def replay_setup(recording: Path):
@@ -199,4 +346,5 @@ def replay_setup(recording: Path):
         return None
 
 
-__all__ = ["ViewService", "ViewError", "Timeline", "replay_setup", "recording_path", "load_recording", "live_bus"]
+__all__ = ["ViewService", "ViewError", "Timeline", "replay_setup", "recording_path", "load_recording", "live_bus",
+           "field_of", "scene_info"]

@@ -36,6 +36,7 @@ class WebFront:
         self.app.router.add_get("/ws", self._socket)
         self.app.router.add_get("/state", self._state)
         self.app.router.add_get("/favicon.ico", self._no_icon)
+        self.app.router.add_get("/{script:[a-z_]+\\.js}", self._script)
         self.runner: web.AppRunner | None = None
         self.url = ""
         self.rejected = 0
@@ -58,6 +59,13 @@ class WebFront:
 
     async def _index(self, request: web.Request) -> web.Response:
         return web.Response(text=page(self.page_name), content_type="text/html")
+
+    async def _script(self, request: web.Request) -> web.Response:
+        """A script the pages share (static/NAME.js)."""
+        name = request.match_info["script"]
+        if not (resources.files("services.ui") / "static" / name).is_file():
+            raise web.HTTPNotFound()
+        return web.Response(text=page(name), content_type="application/javascript")
 
     async def _no_icon(self, request: web.Request) -> web.Response:
         return web.Response(status=204)  # no icon, and no 404 in the browser's console
