@@ -17,7 +17,7 @@ from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
 from .perspective import FieldMemo, FieldView, Scene, field_values
-from .planning import Plan, PlanningProblem, plan_fast, plan_reference
+from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request
 
 
@@ -58,6 +58,7 @@ class Decision:
     mu: np.ndarray  # (E,) own perceived values (own entry = q_n)
     sigma: np.ndarray  # (E,)
     prefs: np.ndarray  # (A, E) after this tick's inference
+    plan: Plan | None = None  # the plan behind the move (None when held in place)
 
 
 class Mind:
@@ -79,6 +80,8 @@ class Mind:
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan] | None = None
         self.tick = -1
+        self.certainty = np.zeros((a, e))  # c_{s,a,e} of the last update of each row a
+        self.certainty_tick = np.full(a, -1)  # the tick of that update (-1: never)
 
     # --- inference (Appendix 'Inverse inference on preferences') -----------------
     def infer(self, valences: dict[int, float]) -> None:
@@ -101,6 +104,7 @@ class Mind:
         for row, (a, v) in enumerate(heard, start=1):
             c = certainty(sigma[0, a], sigma[row])
             c[a] = 0.0  # an agent's self-image is not read from its valence
+            self.certainty[a], self.certainty_tick[a] = c, self.tick
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
 
@@ -129,8 +133,9 @@ class Mind:
         """
         key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
         if self._last_plan is not None and self._last_plan[0] == key:
-            fe = self._last_plan[1].path_fe
-            return make_plan(fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance)
+            last = self._last_plan[1]
+            return make_plan(last.path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
+                             last.tree)
         plan = self._plan(prob, self.rng)
         self._last_plan = (key, plan)
         return plan
@@ -155,6 +160,7 @@ class Mind:
         mu = field_values(sc, view, self.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
+        plan = None
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
         else:
@@ -163,7 +169,47 @@ class Mind:
         mu = mu.copy()
         mu[s] = sc.params.q_n
         return Decision(tick, move, self.moves.names[move], float(e_pos - e_neg), float(e_pos), float(e_neg),
-                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy())
+                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy(), plan)
+
+
+def imagination(mind: Mind, decision: Decision) -> dict:
+    """What ``mind`` imagined and attributes behind ``decision`` (its last step), as JSON-ready data.
+
+    The fields of ``messages.MindMsg`` after the common ones: the best path
+    under the chosen first move, each of its steps with the others' predicted
+    moves, every agent's imagined pose, C_s and its summands (``cost_terms``,
+    times a_k = 1/dp); the FE of each first move and the margin of the choice;
+    the subject's own world, the objects of the world it attributes to each
+    other agent, p_{s,a,e} and the certainties of the last updates.
+    """
+    sc = mind.scene
+    a, names = sc.n_agents, list(sc.names)
+    prob = mind.problem()
+    plan = decision.plan
+    out = {
+        "entities": names, "planned": plan is not None, "dp": prob.dp, "moves": list(mind.moves.names),
+        "first_move_fe": [], "chosen": decision.move_name, "fe": float(decision.plan_fe), "margin": None,
+        "own": {n: tuple(map(float, p)) for n, p in zip(names, prob.poses)}, "path": [],
+        "attributed": {names[b]: {n: tuple(map(float, p)) for n, p in zip(names[a:], prob.objects[b])}
+                       for b in prob.others},
+        "prefs": prob.prefs.tolist(), "certainty": mind.certainty.tolist(),
+        "certainty_tick": mind.certainty_tick.tolist(),
+    }
+    if plan is None:
+        return out
+    path = plan.best_path()
+    terms = cost_terms(prob, path.agents) / prob.dp
+    rest = np.delete(plan.first_move_fe, plan.move)
+    out.update(first_move_fe=plan.first_move_fe.tolist(), fe=float(plan.fe),
+               margin=float(rest.min() - plan.fe) if rest.size else None)
+    moves = mind.moves.names
+    out["path"] = [{
+        "move": moves[path.moves[k]],
+        "predicted": {names[o]: moves[path.predicted[k, o]] for o in prob.others if path.predicted[k, o] >= 0},
+        "poses": {names[b]: tuple(map(float, path.agents[k, b])) for b in range(a)},
+        "cost": float(path.costs[k]), "fe": float(path.costs[k] / prob.dp), "terms": terms[k].tolist(),
+    } for k in range(prob.dp)]
+    return out
 
 
 def mind_state(mind: Mind) -> dict:
@@ -178,6 +224,8 @@ def mind_state(mind: Mind) -> dict:
         "labels": b.labels.tolist(),
         "tracks": {str(k): v for k, v in b.tracks.items()},
         "rng": mind.rng.bit_generator.state,
+        "certainty": mind.certainty.tolist(),
+        "certainty_tick": mind.certainty_tick.tolist(),
     }
 
 
@@ -198,3 +246,6 @@ def restore_mind(mind: Mind, state: dict) -> None:
     b.labels = np.array(state["labels"], dtype=int)
     b.tracks = {int(k): int(v) for k, v in state["tracks"].items()}
     mind.rng.bit_generator.state = state["rng"]
+    if "certainty" in state:
+        mind.certainty = np.array(state["certainty"], dtype=float)
+        mind.certainty_tick = np.array(state["certainty_tick"], dtype=int)

@@ -483,6 +483,12 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap (its continuations run.1.mcap, ... follow) or a run directory")
     q.set_defaults(func=cmd_inspect)
+    x = sub.add_parser("explain", help="one agent's decision at one tick of a recording, in words and numbers")
+    x.add_argument("recording", help="a run.mcap (its continuations follow) or a run directory")
+    x.add_argument("--agent", required=True)
+    x.add_argument("--tick", type=int, required=True)
+    x.set_defaults(func=lambda a: __import__("services.tools.explain", fromlist=["main"]).main(a.recording, a.agent,
+                                                                                             a.tick))
     return parser
 
 

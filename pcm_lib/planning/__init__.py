@@ -1,7 +1,8 @@
 """Planning to a depth dp (Model, eq. FE; Appendix 'More sophisticated case'; Algorithm 6)."""
 
 from .fast import plan_fast
-from .problem import Plan, PlanningProblem, subject_cost
+from .problem import ImaginedPath, Plan, PlanningProblem, cost_terms, replay_path, subject_cost
 from .reference import plan_reference
 
-__all__ = ["Plan", "PlanningProblem", "plan_fast", "plan_reference", "subject_cost"]
+__all__ = ["ImaginedPath", "Plan", "PlanningProblem", "cost_terms", "plan_fast", "plan_reference", "replay_path",
+           "subject_cost"]

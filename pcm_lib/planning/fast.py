@@ -29,7 +29,7 @@ import numpy as np
 
 from ..moves import blocked
 from ..perspective import pose_kl, pose_table
-from .problem import Plan, PlanningProblem, first_min, make_plan
+from .problem import Plan, PlanningProblem, Tree, first_min, make_plan
 
 #: Most imagined states a batch takes on speculatively (beyond this, evaluating
 #: every outcome costs more than the batch it saves).
@@ -327,12 +327,13 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
     terms = _Terms(prob, poses)
     x = poses.root[None]  # the root
     costs: list[np.ndarray | None] = [None] * dp
+    ids: list[np.ndarray | None] = [None] * dp  # the tree's states, level by level (``Tree``)
+    predicted: list[np.ndarray | None] = [None] * dp
     if not pred:
-        levels = []
-        for _ in range(dp):
+        for k in range(dp):
             x = _expand(x, s, poses.moves(s, x))
-            levels.append(x)
-        return _finish(prob, terms.costs([(-1, lv) for lv in levels]), rng)
+            ids[k], predicted[k] = x, np.full((m**k, a), -1)
+        return _finish(prob, terms.costs([(-1, lv) for lv in ids]), rng, poses, ids, predicted)
     k_out = m ** len(others)
     pending: list[tuple[int, np.ndarray]] = []  # (level, states) whose C_s is still due
     k = 0  # x: the nodes of level k, before the others' predicted move
@@ -357,14 +358,18 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
         rows = np.arange(n)
         if not spec:  # the others' predicted moves, then the subject's from there
             y = x.copy()
+            predicted[k] = np.full((n, a), -1)
             for (o, cand), cost in zip(cands, out[: len(cands)]):
-                y[:, o] = cand[rows, first_min(cost.reshape(n, m), prob.scene.params.tie_tolerance)]
+                predicted[k][:, o] = first_min(cost.reshape(n, m), prob.scene.params.tie_tolerance)
+                y[:, o] = cand[rows, predicted[k][:, o]]
             x = _expand(y, s, poses.moves(s, y))
             pending.append((k, x))
+            ids[k] = x
             k += 1
             continue
         pick = _picked(prob, out[: len(cands)], n)
         x1 = zs.reshape(n, k_out, m, a)[rows, pick].reshape(n * m, a)
+        ids[k], predicted[k] = x1, _joint_moves(pick, others, m, a)
         if last:
             costs[k] = out[-1].reshape(n, k_out, m)[rows, pick].ravel()
             break
@@ -372,19 +377,30 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
         # level k + 1's predictions were evaluated under every outcome: keep the actual one
         sel = [(o, c.reshape(n, k_out, m, m)[rows, pick].reshape(n * m, m)) for o, c in cands2]
         cost2 = [c.reshape(n, k_out, m * m)[rows, pick].ravel() for c in out[len(cands):]]
-        y1 = _outcomes(x1, sel).reshape(n * m, k_out, a)[np.arange(n * m), _picked(prob, cost2, n * m)]
+        pick2 = _picked(prob, cost2, n * m)
+        y1 = _outcomes(x1, sel).reshape(n * m, k_out, a)[np.arange(n * m), pick2]
         x = _expand(y1, s, poses.moves(s, y1))
         pending.append((k + 1, x))
+        ids[k + 1], predicted[k + 1] = x, _joint_moves(pick2, others, m, a)
         k += 2
     if pending:
         for (lv, _), c in zip(pending, terms.costs([(-1, st) for _, st in pending])):
             costs[lv] = c
-    return _finish(prob, costs, rng)
+    return _finish(prob, costs, rng, poses, ids, predicted)
 
 
-def _finish(prob: PlanningProblem, costs, rng: np.random.Generator) -> Plan:
+def _joint_moves(pick: np.ndarray, others: list[int], m: int, a: int) -> np.ndarray:
+    """Each agent's move (N, A) in the joint outcomes ``pick`` of ``_outcomes`` (the first other slowest); -1 elsewhere."""
+    out = np.full((len(pick), a), -1)
+    for i, o in enumerate(others):
+        out[:, o] = (pick // m ** (len(others) - 1 - i)) % m
+    return out
+
+
+def _finish(prob: PlanningProblem, costs, rng: np.random.Generator, poses: _Poses, ids, predicted) -> Plan:
     m, dp = len(prob.moves), prob.dp
     fe = np.zeros(1)
     for c in costs:
         fe = fe.repeat(m) + c / dp
-    return make_plan(fe, m, dp, rng, prob.scene.params.tie_tolerance)
+    tree = Tree(poses.frame[:3].T, ids, list(costs), predicted)
+    return make_plan(fe, m, dp, rng, prob.scene.params.tie_tolerance, tree)

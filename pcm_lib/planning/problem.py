@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..appraisal import view_kl
 from ..moves import MoveSet, resolve_moves
-from ..perspective import FieldView, Scene, field_free_energy, view_fields
+from ..perspective import FieldView, Scene, field_free_energy, field_values, view_fields
 
 
 @dataclass(frozen=True, eq=False)
@@ -188,6 +189,35 @@ def choose_first_move(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random
 
 
 @dataclass(frozen=True)
+class Tree:
+    """The imagined tree behind a plan, level by level, nodes in lexicographic order of the subject's moves.
+
+    Level k (0-based) holds the M^(k+1) states after the subject's (k+1)-th
+    imagined move: ``ids[k]`` (M^(k+1), A) index each agent's pose in
+    ``frame`` (P, 3), ``costs[k]`` (M^(k+1),) is C_s of each state, and
+    ``predicted[k]`` (M^k, A) each agent's predicted move from the parent node
+    (-1 for the subject, and for everyone without Pred).
+    """
+
+    frame: np.ndarray
+    ids: list[np.ndarray]
+    costs: list[np.ndarray]
+    predicted: list[np.ndarray]
+
+
+@dataclass(frozen=True)
+class ImaginedPath:
+    """One path of a plan's tree: the subject's moves, every agent's imagined poses, each step's cost."""
+
+    leaf: int  # index of the path in ``Plan.path_fe``
+    moves: np.ndarray  # (dp,) the subject's imagined moves
+    predicted: np.ndarray  # (dp, A) each agent's predicted move at each step (-1: none)
+    agents: np.ndarray  # (dp, A, 3) every agent's pose after each step
+    costs: np.ndarray  # (dp,) C_s of each state
+    fe: float  # sum_k C_s / dp, accumulated as the planners do: Plan.path_fe[leaf]
+
+
+@dataclass(frozen=True)
 class Plan:
     """A decision: the chosen move and the free energies behind it."""
 
@@ -195,9 +225,88 @@ class Plan:
     fe: float  # FE of the chosen move's best path
     first_move_fe: np.ndarray  # (M,) best FE among paths starting with each move
     path_fe: np.ndarray  # (M^dp,) every path, lexicographic
+    tree: Tree | None = None  # the imagined states behind path_fe
+
+    def best_path(self) -> ImaginedPath:
+        """The best path under the chosen first move (the first such path at an exact tie)."""
+        if self.tree is None:
+            raise ValueError("this plan keeps no tree")
+        m = len(self.first_move_fe)
+        per = self.path_fe.reshape(m, -1)
+        return tree_path(self.tree, m, self.move * per.shape[1] + int(per[self.move].argmin()))
 
 
-def make_plan(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random.Generator, tol: float) -> Plan:
+def tree_path(tree: Tree, n_moves: int, leaf: int) -> ImaginedPath:
+    """The path ending at ``leaf`` (its index in lexicographic order) read off the tree."""
+    dp = len(tree.ids)
+    nodes = [leaf // n_moves ** (dp - 1 - k) for k in range(dp)]
+    parents = [0] + nodes[:-1]
+    agents = np.stack([tree.frame[tree.ids[k][nodes[k]]] for k in range(dp)])
+    costs = np.array([tree.costs[k][nodes[k]] for k in range(dp)])
+    fe = 0.0
+    for c in costs:
+        fe = fe + c / dp
+    return ImaginedPath(leaf, np.array([n % n_moves for n in nodes]),
+                        np.stack([tree.predicted[k][parents[k]] for k in range(dp)]), agents, costs, float(fe))
+
+
+def make_plan(path_fe: np.ndarray, n_moves: int, dp: int, rng: np.random.Generator, tol: float,
+              tree: Tree | None = None) -> Plan:
     move = choose_first_move(path_fe, n_moves, dp, rng, tol)
     per_first = path_fe.reshape(n_moves, -1).min(axis=1)
-    return Plan(move, float(per_first[move]), per_first, path_fe)
+    return Plan(move, float(per_first[move]), per_first, path_fe, tree)
+
+
+def replay_path(prob: PlanningProblem, moves: np.ndarray) -> ImaginedPath:
+    """A path of the subject's moves walked through the model one state at a time, as Algorithm 6 does.
+
+    At each step the others' predicted moves (Pred: each other's first argmin
+    of its predicted cost, ``other_cost``) come first, then the subject's move
+    (``candidate_poses``), then C_s of the state (``subject_cost``).
+    """
+    s, a, n_moves = prob.subject, prob.scene.n_agents, len(prob.moves)
+    tol = prob.scene.params.tie_tolerance
+    moves = np.asarray(moves, dtype=int)
+    if moves.shape != (prob.dp,) or ((moves < 0) | (moves >= n_moves)).any():
+        raise ValueError(f"moves must be {prob.dp} indices into the move set of {n_moves}")
+    state = prob.poses[:a].copy()
+    predicted = np.full((prob.dp, a), -1)
+    agents, costs = [], []
+    fe, leaf = 0.0, 0
+    for k, move in enumerate(moves.tolist()):
+        if prob.pred:
+            before = state.copy()
+            for o in prob.others:
+                cand = candidate_poses(prob, o, world_of(prob, o, before[None]))[0]
+                trials = np.repeat(before[None], n_moves, axis=0)
+                trials[:, o] = cand
+                predicted[k, o] = int(first_min(other_cost(prob, o, trials), tol))
+                state[o] = cand[predicted[k, o]]
+        state[s] = candidate_poses(prob, s, world_of(prob, s, state[None]))[0, move]
+        agents.append(state.copy())
+        costs.append(float(subject_cost(prob, state[None])[0]))
+        fe = fe + costs[-1] / prob.dp
+        leaf = leaf * n_moves + move
+    return ImaginedPath(leaf, moves, predicted, np.stack(agents), np.array(costs), float(fe))
+
+
+def cost_terms(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
+    """The summands of C_s in each state, (N, A, E): omega_{s,b,e} D_KL of perspective b on entity e.
+
+    omega_{s,b,e} = I^m_{s,s,b} / (|E| - 1); zero for e = b and for the
+    perspectives C_s does not weigh.  Their sum over (b, e) is ``subject_cost``
+    (Model > 'Action selection steps'): the same fields (``subject_request``,
+    ``view_fields``), the same preferences p_{s,b,.}, the same KL.
+    """
+    sc = prob.scene
+    p = sc.params
+    request = subject_request(prob, agents)
+    n, e = agents.shape[0], sc.n_entities
+    out = np.zeros((n, sc.n_agents, e))
+    for b in request.used:
+        view = view_fields(sc, np.full(n, b), request.viewer_poses[b], request.worlds[b])
+        mu = field_values(sc, view, np.broadcast_to(prob.prefs[b], (n, e)))
+        kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor)
+        kl[:, b] = 0.0
+        out[:, b] = request.weights[b] * kl / (e - 1)
+    return out

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.messages import Diagnostics, Observation
-from pcm_lib.mind import Mind, mind_state, restore_mind
+from pcm_lib.messages import Diagnostics, MindMsg, Observation
+from pcm_lib.mind import Mind, imagination, mind_state, restore_mind
 from pcm_lib.scenario import Setup
 from pcm_lib.simulation import agent_seeds
 
@@ -90,7 +90,7 @@ class AgentService(AgentPort):
         self._news.set()  # a waiting decision re-checks whether the world moved on
 
     def act(self, obs: Observation) -> None:
-        """Decide the tick, checkpoint, then say it: valence, move, diagnostics."""
+        """Decide the tick, checkpoint, then say it: valence, move, diagnostics, mind."""
         t = obs.tick
         sights = self.sightings_of(obs)
         heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
@@ -103,7 +103,9 @@ class AgentService(AgentPort):
             mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
             believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)},
             heard={self.names[j]: float(v) for j, v in heard.items()})
-        self.said = [valence, move, (topics.diagnostics(self.run_id, self.name), diag.encode())]
+        mind = MindMsg.make(**common, **imagination(self.mind, d))
+        self.said = [valence, move, (topics.diagnostics(self.run_id, self.name), diag.encode()),
+                     (topics.mind(self.run_id, self.name), mind.encode())]
         self.valences_said = {k: v for k, v in self.valences_said.items() if k == t - 1} | {t: valence[1]}
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
