@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..appraisal import view_kl
+from ..appraisal import perceived_value, view_kl
 from ..moves import MoveSet, resolve_moves
-from ..perspective import FieldView, Scene, field_free_energy, field_values, view_fields
+from ..perspective import FieldView, Scene, _pose_geometry, field_free_energy, pose_table, view_fields
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,20 +293,36 @@ def replay_path(prob: PlanningProblem, moves: np.ndarray) -> ImaginedPath:
 def cost_terms(prob: PlanningProblem, agents: np.ndarray) -> np.ndarray:
     """The summands of C_s in each state, (N, A, E): omega_{s,b,e} D_KL of perspective b on entity e.
 
-    omega_{s,b,e} = I^m_{s,s,b} / (|E| - 1); zero for e = b and for the
-    perspectives C_s does not weigh.  Their sum over (b, e) is ``subject_cost``
-    (Model > 'Action selection steps'): the same fields (``subject_request``,
-    ``view_fields``), the same preferences p_{s,b,.}, the same KL.
+    omega_{s,b,e} = I^m_{s,s,b} / (|E| - 1) (Model > 'Action selection steps';
+    Appendix 'Intermediary case'); zero for e = b and for the perspectives C_s
+    does not weigh.  Each summand is the fast planner's (``perspective.pose_kl``'s
+    quantities, without its memo: b's pose in the state, aimed at the subject
+    under Scb, e's pose in the state or in b's world, p_{s,b,e}), so their sum
+    over (b, e) is ``subject_cost`` of the state.
     """
     sc = prob.scene
     p = sc.params
-    request = subject_request(prob, agents)
-    n, e = agents.shape[0], sc.n_entities
-    out = np.zeros((n, sc.n_agents, e))
-    for b in request.used:
-        view = view_fields(sc, np.full(n, b), request.viewer_poses[b], request.worlds[b])
-        mu = field_values(sc, view, np.broadcast_to(prob.prefs[b], (n, e)))
-        kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor)
-        kl[:, b] = 0.0
-        out[:, b] = request.weights[b] * kl / (e - 1)
+    agents = np.asarray(agents, dtype=float)
+    n, a = agents.shape[:2]
+    e, s = sc.n_entities, prob.subject
+    o = e - a
+    weights = prob.im[s]
+    out = np.zeros((n, a, e))
+    used = np.flatnonzero(weights != 0.0)
+    if used.size == 0 or n == 0:
+        return out
+    # pose ids: agent i in state k at k * a + i; object j of agent b's world at n * a + b * o + j
+    xyz = np.concatenate([agents.reshape(-1, 3), prob.objects.reshape(-1, 3)]).T
+    frame = np.concatenate([xyz, np.cos(xyz[2:]), np.sin(xyz[2:])])
+    table = pose_table(sc, frame, np.concatenate([np.tile(np.arange(a), n), np.tile(np.arange(a, e), a)]))
+    k, b, ent = (g.ravel() for g in np.meshgrid(np.arange(n), used, np.arange(e), indexing="ij"))
+    keep = ent != b
+    k, b, ent = k[keep], b[keep], ent[keep]
+    aim = None
+    if prob.scb:
+        rows = np.flatnonzero(b != s)
+        aim = (rows, k[rows] * a + s)
+    gamma, v_p, sigma = _pose_geometry(table, k * a + b, np.where(ent < a, k * a + ent, n * a + b * o + ent - a), aim)
+    mu = perceived_value(prob.prefs[b, ent], gamma, v_p, sc.v_tot, p.q_n)
+    out[k, b, ent] = weights[b] * view_kl(mu, sigma, p.mu0, p.sigma0, p.variance_floor, table.kl_const) / (e - 1)
     return out
