@@ -910,3 +910,67 @@ def test_a_busy_view_port_fails_the_run_at_start_with_one_line(tmp_path):
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip() == f"error: --view-port {port}: 127.0.0.1:{port} is already in use"
     assert not (tmp_path / "run" / "summary.json").exists() and not (tmp_path / "run" / "run.mcap").exists()
+
+
+def test_view_draws_a_chosen_agents_imagined_path_predictions_and_false_beliefs_where_the_recording_puts_them(
+        tmp_path):
+    """Situation 4 'fb': after the swap (tick 30) the other did not see it; the subject's own world has
+    the cubes' new places, the world it attributes to the other their old ones."""
+    out = record_inproc(tmp_path, "situation4", "fb")
+    minds = {(m["agent"], m["tick"]): m for m in recorded(out, "/mind")}
+    states = {s["tick"]: s for s in recorded(out, "/world/state") if not s["done"]}
+    tick = 35
+    m = minds[("agent1", tick)]
+    assert m["planned"] and len(m["path"]) == m["dp"] == 3
+    pw, b = browser()
+    view = None
+    try:
+        page = b.new_page(viewport={"width": 1500, "height": 1150})
+        view = open_replay(page, out, free_port())
+        wait_js(page, "window.pcmView.frames === 70")
+        scrub(page, tick)
+        ghosts = page.evaluate("window.pcmView.ghosts")
+        assert [g["step"] for g in ghosts] == [1, 2, 3] and [g["move"] for g in ghosts] == [s["move"] for s in m["path"]]
+        blue = rgb(page.evaluate("window.pcmView.ghostColours.agent1"))  # drawn by nothing else
+        assert blue != rgb(page.evaluate("window.pcmView.colours.agent1"))
+        for g, step in zip(ghosts, m["path"]):
+            assert g["world"] == pytest.approx(step["poses"]["agent1"], abs=1e-12)
+            assert list(g["px"]) == pytest.approx(page.evaluate(f"window.pcmView.px({g['world'][0]}, {g['world'][1]})"))
+            assert pixel(page, "arena", *g["px"])[:3] == blue, g  # a ghost disc, where the recording puts it
+        # the other's path as the subject predicts it
+        predicted = page.evaluate("window.pcmView.predicted")
+        assert len(predicted) == 3
+        for p, step in zip(predicted, m["path"]):
+            assert p["world"] == pytest.approx(step["poses"]["agent2"], abs=1e-12)
+        assert pixel(page, "arena", *predicted[0]["px"])[:3] == rgb(page.evaluate("window.pcmView.ghostColours.agent2"))
+        # the false belief it attributes: the other thinks cube 2 is where cube 2 was before the swap
+        beliefs = {(bl.get("about"), bl["of"]): bl for bl in page.evaluate("window.pcmView.beliefs")}
+        attributed = beliefs[("agent2", "cube2")]
+        assert attributed["world"] == pytest.approx(m["attributed"]["agent2"]["cube2"], abs=1e-12)
+        assert attributed["false_belief"] is True
+        assert attributed["world"][:2] == pytest.approx(states[29]["poses"]["cube2"][:2], abs=1e-9)
+        assert m["own"]["cube2"][:2] == pytest.approx(states[tick]["poses"]["cube2"][:2], abs=1e-9)
+        assert ("agent2", "cube1") in beliefs and (None, "cube2") not in beliefs  # its own belief is right
+        # the choice and its margin, and its field of consciousness
+        assert page.inner_text("#margin") == f"{m['margin']:.4f}"
+        assert f"Chose {m['chosen']}" in page.inner_text("#mind-text")
+        wait_js(page, f"window.pcmView.field && window.pcmView.field.agent === 'agent1' && window.pcmView.field.tick === {tick}")
+        assert page.evaluate("window.pcmView.field.faces") > 0
+        page.screenshot(path=str(tmp_path / "view-mind.png"))
+        keep_screenshot(tmp_path / "view-mind.png")
+        # any agent: the other's own imagined path (dp 1)
+        page.select_option("#subject", "agent2")
+        wait_js(page, "window.pcmView.subject === 'agent2'")
+        ghosts = page.evaluate("window.pcmView.ghosts")
+        assert len(ghosts) == len(minds[("agent2", tick)]["path"]) >= 1
+        for g, step in zip(ghosts, minds[("agent2", tick)]["path"]):
+            assert g["world"] == pytest.approx(step["poses"]["agent2"], abs=1e-12)
+        orange = rgb(page.evaluate("window.pcmView.ghostColours.agent2"))
+        assert all(pixel(page, "arena", *g["px"])[:3] == orange for g in ghosts)
+        wait_js(page, f"window.pcmView.field && window.pcmView.field.agent === 'agent2' && window.pcmView.field.tick === {tick}")
+    finally:
+        b.close()
+        pw.stop()
+        if view is not None:
+            view.terminate()
+            view.wait(30)
