@@ -153,7 +153,7 @@ class MindStep(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     move: str = Field(min_length=1, max_length=32, description="the subject's imagined move m^k")
     predicted: dict[str, str] = Field(default_factory=dict,
-                                      description="each other agent's predicted move at this step (Pred; empty without)")
+                                      description="each other agent's predicted move at the step (Pred; else empty)")
     poses: dict[str, Pose] = Field(description="every agent's imagined pose after the step (x m, y m, theta rad)")
     cost: Finite = Field(description="C_s of the imagined state")
     fe: Finite = Field(description="the step's share of the path's FE: a_k C_s = C_s / dp")

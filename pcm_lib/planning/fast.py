@@ -390,7 +390,7 @@ def plan_fast(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
 
 
 def _joint_moves(pick: np.ndarray, others: list[int], m: int, a: int) -> np.ndarray:
-    """Each agent's move (N, A) in the joint outcomes ``pick`` of ``_outcomes`` (the first other slowest); -1 elsewhere."""
+    """Each agent's move (N, A) in the joint outcomes ``pick`` of ``_outcomes`` (first other slowest); -1 elsewhere."""
     out = np.full((len(pick), a), -1)
     for i, o in enumerate(others):
         out[:, o] = (pick // m ** (len(others) - 1 - i)) % m

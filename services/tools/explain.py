@@ -109,14 +109,18 @@ def explain(msg: MindMsg, top: int = TOP_TERMS) -> str:
                      + ("  (a tie, broken at random)" if msg.margin is not None and msg.margin <= 1e-9 else ""))
     me = msg.agent
     lines.append("the imagined path:")
+    before = msg.own[me]
     for k, step in enumerate(msg.path, start=1):
         x, y, th = step.poses[me]
+        held = step.move != "stay" and tuple(step.poses[me]) == tuple(before)  # nothing moved: blocked in imagination
         pred = ", ".join(f"{o} {m}" for o, m in step.predicted.items())
-        lines.append(f"  step {k}: {step.move:<8} -> ({x:+.3f}, {y:+.3f}, {th:+.2f} rad)  C_s {step.cost:.6f}"
-                     + (f"  predicted: {pred}" if pred else ""))
+        lines.append(f"  step {k}: {step.move + (' (blocked)' if held else ''):<18} -> ({x:+.3f}, {y:+.3f}, "
+                     f"{th:+.2f} rad)  C_s {step.cost:.6f}" + (f"  predicted: {pred}" if pred else ""))
+        before = step.poses[me]
     terms = path_terms(msg)
     total = sum(v for _, v in terms)
-    lines.append(f"the chosen path's FE {msg.fe:.6f} = sum over its {msg.dp} steps of C_s / {msg.dp}, by term:")
+    steps = f"{msg.dp} steps" if msg.dp > 1 else "step"
+    lines.append(f"the chosen path's FE {msg.fe:.6f} = sum over its {steps} of C_s / {msg.dp}, by term:")
     shown, hidden = terms[:top], terms[top:]
     width = max(len(label) for label, _ in terms) if terms else 0
     for label, v in shown:
@@ -129,16 +133,25 @@ def explain(msg: MindMsg, top: int = TOP_TERMS) -> str:
 
 
 def _beliefs(msg: MindMsg) -> list[str]:
-    """Where the world attributed to another agent differs from the subject's own."""
+    """The preferences the subject attributes, and where the world it attributes to another differs from its own."""
     out = []
+    me = msg.entities.index(msg.agent)
+    lines = ["preferences p_{s,a,e} (the certainty c_{s,a,e} of the last update):"]
+    for a, row in enumerate(msg.prefs):
+        who = "you" if a == me else msg.entities[a]
+        cells = ", ".join(f"{'you' if e == me else n} {row[e]:.3f}"
+                          + (f" (c {msg.certainty[a][e]:.4f})" if a != me else "")
+                          for e, n in enumerate(msg.entities) if e != a)
+        lines.append(f"  {who}: {cells}")
     for other, world in msg.attributed.items():
         for name, (x, y, _) in world.items():
             ox, oy, _ = msg.own[name]
             if ((x - ox) ** 2 + (y - oy) ** 2) ** 0.5 > BELIEF_GAP_M:
-                out.append(f"  {other} believes {name} at ({x:+.3f}, {y:+.3f}); you believe it at ({ox:+.3f}, {oy:+.3f})")
+                out.append(f"  {other} believes {name} at ({x:+.3f}, {y:+.3f}); "
+                           f"you believe it at ({ox:+.3f}, {oy:+.3f})")
     if out:
-        return ["the world you attribute to the others differs from yours:"] + out
-    return ["the world you attribute to the others is your own"] if msg.attributed else []
+        return lines + ["the world you attribute to the others differs from yours:"] + out
+    return lines + (["the world you attribute to the others is your own"] if msg.attributed else [])
 
 
 def main(recording: str, agent: str, tick: int) -> int:
