@@ -208,6 +208,7 @@ def test_a_person_plays_agent4_of_six_while_the_view_draws_all_six_with_a_legend
                                          str(http_replay)], **quiet)
         test_web.open_page(spectator, f"http://127.0.0.1:{http_replay}/", timeout=60)
         spectator.wait_for_function("window.pcmView.frames === 6", timeout=60000)
+        test_web.scrub(spectator, 5)  # a replay opens at its first tick
         test_web.check_drawn(spectator, watch.states[5].poses)
         assert spectator.evaluate("document.querySelectorAll('#legend .key').length") == 6
     finally:

@@ -929,6 +929,8 @@ def test_view_draws_a_chosen_agents_imagined_path_predictions_and_false_beliefs_
         view = open_replay(page, out, free_port())
         wait_js(page, "window.pcmView.frames === 70")
         scrub(page, tick)
+        wait_js(page, f"window.pcmView.mind.agent === 'agent1' && window.pcmView.mind.tick === {tick} "
+                      "&& window.pcmView.mind.drawn")
         ghosts = page.evaluate("window.pcmView.ghosts")
         assert [g["step"] for g in ghosts] == [1, 2, 3] and [g["move"] for g in ghosts] == [s["move"] for s in m["path"]]
         blue = rgb(page.evaluate("window.pcmView.ghostColours.agent1"))  # drawn by nothing else
@@ -960,7 +962,7 @@ def test_view_draws_a_chosen_agents_imagined_path_predictions_and_false_beliefs_
         keep_screenshot(tmp_path / "view-mind.png")
         # any agent: the other's own imagined path (dp 1)
         page.select_option("#subject", "agent2")
-        wait_js(page, "window.pcmView.subject === 'agent2'")
+        wait_js(page, "window.pcmView.mind.agent === 'agent2' && window.pcmView.mind.drawn")
         ghosts = page.evaluate("window.pcmView.ghosts")
         assert len(ghosts) == len(minds[("agent2", tick)]["path"]) >= 1
         for g, step in zip(ghosts, minds[("agent2", tick)]["path"]):

@@ -129,7 +129,9 @@ class Timeline:
             nxt = self.ticks.get(t + 1) if t + 1 in self.ticks and self.ticks[t + 1]["poses"] else None
             missing = self._missing(t, row, nxt)
             over = nxt is not None or self.done
-            out.append({**row, "missing": missing, "over": over, "whole": not missing or over})
+            # minds are fetched one at a time (GET /mind): a crowd's would make every push megabytes
+            out.append({**{k: v for k, v in row.items() if k != "mind"}, "minds": sorted(row["mind"]),
+                        "missing": missing, "over": over, "whole": not missing or over})
         return out
 
 
@@ -252,6 +254,7 @@ class ViewService:
         self.replay = replay
         self.web = WebFront("view.html", None, self.snapshot)
         self.web.app.router.add_get("/field", self._field)
+        self.web.app.router.add_get("/mind", self._mind)
         self._pending = False
         self.replay_dir: str | None = None  # where the followed run's recording is (the launcher knows it)
 
@@ -283,6 +286,14 @@ class ViewService:
         if row is None or not row["poses"] or agent not in self.info["agents"]:
             return web.json_response({"error": f"no tick {tick!r} of agent {agent!r}"}, status=404)
         return web.json_response({"agent": agent, "tick": int(tick), "view": field_of(self.setup, row["poses"], agent)})
+
+    async def _mind(self, request: web.Request) -> web.Response:
+        """GET /mind?agent=A&tick=T: what the page draws of A's pcm.Mind of tick T."""
+        agent, tick = request.query.get("agent", ""), request.query.get("tick", "")
+        row = self.timeline.ticks.get(int(tick)) if tick.lstrip("-").isdigit() else None
+        if row is None or agent not in row["mind"]:
+            return web.json_response({"error": f"no mind of agent {agent!r} at tick {tick!r}"}, status=404)
+        return web.json_response(row["mind"][agent])
 
     def _broadcast_soon(self) -> None:
         """One push for a burst of messages (a tick's valences, moves, diagnostics and minds)."""
