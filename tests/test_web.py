@@ -217,7 +217,7 @@ def test_live_view_draws_every_body_at_its_true_position_and_replays(tmp_path):
     pw = b = None
     try:
         pw, b = browser()
-        page = b.new_page(viewport={"width": 1280, "height": 700})
+        page = b.new_page(viewport={"width": 1500, "height": 1150})
         open_page(page, f"http://127.0.0.1:{http}/")
         run = start_run(tmp_path, endpoint, "view1", "--clock", "realtime", "--period", "0.1")
         page.wait_for_function("window.pcmView.frames >= 20", timeout=60000)
