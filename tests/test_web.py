@@ -919,7 +919,7 @@ def test_view_draws_a_chosen_agents_imagined_path_predictions_and_false_beliefs_
     out = record_inproc(tmp_path, "situation4", "fb")
     minds = {(m["agent"], m["tick"]): m for m in recorded(out, "/mind")}
     states = {s["tick"]: s for s in recorded(out, "/world/state") if not s["done"]}
-    tick = 35
+    tick = 33
     m = minds[("agent1", tick)]
     assert m["planned"] and len(m["path"]) == m["dp"] == 3
     pw, b = browser()
