@@ -58,7 +58,6 @@ class Decision:
     mu: np.ndarray  # (E,) own perceived values (own entry = q_n)
     sigma: np.ndarray  # (E,)
     prefs: np.ndarray  # (A, E) after this tick's inference
-    plan: Plan | None = None  # the plan behind the move (None when held in place)
 
 
 class Mind:
@@ -80,6 +79,7 @@ class Mind:
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan] | None = None
         self.tick = -1
+        self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
         self.certainty = np.zeros((a, e))  # c_{s,a,e} of the last update of each row a
         self.certainty_tick = np.full(a, -1)  # the tick of that update (-1: never)
 
@@ -160,20 +160,20 @@ class Mind:
         mu = field_values(sc, view, self.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
-        plan = None
+        self.plan = None
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
         else:
-            plan = self._decide(prob)
-            move, plan_fe = plan.move, plan.fe
+            self.plan = self._decide(prob)
+            move, plan_fe = self.plan.move, self.plan.fe
         mu = mu.copy()
         mu[s] = sc.params.q_n
         return Decision(tick, move, self.moves.names[move], float(e_pos - e_neg), float(e_pos), float(e_neg),
-                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy(), plan)
+                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy())
 
 
 def imagination(mind: Mind, decision: Decision) -> dict:
-    """What ``mind`` imagined and attributes behind ``decision`` (its last step), as JSON-ready data.
+    """What ``mind`` imagined and attributes behind ``decision``, its last step, as JSON-ready data.
 
     The fields of ``messages.MindMsg`` after the common ones: the best path
     under the chosen first move, each of its steps with the others' predicted
@@ -182,10 +182,12 @@ def imagination(mind: Mind, decision: Decision) -> dict:
     the subject's own world, the objects of the world it attributes to each
     other agent, p_{s,a,e} and the certainties of the last updates.
     """
+    if decision.tick != mind.tick:
+        raise ValueError(f"decision of tick {decision.tick}, but the mind's last step was tick {mind.tick}")
     sc = mind.scene
     a, names = sc.n_agents, list(sc.names)
     prob = mind.problem()
-    plan = decision.plan
+    plan = mind.plan
     out = {
         "entities": names, "planned": plan is not None, "dp": prob.dp, "moves": list(mind.moves.names),
         "first_move_fe": [], "chosen": decision.move_name, "fe": float(decision.plan_fe), "margin": None,
