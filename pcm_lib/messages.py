@@ -161,6 +161,15 @@ class MindStep(BaseModel):
                                                   "they sum to fe")
 
 
+class MindRival(BaseModel):
+    """The best path under the next best first move, as far as the choice needs it."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    moves: list[str] = Field(description="(dp,) its imagined moves, the first being the next best first move")
+    fe: Finite = Field(description="its FE: first_move_fe of its first move")
+    terms: list[list[Finite]] = Field(description="(A, E) its cost's terms summed over its steps (sum: fe)")
+
+
 class MindMsg(Message):
     """What an agent imagined and attributes at a tick, for recorders and spectators (agent -> recorders, view).
 
@@ -180,6 +189,8 @@ class MindMsg(Message):
     margin: Finite | None = Field(description="best FE among the other first moves minus fe (None if not planned)")
     own: dict[str, Pose] = Field(description="the subject's world model: every entity's believed pose")
     path: list[MindStep] = Field(description="(dp,) the best path under the chosen first move")
+    rival: MindRival | None = Field(None, description="the best path under the next best first move (None if not "
+                                                      "planned)")
     attributed: dict[str, dict[str, Pose]] = Field(
         description="for each other agent, the objects' poses in the world the subject attributes to it")
     prefs: list[list[Finite]] = Field(description="(A, E) p_{s,a,e} the plan used")

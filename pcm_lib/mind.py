@@ -18,7 +18,7 @@ from .influence import normalise_rows
 from .moves import MoveSet
 from .perspective import FieldMemo, FieldView, Scene, field_values
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
-from .planning.problem import evaluate_with_fields, make_plan, subject_request
+from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
 
 @dataclass(frozen=True)
@@ -178,7 +178,8 @@ def imagination(mind: Mind, decision: Decision) -> dict:
     The fields of ``messages.MindMsg`` after the common ones: the best path
     under the chosen first move, each of its steps with the others' predicted
     moves, every agent's imagined pose, C_s and its summands (``cost_terms``,
-    times a_k = 1/dp); the FE of each first move and the margin of the choice;
+    times a_k = 1/dp); the FE of each first move and the margin of the choice,
+    and the best path under the next best first move with its summands (rival);
     the subject's own world, the objects of the world it attributes to each
     other agent, p_{s,a,e} and the certainties of the last updates.
     """
@@ -200,11 +201,20 @@ def imagination(mind: Mind, decision: Decision) -> dict:
     if plan is None:
         return out
     path = plan.best_path()
-    terms = cost_terms(prob, path.agents) / prob.dp
-    rest = np.delete(plan.first_move_fe, plan.move)
+    moves, m = mind.moves.names, len(mind.moves)
+    others = np.where(np.arange(m) == plan.move, np.inf, plan.first_move_fe)
+    rival = None
+    if m > 1:  # the best path under the next best first move (the first such move at a tie)
+        per = plan.path_fe.reshape(m, -1)
+        second = int(others.argmin())
+        rival = tree_path(plan.tree, m, second * per.shape[1] + int(per[second].argmin()))
+    states = path.agents if rival is None else np.concatenate([path.agents, rival.agents])
+    terms = cost_terms(prob, states) / prob.dp
     out.update(first_move_fe=plan.first_move_fe.tolist(), fe=float(plan.fe),
-               margin=float(rest.min() - plan.fe) if rest.size else None)
-    moves = mind.moves.names
+               margin=float(others.min() - plan.fe) if rival is not None else None)
+    if rival is not None:
+        out["rival"] = {"moves": [moves[j] for j in rival.moves], "fe": float(rival.fe),
+                        "terms": terms[prob.dp:].sum(axis=0).tolist()}
     out["path"] = [{
         "move": moves[path.moves[k]],
         "predicted": {names[o]: moves[path.predicted[k, o]] for o in prob.others if path.predicted[k, o] >= 0},

@@ -152,6 +152,13 @@ def test_every_agent_records_its_mind_at_every_tick(fb_run):
                                                  if m.moves[i] != m.chosen) - m.fe, abs=0)
             assert sum(s.fe for s in m.path) == pytest.approx(m.fe, abs=1e-12)
             assert sum(sum(map(sum, s.terms)) for s in m.path) == pytest.approx(m.fe, abs=1e-9)
+            rival = m.rival  # the best path under the next best first move
+            assert rival.moves[0] != m.chosen and len(rival.moves) == m.dp
+            assert rival.fe == m.first_move_fe[m.moves.index(rival.moves[0])]
+            assert rival.fe == pytest.approx(m.fe + m.margin, abs=1e-12)
+            assert sum(map(sum, rival.terms)) == pytest.approx(rival.fe, abs=1e-9)
+        else:
+            assert m.rival is None and not m.path and m.margin is None
     assert any(m.path and m.path[0].predicted for (a, _), m in minds.items() if a == "agent1")  # agent1 has Pred
 
 
@@ -174,6 +181,8 @@ def test_the_recorded_best_path_replayed_through_the_model_gives_the_recorded_fe
         prob = PlanningProblem(sc, s, own, attributed, np.array(m.prefs), spec.im, spec.dp, spec.pred, spec.scb, moves)
         path = replay_path(prob, np.array([moves.index(step.move) for step in m.path]))
         assert path.fe == pytest.approx(m.fe, abs=1e-9), (agent, t)
+        rival = replay_path(prob, np.array([moves.index(x) for x in m.rival.moves]))
+        assert rival.fe == pytest.approx(m.rival.fe, abs=1e-9), (agent, t)
         for k, step in enumerate(m.path):
             assert step.cost == pytest.approx(path.costs[k], abs=1e-9)
             np.testing.assert_allclose([step.poses[n] for n in names[: sc.n_agents]], path.agents[k], atol=1e-12)
@@ -217,6 +226,8 @@ def test_pcm_explain_prints_terms_that_add_up_to_the_paths_fe(fb_run):
     assert sum(float(v) for _, v in terms) == pytest.approx(fe, abs=5e-7 * (len(terms) + 1))
     total = float(re.search(r"sum of the terms: +([+-]\d+\.\d+)", r.stdout).group(1))
     assert total == pytest.approx(fe, abs=1e-6)
+    against = float(re.search(r"sum \(minus the margin\): +([+-]\d+\.\d+)", r.stdout).group(1))
+    assert against == pytest.approx(-m.margin, abs=1e-8)  # what the choice won on adds up to its margin
     assert "agent2 believes cube1 at" in r.stdout  # the false belief, beside the subject's own
 
 

@@ -4,8 +4,10 @@ It reads the agent's ``pcm.Mind`` message of that tick from ``run.mcap`` and
 prints each first move with its best path's FE, the chosen one and its margin,
 the imagined path (the subject's moves and the others' predicted ones), the
 summands of the chosen path's cost by perspective and entity (they add up to
-the path's FE: ``planning.cost_terms``, recorded by the agent), and where the
-world the subject attributes to another agent differs from its own.
+the path's FE: ``planning.cost_terms``, recorded by the agent), how they differ
+from those of the best path under the next best first move (they add up to
+minus the margin), the preferences it attributes, and where the world the
+subject attributes to another agent differs from its own.
 """
 
 from __future__ import annotations
@@ -128,8 +130,36 @@ def explain(msg: MindMsg, top: int = TOP_TERMS) -> str:
     if hidden:
         lines.append(f"  {'the other ' + str(len(hidden)) + ' terms:':<{width + 1}} {sum(v for _, v in hidden):+.6f}")
     lines.append(f"  {'sum of the terms:':<{width + 1}} {total:+.6f}  (path FE {msg.fe:.6f})")
+    if msg.rival is not None:
+        lines += _against(msg, top)
     lines += _beliefs(msg)
     return "\n".join(lines)
+
+
+def _against(msg: MindMsg, top: int) -> list[str]:
+    """What the choice won on: the chosen path's terms minus those of the best path under the next best first move."""
+    rival = msg.rival
+    e = len(msg.entities)
+    diff: dict[tuple[int, int], float] = {}
+    for step in msg.path:
+        for b, row in enumerate(step.terms):
+            for ent in range(e):
+                diff[(b, ent)] = diff.get((b, ent), 0.0) + row[ent]
+    for b, row in enumerate(rival.terms):
+        for ent in range(e):
+            diff[(b, ent)] = diff.get((b, ent), 0.0) - row[ent]
+    ranked = sorted(((k, v) for k, v in diff.items() if v != 0.0), key=lambda kv: -abs(kv[1]))
+    labels = [(term_label(msg, b, ent), v) for (b, ent), v in ranked]
+    out = [f"against {' -> '.join(rival.moves)} (the best path under {rival.moves[0]}, FE {rival.fe:.6f}), "
+           f"the chosen path's terms differ by:"]
+    width = max((len(label) for label, _ in labels), default=0)
+    for label, v in labels[:top]:
+        out.append(f"  {label + ':':<{width + 1}} {v:+.9f}")
+    if labels[top:]:
+        out.append(f"  {'the other ' + str(len(labels) - top) + ' terms:':<{width + 1}} "
+                   f"{sum(v for _, v in labels[top:]):+.9f}")
+    out.append(f"  {'sum (minus the margin):':<{width + 1}} {sum(v for _, v in labels):+.9f}")
+    return out
 
 
 def _beliefs(msg: MindMsg) -> list[str]:
