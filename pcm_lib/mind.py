@@ -80,6 +80,7 @@ class Mind:
         self._last_plan: tuple[bytes, Plan] | None = None
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
+        self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
         self.certainty = np.zeros((a, e))  # c_{s,a,e} of the last update of each row a
         self.certainty_tick = np.full(a, -1)  # the tick of that update (-1: never)
 
@@ -208,8 +209,14 @@ def imagination(mind: Mind, decision: Decision) -> dict:
         per = plan.path_fe.reshape(m, -1)
         second = int(others.argmin())
         rival = tree_path(plan.tree, m, second * per.shape[1] + int(per[second].argmin()))
-    states = path.agents if rival is None else np.concatenate([path.agents, rival.agents])
-    terms = cost_terms(prob, states) / prob.dp
+    leaves = (path.leaf, -1 if rival is None else rival.leaf)
+    memo = mind.imagined_terms  # a plan reused from the last tick (the same tree) has the same terms
+    if memo is not None and memo[0] is plan.tree and memo[1] == leaves:
+        terms = memo[2]
+    else:
+        states = path.agents if rival is None else np.concatenate([path.agents, rival.agents])
+        terms = cost_terms(prob, states) / prob.dp
+        mind.imagined_terms = (plan.tree, leaves, terms)
     out.update(first_move_fe=plan.first_move_fe.tolist(), fe=float(plan.fe),
                margin=float(others.min() - plan.fe) if rival is not None else None)
     if rival is not None:
