@@ -18,7 +18,7 @@ from .influence import normalise_rows
 from .moves import MoveSet
 from .perspective import FieldMemo, FieldView, Scene, field_values
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
-from .planning.problem import evaluate_with_fields, make_plan, subject_request
+from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,6 @@ class Decision:
     mu: np.ndarray  # (E,) own perceived values (own entry = q_n)
     sigma: np.ndarray  # (E,)
     prefs: np.ndarray  # (A, E) after this tick's inference
-    plan: Plan | None = None  # the plan behind the move (None when held in place)
 
 
 class Mind:
@@ -80,6 +79,8 @@ class Mind:
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan] | None = None
         self.tick = -1
+        self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
+        self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
         self.certainty = np.zeros((a, e))  # c_{s,a,e} of the last update of each row a
         self.certainty_tick = np.full(a, -1)  # the tick of that update (-1: never)
 
@@ -160,32 +161,35 @@ class Mind:
         mu = field_values(sc, view, self.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
-        plan = None
+        self.plan = None
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
         else:
-            plan = self._decide(prob)
-            move, plan_fe = plan.move, plan.fe
+            self.plan = self._decide(prob)
+            move, plan_fe = self.plan.move, self.plan.fe
         mu = mu.copy()
         mu[s] = sc.params.q_n
         return Decision(tick, move, self.moves.names[move], float(e_pos - e_neg), float(e_pos), float(e_neg),
-                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy(), plan)
+                        fe, plan_fe, mu, view.sigma[0].copy(), self.prefs.copy())
 
 
 def imagination(mind: Mind, decision: Decision) -> dict:
-    """What ``mind`` imagined and attributes behind ``decision`` (its last step), as JSON-ready data.
+    """What ``mind`` imagined and attributes behind ``decision``, its last step, as JSON-ready data.
 
     The fields of ``messages.MindMsg`` after the common ones: the best path
     under the chosen first move, each of its steps with the others' predicted
     moves, every agent's imagined pose, C_s and its summands (``cost_terms``,
-    times a_k = 1/dp); the FE of each first move and the margin of the choice;
+    times a_k = 1/dp); the FE of each first move and the margin of the choice,
+    and the best path under the next best first move with its summands (rival);
     the subject's own world, the objects of the world it attributes to each
     other agent, p_{s,a,e} and the certainties of the last updates.
     """
+    if decision.tick != mind.tick:
+        raise ValueError(f"decision of tick {decision.tick}, but the mind's last step was tick {mind.tick}")
     sc = mind.scene
     a, names = sc.n_agents, list(sc.names)
     prob = mind.problem()
-    plan = decision.plan
+    plan = mind.plan
     out = {
         "entities": names, "planned": plan is not None, "dp": prob.dp, "moves": list(mind.moves.names),
         "first_move_fe": [], "chosen": decision.move_name, "fe": float(decision.plan_fe), "margin": None,
@@ -198,11 +202,26 @@ def imagination(mind: Mind, decision: Decision) -> dict:
     if plan is None:
         return out
     path = plan.best_path()
-    terms = cost_terms(prob, path.agents) / prob.dp
-    rest = np.delete(plan.first_move_fe, plan.move)
+    moves, m = mind.moves.names, len(mind.moves)
+    others = np.where(np.arange(m) == plan.move, np.inf, plan.first_move_fe)
+    rival = None
+    if m > 1:  # the best path under the next best first move (the first such move at a tie)
+        per = plan.path_fe.reshape(m, -1)
+        second = int(others.argmin())
+        rival = tree_path(plan.tree, m, second * per.shape[1] + int(per[second].argmin()))
+    leaves = (path.leaf, -1 if rival is None else rival.leaf)
+    memo = mind.imagined_terms  # a plan reused from the last tick (the same tree) has the same terms
+    if memo is not None and memo[0] is plan.tree and memo[1] == leaves:
+        terms = memo[2]
+    else:
+        states = path.agents if rival is None else np.concatenate([path.agents, rival.agents])
+        terms = cost_terms(prob, states) / prob.dp
+        mind.imagined_terms = (plan.tree, leaves, terms)
     out.update(first_move_fe=plan.first_move_fe.tolist(), fe=float(plan.fe),
-               margin=float(rest.min() - plan.fe) if rest.size else None)
-    moves = mind.moves.names
+               margin=float(others.min() - plan.fe) if rival is not None else None)
+    if rival is not None:
+        out["rival"] = {"moves": [moves[j] for j in rival.moves], "fe": float(rival.fe),
+                        "terms": terms[prob.dp:].sum(axis=0).tolist()}
     out["path"] = [{
         "move": moves[path.moves[k]],
         "predicted": {names[o]: moves[path.predicted[k, o]] for o in prob.others if path.predicted[k, o] >= 0},
