@@ -162,7 +162,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         rc, _ = asyncio.run(run_inproc(spec))
     else:
         try:
-            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials).run())
+            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials,
+                                      view_port=getattr(args, "view_port", None)).run())
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -395,6 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
     p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
     p.add_argument("--http-port", type=PORT, default=0, help="port of a human's page (loopback)")
+    p.add_argument("--view-port", type=PORT, help="serve the live view of this run on this loopback port (0: any)")
     p.add_argument("--robots", help="robots.toml: bodies played by (physical or simulated) Cozmo robots")
     p.add_argument("--robot-address", help="with --service gateway: the robot's HOST:PORT instead of the file's")
     p.set_defaults(func=cmd_run)
@@ -465,6 +467,12 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("inspect", help="print a per-tick table of a recording")
     q.add_argument("recording", help="a run.mcap (its continuations run.1.mcap, ... follow) or a run directory")
     q.set_defaults(func=cmd_inspect)
+    x = sub.add_parser("explain", help="one agent's decision at one tick of a recording, in words and numbers")
+    x.add_argument("recording", help="a run.mcap (its continuations follow) or a run directory")
+    x.add_argument("--agent", required=True)
+    x.add_argument("--tick", type=int, required=True)
+    x.set_defaults(func=lambda a: __import__("services.tools.explain", fromlist=["main"]).main(a.recording, a.agent,
+                                                                                             a.tick))
     return parser
 
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
 
-from ..agent.human import HumanService, http_port_error
+from ..agent.human import HttpPortError, HumanService, http_port_error
 from ..agent.service import AgentService, write_atomic
 from .bus import Hub, InProcBus, ZenohBus, open_router, zenoh_config
 from ..tools.foxglove import foxglove_tap
@@ -47,8 +47,9 @@ from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictio
 from ..world.service import WorldService
 
 
-def check_http_port(port: int) -> None:
-    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+def check_http_port(port: int, option: str = "--http-port") -> None:
+    """Fail now, before anything starts, if a page cannot have ``port`` (0: any port will do);
+    ``option`` names the port's option in the one line."""
     if not port:
         return
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -56,7 +57,12 @@ def check_http_port(port: int) -> None:
         try:
             s.bind(("127.0.0.1", port))
         except OSError as exc:
-            raise http_port_error(port, exc) from None
+            raise port_error(port, exc, option) from None
+
+
+def port_error(port: int, exc: OSError, option: str) -> HttpPortError:
+    """The one line of a page's port that cannot be listened on, naming its option."""
+    return HttpPortError(str(http_port_error(port, exc)).replace("--http-port", option, 1))
 
 
 def launched_services(agents: list[str], humans: tuple[str, ...] = (),
@@ -79,7 +85,8 @@ class TickTable:
     Up to ``WIDE_UP_TO`` agents, five columns each (fe, valence, move, x, y); beyond,
     a compact form: one 9-character cell per agent, its move's initial and its
     valence (a line of 5 + 10 N characters: 65 for six agents, 165 for sixteen;
-    ``trajectory.json`` keeps every value).
+    ``trajectory.json`` keeps every value).  A person's line waits for its move
+    and the valence it expressed with it; a valence that never came is '-'.
     """
 
     WIDE_UP_TO = 4
@@ -105,7 +112,7 @@ class TickTable:
             head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y")]
             return [" ".join(f"{h:>13}" for h in head)]
         legend = ("# each cell: the agent's move (s stay, f forward, l left, r right, b back; "
-                  "- no diagnostics) and its valence")
+                  "t a person's move timed out, - no diagnostics) and its valence ('-' none expressed)")
         return [legend, " ".join([f"{'tick':>5}"] + [f"{a[-cls.CELL:]:>{cls.CELL}}" for a in agents])]
 
     @classmethod
@@ -117,7 +124,8 @@ class TickTable:
                 if move == "absent":
                     out += [f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
                 elif fe is None:  # a person: no free energy, only what it expressed and did
-                    out += [f"{'(human)':>13}", f"{valence or 0.0:13.6f}", f"{move:>13}"]
+                    out += [f"{'(human)':>13}", f"{'-':>13}" if valence is None else f"{valence:13.6f}",
+                            f"{move:>13}"]
                 else:
                     out += [f"{fe:13.6f}", f"{valence:13.6f}", f"{move:>13}"]
                 out += [f"{x:13.4f}", f"{y:13.4f}"]
@@ -125,7 +133,8 @@ class TickTable:
         out = [f"{tick:5d}"]
         for fe, valence, move, _, _ in cells:
             out.append(f"{'-':>{cls.CELL}}" if move == "absent" else
-                       f"{move[:1]}{(valence or 0.0):+{cls.CELL - 2}.3f}".rjust(cls.CELL))
+                       f"{move[:1]}{'-':>{cls.CELL - 2}}".rjust(cls.CELL) if valence is None else
+                       f"{move[:1]}{valence:+{cls.CELL - 2}.3f}".rjust(cls.CELL))
         return " ".join(out)
 
     def feed(self, key: str, payload: bytes) -> None:
@@ -155,9 +164,11 @@ class TickTable:
                 return
             have = self.diag.get(t, {})
             moved = self.moves.get(t, {})
-            # an agent that acted at t has its diagnostics (a person: its move) of t on the way
+            said = self.valences.get(t, {})
+            # an agent that acted at t has its diagnostics (a person: its valence and move) of t on the way
             expected = set(nxt.acted) if nxt is not None else set(self.agents)
-            if not force and not all((a in moved) if a in self.humans else (a in have) for a in expected):
+            if not force and not all((a in moved and a in said) if a in self.humans else (a in have)
+                                     for a in expected):
                 return
             row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
                    "entities": {n: list(p) for n, p in st.poses.items()}}
@@ -166,11 +177,14 @@ class TickTable:
                 d = have.get(a)
                 x, y, _ = st.poses[a]
                 if d is None and a in moved:  # a person: no free energy, only what it expressed and did
-                    v = self.valences.get(t, {}).get(a)
+                    v = said.get(a)
                     row[a] = {"fe": None, "valence": v.valence if v else None, "move": moved[a].move}
                     cells.append((None, row[a]["valence"], moved[a].move, x, y))
                 else:
                     row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
+                    if d is None and a in self.humans:  # a person who sent no move in time
+                        cells.append((None, said[a].valence if a in said else None, "timed out", x, y))
+                        continue
                     cells.append((d.fe, d.valence, d.move, x, y) if d else (None, None, "absent", x, y))
             self.rows.append(row)
             if not self.quiet:
@@ -219,10 +233,12 @@ def live_services(endpoint: str, run_id: str, client: dict | None = None, timeou
 
 class Launcher:
     def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False,
-                 user: str | None = None, credentials: str | None = None):
+                 user: str | None = None, credentials: str | None = None, view_port: int | None = None):
         """``credentials`` (with ``connect``): a ``user:password`` file for the launcher (``user``,
-        default 'launcher'); when it holds the other users too, each child gets its own line."""
+        default 'launcher'); when it holds the other users too, each child gets its own line.
+        ``view_port``: serve the live view of this run there (0: any free port), as a spectator."""
         self.spec = spec
+        self.view_port = view_port
         self.connect = connect
         self.credentials = credentials
         # the launcher's own user and password (None: an anonymous client of an open router)
@@ -231,6 +247,7 @@ class Launcher:
         self.max_restarts = max_restarts
         self.quiet = quiet
         setup, self.initial = resolve(spec)  # refuse a bad scenario before starting anything
+        self.setup = setup
         self.robots = physical_robots(spec, setup)
         self.robot_addresses: dict[str, str] = {}
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
@@ -376,6 +393,8 @@ class Launcher:
         s = self.spec
         if self.humans and len(self.humans) == 1:
             check_http_port(s.http_port)
+        if self.view_port:
+            check_http_port(self.view_port, "--view-port")
         endpoint = self.connect
         cred_dir = s.out / "credentials"
         if endpoint is not None:
@@ -409,7 +428,7 @@ class Launcher:
                     print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
             client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
             bus = stack.enter_context(ZenohBus(zenoh_config(connect=endpoint, **client)))
-            table, started, world_rc = await self._run_services(bus, endpoint)
+            table, started, world_rc = await self._run_services(bus, endpoint, client)
         ticks = self._ticks(table)
         incidents = self._incidents(table)
         completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
@@ -425,7 +444,7 @@ class Launcher:
             print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
         return 0 if completed else 1
 
-    async def _run_services(self, bus: ZenohBus, endpoint: str) -> tuple[TickTable, float, int | None]:
+    async def _run_services(self, bus: ZenohBus, endpoint: str, client: dict) -> tuple[TickTable, float, int | None]:
         """Start every process, supervise them until the world ends (or the run fails or is stopped), then
         stop them: the tick table, the start time and the world's exit code (None: it did not end)."""
         s = self.spec
@@ -440,6 +459,7 @@ class Launcher:
             bus.subscribe(topics.all_moves(s.run_id), table.feed)
             bus.subscribe(topics.all_valences(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/status/*", self._on_status)
+        view = await self._start_view(endpoint, client, loop) if self.view_port is not None else None
         stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, lambda: (setattr(self, "interrupted", True), stop.set()))
@@ -463,7 +483,28 @@ class Launcher:
             table.finish()
         finally:
             await self._shutdown()
+            if view is not None:
+                await view[0].stop()
+                view[1].close()
         return table, started, world_rc
+
+    async def _start_view(self, endpoint: str, client: dict, loop) -> tuple:
+        """The live view of this run on ``view_port``, listening as the spectator (the 'view' user
+        when the run has credentials); (the view, its bus)."""
+        from ..ui.view import ViewService
+
+        who = self.creds.client("view") if self.creds is not None and self.creds.file("view") else client
+        vbus = ZenohBus(zenoh_config(connect=endpoint, **who), loop)
+        view = ViewService(vbus, self.spec.run_id, self.setup, chosen_by="this run",
+                           minds=[a for a in self.agents if a not in self.humans])
+        view.replay_dir = str(self.spec.out)
+        try:
+            url = await view.start(self.view_port)
+        except OSError as exc:
+            vbus.close()
+            raise port_error(self.view_port, exc, "--view-port") from None
+        print(f"# view: open {url} (the live view of this run)", flush=True)
+        return view, vbus
 
     def _on_status(self, key: str, payload: bytes) -> None:
         try:
