@@ -501,20 +501,28 @@ def test_an_oversized_payload_is_counted_without_being_copied_into_python():
 
         svc = Service(bus, "r", "world")
         moves = []
-        svc.on(topics.all_moves("r"), MoveMsg, lambda k, m: moves.append(m.move))
-        loop.run_until_complete(asyncio.sleep(0.3))
+        svc.on(topics.all_moves("r"), MoveMsg, lambda k, m: moves.append(m.tick))
+
+        def move(tick: int) -> bytes:
+            return MoveMsg.make(run_id="r", tick=tick, sender="agent1", agent="agent1", move="stay").encode()
+
+        def until(predicate, send: bytes | None = None) -> None:
+            end = time.monotonic() + 60
+            while not predicate():
+                assert time.monotonic() < end
+                if send is not None:
+                    sender.put(topics.move("r", "agent1"), send)
+                loop.run_until_complete(asyncio.sleep(0.05))
+
+        until(lambda: moves, send=move(0))  # the subscription has reached the router
         big = b"x" * (10 * 1024 * 1024)
         tracemalloc.start()
         sender.put(topics.move("r", "agent1"), big)
-        sender.put(topics.move("r", "agent1"), MoveMsg.make(run_id="r", tick=0, sender="agent1", agent="agent1",
-                                                            move="stay").encode())
-        end = time.monotonic() + 10
-        while not moves:
-            assert time.monotonic() < end
-            loop.run_until_complete(asyncio.sleep(0.05))
+        sender.put(topics.move("r", "agent1"), move(1))
+        until(lambda: 1 in moves)  # in order after the big one, from the same publisher
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-        assert svc.rejected["oversize"] == 1 and moves == ["stay"]  # counted, and the service goes on
+        assert svc.rejected["oversize"] == 1 and set(moves) == {0, 1}  # counted, and the service goes on
         assert peak < 1024 * 1024, peak  # the 10 MB never became a Python object here
     finally:
         bus.close()

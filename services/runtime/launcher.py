@@ -233,10 +233,13 @@ def live_services(endpoint: str, run_id: str, client: dict | None = None, timeou
 
 class Launcher:
     def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False,
-                 user: str | None = None, credentials: str | None = None, view_port: int | None = None):
+                 user: str | None = None, credentials: str | None = None, view_port: int | None = None,
+                 start_timeout_s: float = 120.0):
         """``credentials`` (with ``connect``): a ``user:password`` file for the launcher (``user``,
         default 'launcher'); when it holds the other users too, each child gets its own line.
-        ``view_port``: serve the live view of this run there (0: any free port), as a spectator."""
+        ``view_port``: serve the live view of this run there (0: any free port), as a spectator.
+        ``start_timeout_s``: how long every service may take to come up before the world starts (a crowd
+        of processes importing numpy and zenoh on a loaded 2-core machine takes over 30 s)."""
         self.spec = spec
         self.view_port = view_port
         self.connect = connect
@@ -245,6 +248,7 @@ class Launcher:
         self.client = client_credentials(user, credentials, LAUNCHER_USER) if connect is not None else None
         self.creds: RunCredentials | None = None
         self.max_restarts = max_restarts
+        self.start_timeout_s = start_timeout_s
         self.quiet = quiet
         setup, self.initial = resolve(spec)  # refuse a bad scenario before starting anything
         self.setup = setup
@@ -473,8 +477,8 @@ class Launcher:
                 else:
                     self.robot_addresses[body] = r.address
             for name, kind, agent in launched_services(self.agents, self.humans, tuple(self.robots)):
-                if kind == "world" and not await self._wait_alive(
-                        {"recorder", "perception", *self.agents, *(topics.gateway(b) for b in self.robots)}, 30.0):
+                needed = {"recorder", "perception", *self.agents, *(topics.gateway(b) for b in self.robots)}
+                if kind == "world" and not await self._wait_alive(needed, self.start_timeout_s):
                     break
                 self.procs[name] = Proc(name, self._argv(kind, endpoint, agent))
                 await self._start(self.procs[name])
