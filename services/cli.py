@@ -293,7 +293,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     from .science.analysis import rebuild
-    from .science.experiment import run_experiment
+    from .science.experiment import MECHANISM_TRIALS, run_experiment
 
     try:
         load_scenario(args.scenario)
@@ -304,7 +304,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out)
     start = time.perf_counter()
-    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport, params=params)
+    run_experiment(args.scenario, out, args.trials, args.seed, args.jobs, args.transport, params=params,
+                   mechanism_trials=_probes(args, MECHANISM_TRIALS))
     stats = rebuild(out)
     _print_summary(stats)
     print(f"# {time.perf_counter() - start:.1f} s; metrics.csv, stats.json, figures/ and report.md in {out}")
@@ -313,7 +314,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .science.analysis import rebuild
-    from .science.experiment import run_experiment
+    from .science.experiment import MECHANISM_TRIALS, run_experiment
     from pcm_lib.scenario import PAPER_SITUATIONS
 
     out = Path(args.out)
@@ -325,11 +326,17 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         return 2
     start = time.perf_counter()
     for sit in PAPER_SITUATIONS:
-        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport, params=params)
+        run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport, params=params,
+                       mechanism_trials=_probes(args, MECHANISM_TRIALS))
     stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
     _print_summary(stats)
     print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
     return 0
+
+
+def _probes(args: argparse.Namespace, default: int) -> int:
+    """Trials per condition to probe: --mechanism-trials, else the experiment's default."""
+    return default if args.mechanism_trials is None else args.mechanism_trials
 
 
 def write_combined_report(out: Path, stats: list[dict], seconds: float | None = None) -> list[dict]:
@@ -377,6 +384,9 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
                    help="direct: the pure loop (fastest); inproc / zenoh: the services on a bus (same metrics)")
     p.add_argument("--out", required=True)
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+    p.add_argument("--mechanism-trials", type=NATURAL, metavar="N",
+                   help="trials per condition whose decisions are probed into mechanisms.csv "
+                        "(default 30, at most --trials; 0: no probes)")
 
 
 def _credential_args(p: argparse.ArgumentParser) -> None:

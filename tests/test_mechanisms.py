@@ -143,3 +143,23 @@ def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism
         changed += [p.changes[mechanism] for p in probe_run(setup, initial, seed, counterfactual_ticks=window)[1]
                     if mechanism in p.changes]
     assert len(changed) > 20 and np.mean(changed) >= 0.2, np.mean(changed)
+
+
+def test_mechanism_trials_flag_sets_how_many_trials_are_probed(tmp_path, capsys):
+    import csv
+
+    from services.cli import main
+
+    off, two = tmp_path / "off", tmp_path / "two"
+    assert main(["experiment", "situation1", "--trials", "2", "--jobs", "1", "--mechanism-trials", "0",
+                 "--out", str(off)]) == 0
+    assert (off / "metrics.csv").exists() and not (off / "mechanisms.csv").exists()
+    assert "mechanisms" not in __import__("json").loads((off / "stats.json").read_text())
+    assert main(["experiment", "situation1", "--trials", "2", "--jobs", "1", "--mechanism-trials", "5",
+                 "--out", str(two)]) == 0  # at most --trials
+    with open(two / "mechanisms.csv") as f:
+        probed = {(r["condition"], r["trial"]) for r in csv.DictReader(f)}
+    assert probed == {(c, t) for c in ("dp1", "dp2", "dp3") for t in ("0", "1")}
+    with pytest.raises(SystemExit):
+        main(["experiment", "situation1", "--mechanism-trials", "-1", "--out", str(tmp_path / "bad")])
+    assert "--mechanism-trials" in capsys.readouterr().err
