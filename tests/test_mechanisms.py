@@ -147,19 +147,25 @@ def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism
 
 def test_mechanism_trials_flag_sets_how_many_trials_are_probed(tmp_path, capsys):
     import csv
+    import json
+    import re
 
+    from pcm_lib.scenario import builtin_path
     from services.cli import main
 
+    short = tmp_path / "short.toml"  # situation 1 cut to 6 iterations: the flag's wiring, not the effects
+    short.write_text(re.sub(r"(?m)^iterations = \d+", "iterations = 6", builtin_path("situation1").read_text()))
     off, two = tmp_path / "off", tmp_path / "two"
-    assert main(["experiment", "situation1", "--trials", "2", "--jobs", "1", "--mechanism-trials", "0",
+    assert main(["experiment", str(short), "--trials", "2", "--jobs", "1", "--mechanism-trials", "0",
                  "--out", str(off)]) == 0
     assert (off / "metrics.csv").exists() and not (off / "mechanisms.csv").exists()
-    assert "mechanisms" not in __import__("json").loads((off / "stats.json").read_text())
-    assert main(["experiment", "situation1", "--trials", "2", "--jobs", "1", "--mechanism-trials", "5",
+    assert "mechanisms" not in json.loads((off / "stats.json").read_text())
+    assert main(["experiment", str(short), "--trials", "2", "--jobs", "1", "--mechanism-trials", "5",
                  "--out", str(two)]) == 0  # at most --trials
     with open(two / "mechanisms.csv") as f:
         probed = {(r["condition"], r["trial"]) for r in csv.DictReader(f)}
     assert probed == {(c, t) for c in ("dp1", "dp2", "dp3") for t in ("0", "1")}
+    assert "mechanisms" in json.loads((two / "stats.json").read_text())
     with pytest.raises(SystemExit):
         main(["experiment", "situation1", "--mechanism-trials", "-1", "--out", str(tmp_path / "bad")])
     assert "--mechanism-trials" in capsys.readouterr().err
