@@ -145,6 +145,7 @@ def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism
     assert len(changed) > 20 and np.mean(changed) >= 0.2, np.mean(changed)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # 6 iterations: the end window (60-70) is empty
 def test_mechanism_trials_flag_sets_how_many_trials_are_probed(tmp_path, capsys):
     import csv
     import json
