@@ -13,9 +13,10 @@ and the encoding, against the tick's decisions) over a run of situation 4 'fb'
 on the pure loop, with its bytes per run (raw, and in an MCAP file beside the
 diagnostics); and its bus cost, the world's wait per tick with the echo agents
 also publishing a recorded Mind payload each tick (--mind-agents, default 2),
-the two variants alternating.  --no-mind skips both.
+the two variants alternating.  Both only with --mind; their JSON lines come
+before the per-agent-count lines.
 
-    .venv/bin/python benchmarks/bench_bus.py [--ticks 200] [--agents 2,8,16] [--mind-agents 2] [--no-mind]
+    .venv/bin/python benchmarks/bench_bus.py [--ticks 200] [--agents 2,8,16] [--mind [--mind-agents 2]]
 """
 
 from __future__ import annotations
@@ -180,7 +181,7 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--agents", default="2,8,16", help="comma-separated agent counts")
     ap.add_argument("--mind-agents", default="2", help="agent counts of the bus cost of pcm.Mind")
-    ap.add_argument("--no-mind", action="store_true", help="skip the measures of pcm.Mind")
+    ap.add_argument("--mind", action="store_true", help="also measure pcm.Mind, with and without it")
     ap.add_argument("--echo", nargs=3, metavar=("ENDPOINT", "RUN", "N"), help=argparse.SUPPRESS)
     ap.add_argument("--echo-mind", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -198,16 +199,16 @@ def main() -> None:
             ap.error(f"{flag}: every count must be at least 1")
     if args.ticks <= 10:
         ap.error("--ticks: more than 10 (the first 10 are warm-up)")
-    rows = []
+    rows, mind_rows = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for n in counts:
             ms = asyncio.run(measure(n, args.ticks, Path(tmp)))
             rows.append({"agents": n, "tick_ms_median": round(statistics.median(ms), 3),
                          "tick_ms_p90": round(sorted(ms)[int(0.9 * len(ms))], 3), "ticks": len(ms)})
             print(f"{n} agents: median {rows[-1]['tick_ms_median']} ms per tick over {len(ms)} ticks", flush=True)
-        if not args.no_mind:
+        if args.mind:
             row, payload = mind_compute(Path(tmp))
-            rows.append(row)
+            mind_rows.append(row)
             print(f"pcm.Mind: {row['mind_ms_median']} ms per tick beside {row['decisions_ms_median']} ms of decisions, "
                   f"{row['mind_bytes_per_run']} bytes per run", flush=True)
             sample = Path(tmp) / "mind.json"
@@ -217,12 +218,12 @@ def main() -> None:
                 for i in range(2):  # alternating, so that a change of the machine's load hits both
                     ms["without"] += asyncio.run(measure(n, args.ticks, Path(tmp), tag=f"-plain{i}"))
                     ms["with"] += asyncio.run(measure(n, args.ticks, Path(tmp), sample, tag=f"-mind{i}"))
-                rows.append({"mind": "bus", "agents": n, "mind_bytes": len(payload), "ticks": len(ms["with"]),
-                             "tick_ms_median_without": round(statistics.median(ms["without"]), 3),
-                             "tick_ms_median_with": round(statistics.median(ms["with"]), 3)})
-                print(f"{n} agents: median {rows[-1]['tick_ms_median_without']} ms per tick without pcm.Mind, "
-                      f"{rows[-1]['tick_ms_median_with']} ms with", flush=True)
-    for r in rows:
+                mind_rows.append({"mind": "bus", "agents": n, "mind_bytes": len(payload), "ticks": len(ms["with"]),
+                                  "tick_ms_median_without": round(statistics.median(ms["without"]), 3),
+                                  "tick_ms_median_with": round(statistics.median(ms["with"]), 3)})
+                print(f"{n} agents: median {mind_rows[-1]['tick_ms_median_without']} ms per tick without pcm.Mind, "
+                      f"{mind_rows[-1]['tick_ms_median_with']} ms with", flush=True)
+    for r in mind_rows + rows:
         print(json.dumps(r))
 
 
