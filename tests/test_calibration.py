@@ -12,15 +12,17 @@ from __future__ import annotations
 import argparse
 import math
 import struct
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
 
 from services.cozmo_gateway import calibration as C
+from services.cozmo_gateway.geometry import CameraModel
 from services.cozmo_gateway.localisation import Localiser
 from services.cozmo_gateway.markers import MarkerMap, marker_image
-from services.cozmo_gateway.simcamera import CameraModel, SimCamera
+from services.cozmo_gateway.sim.camera import SimCamera
 
 NOMINAL = CameraModel()
 TRUE = CameraModel(fx=NOMINAL.fx * 1.05, fy=NOMINAL.fx * 1.045, cx=170.0, cy=112.0, dist=(-0.05, 0.02, 0.0, 0.0, 0.0))
@@ -243,6 +245,14 @@ def test_save_load_round_trip(result, tmp_path):
         assert key in text
     assert C.load_camera(None) == NOMINAL  # no file: Cozmo's nominal intrinsics
     assert math.degrees(2 * math.atan(160 / NOMINAL.fx)) == pytest.approx(58.0)
+
+
+
+def test_a_non_finite_value_is_refused_and_no_file_written(result, tmp_path):
+    path = tmp_path / "camera.toml"
+    with pytest.raises(C.CalibrationError, match="non-finite"):
+        C.save_calibration(path, replace(result, fx=float("nan")))
+    assert not path.exists()
 
 
 GOOD = """width = 320

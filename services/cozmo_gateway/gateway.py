@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 from .controller import MoveController, Outcome
 from .fusion import FusedPose, PoseFusion, compose
+from .geometry import Pose2D
 from .localisation import Localiser
-from .simcamera import Pose2D
 
 log = logging.getLogger("pcm.gateway")
 
