@@ -1,7 +1,9 @@
 """The agent service: one process, one mind.
 
 It hears only its own observations and the valence the others express; it
-publishes its move, its valence, and diagnostics that only recorders read.
+publishes its move, its valence, its diagnostics and its mind (the imagined path,
+the first moves' FE, the attributed worlds and preferences: ``pcm.Mind``), which
+only recorders, the view and ``pcm explain`` read.
 
 Restart means resume: after each decision, and before saying anything, the
 agent writes a checkpoint holding its whole mind (beliefs, attributed models,
@@ -9,7 +11,7 @@ preferences, tie-breaking generator), the valences it heard and what it is
 about to say.  A restarted agent resumes from it; when it receives again the
 observation of a tick it has already decided (the world and perception repeat
 the current tick when a service rejoins), it says again what it said then: its
-last two valences, its move and its diagnostics.  So a peer that lost a
+last two valences, its move, its diagnostics and its mind.  So a peer that lost a
 valence, the world that lost a move and a restarted recorder all get them,
 and a restarted agent decides exactly as the undisturbed one would have.
 """
@@ -125,7 +127,7 @@ class AgentService(AgentPort):
         self.decisions += 1
 
     def say_again(self) -> None:
-        """What the last decision said, again: the last two valences first, then the move and diagnostics."""
+        """What the last decision said, again: the last two valences first, then the move, diagnostics and mind."""
         key = topics.valence(self.run_id, self.name)
         for t in sorted(self.valences_said):
             self.bus.publish(key, self.valences_said[t])
