@@ -20,6 +20,10 @@ from numpydoc import docscrape
 
 MODULES = (
     "appraisal",
+    "emotion",
+    "inference",
+    "influence",
+    "metrics",
 )
 
 # "Section 4.2.2", "Appendix B.3", "eq. (FE)", "Table 2", "Algorithm 3", "Situation 4", "docs/model.md"
