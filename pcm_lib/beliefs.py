@@ -59,7 +59,28 @@ class Sighting:
 
 
 def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams) -> np.ndarray:
-    """Whether a point is inside the horizontal aperture and range of a viewer's field."""
+    """Whether a point is inside the horizontal aperture and range of a viewer's field.
+
+    Parameters
+    ----------
+    viewer_pose : ndarray, shape (..., 3)
+        The viewer's floor pose (x, y, theta) in metres and radians.
+    target_xy : ndarray, shape (..., 2) or (..., 3)
+        The points' floor positions in metres.
+    params : ModelParams
+        Gives the horizontal aperture ``fov_h_deg``, the far bound ``far_units``
+        and the unit.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        True where |bearing| <= half the aperture and the distance <= the far bound.
+
+    Notes
+    -----
+    What an agent can witness for Algorithm 3's correctPredictions (docs/model.md,
+    rows 'what an agent witnesses' and 'field of view').
+    """
     b = np.abs(bearing(viewer_pose, target_xy))
     d = floor_distance(viewer_pose, target_xy) / params.unit_m
     return (b <= params.half_fov_h) & (d <= params.far_units)
@@ -68,7 +89,24 @@ def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams
 def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """Match anonymous sightings (k, 2) to believed look-alikes (m, 2) by nearest total distance.
 
-    Returns, for each sighting, the index into ``believed`` it is taken for (-1 if none is left).
+    Parameters
+    ----------
+    believed : ndarray, shape (m, 2) or (m, 3)
+        The believed floor positions of the candidate look-alikes, in metres.
+    seen : ndarray, shape (k, 2) or (k, 3)
+        The floor positions of the anonymous sightings, in metres.
+
+    Returns
+    -------
+    ndarray of int, shape (k,)
+        For each sighting, the index into ``believed`` it is taken for (-1 if
+        none is left), minimising the sum of distances (scipy's
+        ``linear_sum_assignment``).
+
+    Notes
+    -----
+    Situation 4: look-alikes are told apart 'based on their locations' only
+    (docs/model.md, row 'look-alikes').
     """
     cost = np.linalg.norm(seen[:, None, :2] - believed[None, :, :2], axis=-1)
     rows, cols = linear_sum_assignment(cost)
@@ -79,7 +117,30 @@ def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:
 
 def assign_lookalikes(kinds: tuple[str | None, ...], model: WorldModel, seen: list[tuple[str, np.ndarray]],
                       taken: set[int]) -> list[int]:
-    """Labels for re-acquired look-alikes ``(kind, pose)``: nearest believed ones not ``taken``."""
+    """Labels for re-acquired look-alikes ``(kind, pose)``: nearest believed ones not ``taken``.
+
+    Parameters
+    ----------
+    kinds : tuple of (str or None), length n_entities
+        The look-alike class of each entity, None for a distinguishable one.
+    model : WorldModel
+        The world model whose believed poses (n_entities, 3) are matched.
+    seen : list of (str, ndarray)
+        The re-acquired sightings: kind and floor pose (3,) in metres and radians.
+    taken : set of int
+        Entities already labelled this tick, not to be chosen again.
+
+    Returns
+    -------
+    list of int, length len(seen)
+        The entity each sighting is taken for, -1 where no candidate is left.
+
+    Notes
+    -----
+    Situation 4 (false belief): an observer that did not watch look-alikes swap
+    assigns them by where it believes they are (``associate``; docs/model.md,
+    row 'look-alikes').
+    """
     out = [-1] * len(seen)
     for kind in {k for k, _ in seen}:
         idx = [i for i, (k, _) in enumerate(seen) if k == kind]

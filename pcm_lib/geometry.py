@@ -17,8 +17,22 @@ from .params import ModelParams
 def chart_matrix(c: float) -> np.ndarray:
     """The 4x4 matrix M of the subject's projective chart (Appendix A, Proposition).
 
-    M = [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,c,1]]: axes preserved, the subject at
-    the origin, identity differential at 0, nothing in front at infinity.
+    Parameters
+    ----------
+    c : float
+        The chart parameter c >= 0, per model unit: the inverse of the depth of
+        field (1/c = 10 units in Table 2).
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        M = [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,c,1]].
+
+    Notes
+    -----
+    Section 4.2.1 and Appendix A.2, Proposition 'Characterizing the subject's
+    projective charts': axes preserved, the subject at the origin, identity
+    differential at 0, nothing in front at infinity.
     """
     m = np.eye(4)
     m[3, 2] = c
@@ -28,8 +42,25 @@ def chart_matrix(c: float) -> np.ndarray:
 def projective_chart(points: np.ndarray, c: float) -> np.ndarray:
     """phi(x, y, z) = (x, y, z) / (c z + 1): M applied in homogeneous coordinates.
 
-    Model > FoC, eq. for phi.  Defined where c z + 1 > 0 (the represented half
-    space and a little behind it); callers only map points of the field, z >= 0.
+    Parameters
+    ----------
+    points : ndarray, shape (..., 3)
+        Points (up, right, front) in a viewer's Euclidean frame, in model units.
+    c : float
+        The chart parameter, per model unit.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Their images in the projective chart, in chart units.
+
+    Notes
+    -----
+    Section 4.2.1 'Projective geometry, psychophysics of appraisal and affective
+    drives', the equation for phi with the M of ``chart_matrix``: the fourth
+    homogeneous coordinate is c z + 1.  Defined where c z + 1 > 0 (the
+    represented half space and a little behind it); callers only map points of
+    the field, z >= 0.
     """
     points = np.asarray(points, dtype=float)
     w = c * points[..., 2:3] + 1.0
@@ -39,9 +70,25 @@ def projective_chart(points: np.ndarray, c: float) -> np.ndarray:
 def world_to_local(points_m: np.ndarray, pose: np.ndarray, params: ModelParams) -> np.ndarray:
     """L_a: world points (metres) -> the viewer's frame (up, right, front) in units.
 
-    Appendix A: L_a is the isometry from the common frame to the agent's frame;
-    the only scaling is the change of unit.  ``pose`` broadcasts against the
-    leading axes of ``points_m``.
+    Parameters
+    ----------
+    points_m : ndarray, shape (..., 3)
+        World points (x, y, z) in metres, z up from the floor.
+    pose : ndarray, shape (..., 3), broadcastable with the leading axes of ``points_m``
+        The viewer's floor pose (x, y, theta) in metres and radians.
+    params : ModelParams
+        Gives the model unit ``unit_m`` and the eye height ``eye_height_m``.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        (up, right, front) in model units, the origin at the viewer's eye.
+
+    Notes
+    -----
+    Appendix A.2: L_a is the isometry from the common frame to the agent's
+    frame, psi_a = phi o L_a; the only scaling is the change of unit
+    (docs/model.md, rows 'model unit' and 'eye height').
     """
     points_m = np.asarray(points_m, dtype=float)
     pose = np.asarray(pose, dtype=float)
@@ -55,14 +102,48 @@ def world_to_local(points_m: np.ndarray, pose: np.ndarray, params: ModelParams) 
 
 
 def psi(points_m: np.ndarray, pose: np.ndarray, params: ModelParams) -> np.ndarray:
-    """psi_a = phi o L_a: world points into viewer a's projective chart (Appendix A)."""
+    """psi_a = phi o L_a: world points into viewer a's projective chart (Appendix A).
+
+    Parameters
+    ----------
+    points_m : ndarray, shape (..., 3)
+        World points in metres.
+    pose : ndarray, shape (..., 3), broadcastable with the leading axes of ``points_m``
+        The viewer's floor pose (x, y, theta) in metres and radians.
+    params : ModelParams
+        Gives the unit, the eye height and c.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The points in the viewer's projective chart (up, right, front), in chart units.
+
+    Notes
+    -----
+    Appendix A.2, psi_a = phi o L_a (``world_to_local``, then ``projective_chart``).
+    """
     return projective_chart(world_to_local(points_m, pose, params), params.c)
 
 
 def place(local_points_m: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Body-frame points (..., 3) placed at floor poses (..., 3), broadcast together.
 
-    Bodies only turn about the vertical axis: they rest on the floor.
+    Parameters
+    ----------
+    local_points_m : ndarray, shape (..., 3)
+        Points in a body's own frame (forward, left, up), in metres.
+    pose : ndarray, shape (..., 3), broadcastable with ``local_points_m``
+        Floor poses (x, y, theta) in metres and radians.
+
+    Returns
+    -------
+    ndarray, the broadcast shape (..., 3)
+        The points in the world frame, in metres.
+
+    Notes
+    -----
+    Bodies only turn about the vertical axis: they rest on the floor plane of
+    Section 5.1 'General setting of simulations'.
     """
     local_points_m = np.asarray(local_points_m, dtype=float)
     pose = np.asarray(pose, dtype=float)
@@ -75,23 +156,89 @@ def place(local_points_m: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 
 def body_vertices_world(local_vertices_m: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """A body's vertices (V, 3) placed at each pose (..., 3): (..., V, 3)."""
+    """A body's vertices (V, 3) placed at each pose (..., 3): (..., V, 3).
+
+    Parameters
+    ----------
+    local_vertices_m : ndarray, shape (V, 3)
+        The body's mesh vertices in its own frame, in metres.
+    pose : ndarray, shape (..., 3)
+        Floor poses (x, y, theta) in metres and radians.
+
+    Returns
+    -------
+    ndarray, shape (..., V, 3)
+        The vertices in the world frame, in metres, for each pose.
+
+    Notes
+    -----
+    The bodies are the robots' and cubes' meshes at a 1:1 scale of Section 6.4
+    'Current limitations and perspectives' (bounding boxes in the paper's runs);
+    ``place`` does the placing.
+    """
     return place(local_vertices_m, np.asarray(pose, dtype=float)[..., None, :])
 
 
 def heading_vector(theta: np.ndarray) -> np.ndarray:
-    """Unit vector of a heading on the floor."""
+    """Unit vector of a heading on the floor.
+
+    Parameters
+    ----------
+    theta : ndarray, any shape
+        Headings in radians, 0 along the world's X axis.
+
+    Returns
+    -------
+    ndarray, shape theta.shape + (2,)
+        (cos theta, sin theta): the agent's orientation w of Appendix C.1
+        'Approach-Avoidance metrics'.
+    """
     theta = np.asarray(theta, dtype=float)
     return np.stack([np.cos(theta), np.sin(theta)], axis=-1)
 
 
 def wrap_angle(theta: np.ndarray) -> np.ndarray:
-    """Angle in (-pi, pi]."""
+    """Angle in (-pi, pi].
+
+    Parameters
+    ----------
+    theta : ndarray, any shape
+        Angles in radians.
+
+    Returns
+    -------
+    ndarray, the shape of ``theta``
+        The same angles in (-pi, pi], radians.
+
+    Notes
+    -----
+    Used for the eccentricity eps of zeta (docs/model.md, row 'eccentricity eps
+    in zeta').
+    """
     return np.pi - np.mod(np.pi - np.asarray(theta, dtype=float), 2 * np.pi)
 
 
 def bearing(viewer_pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
-    """Signed floor-plane angle from the viewer's heading to the target (radians)."""
+    """Signed floor-plane angle from the viewer's heading to the target (radians).
+
+    Parameters
+    ----------
+    viewer_pose : ndarray, shape (..., 3)
+        The viewer's floor pose (x, y, theta) in metres and radians.
+    target_xy : ndarray, shape (..., 2) or (..., 3)
+        The target's floor position in metres.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The angle in (-pi, pi], positive to the viewer's left.
+
+    Notes
+    -----
+    Its magnitude is the eccentricity eps of Section 4.2.2 before scaling
+    (docs/model.md, row 'eccentricity eps in zeta'), and the test of the
+    horizontal aperture (docs/model.md, row 'what an agent witnesses').
+    """
     viewer_pose = np.asarray(viewer_pose, dtype=float)
     target_xy = np.asarray(target_xy, dtype=float)
     d = target_xy[..., :2] - viewer_pose[..., :2]
@@ -99,7 +246,25 @@ def bearing(viewer_pose: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
 
 
 def floor_distance(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
-    """Euclidean distance on the floor (metres)."""
+    """Euclidean distance on the floor (metres).
+
+    Parameters
+    ----------
+    a_xy : ndarray, shape (..., 2) or (..., 3)
+        First floor positions in metres (a pose's heading is ignored).
+    b_xy : ndarray, broadcastable with ``a_xy``
+        Second floor positions in metres.
+
+    Returns
+    -------
+    ndarray, the broadcast leading shape
+        Distances in metres.
+
+    Notes
+    -----
+    The omega of Section 4.2.2 once divided by the unit (docs/model.md, row
+    'omega in rho'), and the AA move metric of Appendix C.1.
+    """
     a_xy = np.asarray(a_xy, dtype=float)
     b_xy = np.asarray(b_xy, dtype=float)
     return np.hypot(b_xy[..., 0] - a_xy[..., 0], b_xy[..., 1] - a_xy[..., 1])

@@ -51,7 +51,28 @@ class MoveSet:
 
 
 def apply_moves(poses: np.ndarray, forward_m: np.ndarray, turn_rad: np.ndarray) -> np.ndarray:
-    """Unobstructed result of each move from each pose: (..., 3) x (M,) -> (..., M, 3)."""
+    """Unobstructed result of each move from each pose: (..., 3) x (M,) -> (..., M, 3).
+
+    Parameters
+    ----------
+    poses : ndarray, shape (..., 3)
+        Floor poses (x, y, theta) in metres and radians.
+    forward_m : ndarray, shape (M,)
+        The forward distance of each move, in metres, after its turn.
+    turn_rad : ndarray, shape (M,)
+        The turn of each move, in radians, positive to the left.
+
+    Returns
+    -------
+    ndarray, shape (..., M, 3)
+        The pose after each move from each pose (theta not wrapped).
+
+    Notes
+    -----
+    Appendix B.7.2 'Simplest case': the repertoire is 'moving in a given
+    direction, orienting in a given direction, or not moving'; the move set is
+    an open choice (docs/model.md, row 'move set').
+    """
     poses = np.asarray(poses, dtype=float)[..., None, :]
     theta = poses[..., 2] + turn_rad
     x = poses[..., 0] + forward_m * np.cos(theta)
@@ -63,9 +84,30 @@ def blocked(old_xy: np.ndarray, new_xy: np.ndarray, radius: float, obstacles_xy:
             obstacle_radii: np.ndarray) -> np.ndarray:
     """Whether each move ends inside an obstacle's footprint while closing in on it.
 
-    Footprints are discs (``Body.footprint_radius_m``).  Moving away from a body
-    one already overlaps is allowed, so nobody is ever stuck.  ``old_xy`` and
-    ``new_xy`` are (..., 2); ``obstacles_xy`` (..., K, 2) broadcast against them.
+    Parameters
+    ----------
+    old_xy : ndarray, shape (..., 2)
+        Floor positions before the moves, in metres.
+    new_xy : ndarray, shape (..., 2)
+        Floor positions after the moves, in metres.
+    radius : float
+        The mover's footprint radius, in metres.
+    obstacles_xy : ndarray, shape (..., K, 2)
+        The K obstacles' floor positions, broadcast against ``old_xy``.
+    obstacle_radii : ndarray, shape (K,)
+        Their footprint radii, in metres.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        True where the move is blocked.
+
+    Notes
+    -----
+    Algorithm 3's updateEntitiesPositions: an action can fail, e.g. when it is
+    blocked.  Footprints are discs (``Body.footprint_radius_m``).  Moving away
+    from a body one already overlaps is allowed, so nobody is ever stuck
+    (docs/model.md, row 'collisions').
     """
     dn = new_xy[..., None, :] - obstacles_xy
     do = old_xy[..., None, :] - obstacles_xy
@@ -79,7 +121,31 @@ def resolve_moves(poses: np.ndarray, forward_m: np.ndarray, turn_rad: np.ndarray
                   obstacles_xy: np.ndarray, obstacle_radii: np.ndarray) -> np.ndarray:
     """apply_moves, with blocked translations cancelled: (..., 3) -> (..., M, 3).
 
-    ``obstacles_xy`` is (..., K, 2), the same for every move of a pose.
+    Parameters
+    ----------
+    poses : ndarray, shape (..., 3)
+        Floor poses (x, y, theta) in metres and radians.
+    forward_m : ndarray, shape (M,)
+        The forward distance of each move, in metres.
+    turn_rad : ndarray, shape (M,)
+        The turn of each move, in radians.
+    radius : float
+        The mover's footprint radius, in metres.
+    obstacles_xy : ndarray, shape (..., K, 2)
+        The K obstacles' floor positions, the same for every move of a pose.
+    obstacle_radii : ndarray, shape (K,)
+        Their footprint radii, in metres.
+
+    Returns
+    -------
+    ndarray, shape (..., M, 3)
+        The pose after each move; a blocked move keeps its position and still turns.
+
+    Notes
+    -----
+    Algorithm 3's updateEntitiesPositions in the world, and the subject's
+    imagination when ``imagined_collisions`` is set (docs/model.md, row
+    'collisions').
     """
     poses = np.asarray(poses, dtype=float)
     cand = apply_moves(poses, forward_m, turn_rad)

@@ -25,7 +25,29 @@ def _segment_hits_disc(a: np.ndarray, b: np.ndarray, centre: np.ndarray, radius:
 
 
 def visible(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
-    """(E,) bool: which entities the observer sees now (never itself)."""
+    """(E,) bool: which entities the observer sees now (never itself).
+
+    Parameters
+    ----------
+    scene : Scene
+        The bodies (their footprint cores) and the model parameters.
+    poses : ndarray, shape (n_entities, 3)
+        True floor poses (x, y, theta) of every entity, in metres and radians.
+    observer : int
+        The index of the observing agent.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_entities,)
+        True for each entity whose centre is in the observer's field
+        (``beliefs.in_field``) with no other body's footprint core on the line
+        of sight from the eye.
+
+    Notes
+    -----
+    What an agent witnesses, for Algorithm 3's correctPredictions: an open
+    choice (docs/model.md, row 'what an agent witnesses').
+    """
     poses = np.asarray(poses, dtype=float)
     n = scene.n_entities
     out = np.zeros(n, dtype=bool)
@@ -59,8 +81,30 @@ def sightings(scene: Scene, poses: np.ndarray, observer: int, tracks: Tracks,
               kinds: tuple[str | None, ...]) -> list[Sighting]:
     """The observer's sightings now; ``tracks`` is carried from tick to tick.
 
-    Look-alikes are reported by kind and track id only; the id is kept while the
-    entity stays in view and renewed when it is re-acquired.
+    Parameters
+    ----------
+    scene : Scene
+        The bodies and the model parameters.
+    poses : ndarray, shape (n_entities, 3)
+        True floor poses of every entity, in metres and radians.
+    observer : int
+        The index of the observing agent.
+    tracks : Tracks
+        The observer's tracking state, updated in place.
+    kinds : tuple of (str or None), length n_entities
+        The look-alike class of each entity, None for a distinguishable one.
+
+    Returns
+    -------
+    list of Sighting
+        One per visible entity: a distinguishable one with its identity and
+        pose, a look-alike with its kind, pose and track id only.
+
+    Notes
+    -----
+    Situation 4: 'the two cubes were made indistinguishable by the agents
+    except based on their locations'.  The id is kept while the entity stays in
+    view and renewed when it is re-acquired (docs/model.md, row 'look-alikes').
     """
     now = visible(scene, poses, observer)
     out = []

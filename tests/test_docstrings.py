@@ -24,6 +24,10 @@ MODULES = (
     "inference",
     "influence",
     "metrics",
+    "geometry",
+    "moves",
+    "visibility",
+    "beliefs",
 )
 
 # "Section 4.2.2", "Appendix B.3", "eq. (FE)", "Table 2", "Algorithm 3", "Situation 4", "docs/model.md"
