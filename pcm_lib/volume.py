@@ -38,8 +38,22 @@ from .params import ModelParams
 def field_side_normals(params: ModelParams) -> np.ndarray:
     """Inward normals (up, right, front) of the four side planes of the field, (4, 3).
 
+    Parameters
+    ----------
+    params : ModelParams
+        Gives the apertures ``fov_h_deg`` and ``fov_v_deg``.
+
+    Returns
+    -------
+    ndarray, shape (4, 3), read-only
+        The normals n of the planes n . p = 0 bounding right, left, up and down;
+        a point p of a viewer's frame is on the field's side where n . p >= 0.
+
+    Notes
+    -----
     Each plane passes through the eye, so the planes map onto themselves under
-    phi (Appendix A: the chart keeps the eye's rays and planes).
+    phi (Appendix A.2: the chart keeps the eye's rays and planes).  The field's
+    angles are an open choice (docs/model.md, row 'field of view').
     """
     return _side_normals(params.half_fov_h, params.half_fov_v)
 
@@ -62,17 +76,50 @@ def _side_normals(half_h: float, half_v: float) -> np.ndarray:
 def field_volume(params: ModelParams) -> float:
     """v_tot: the chart volume of the bounded field (Appendix 'Perceived value').
 
-    The field is the cone from the eye over the far rectangle at depth z_f; in
-    the chart it is the cone over that rectangle scaled by 1/(c z_f + 1):
-    v_tot = 4/3 tan(h) tan(v) z_f^3 / (c z_f + 1)^3.
+    Parameters
+    ----------
+    params : ModelParams
+        Gives the apertures, the far bound z_f (``far_units``) and c.
+
+    Returns
+    -------
+    float
+        v_tot in chart units^3.
+
+    Notes
+    -----
+    Section 4.3 and Appendix B.5.1 'Perceived value': 'the total volume of the
+    bounded field of view of the subject in its projective chart'.  The field
+    is the cone from the eye over the far rectangle at depth z_f; in the chart
+    it is the cone over that rectangle scaled by 1/(c z_f + 1):
+
+        v_tot = 4/3 tan(h) tan(v) z_f^3 / (c z_f + 1)^3,
+
+    h and v the half apertures (docs/model.md, rows 'field of view' and 'far
+    bound').
     """
     zf, c = params.far_units, params.c
     return 4.0 / 3.0 * np.tan(params.half_fov_h) * np.tan(params.half_fov_v) * zf**3 / (c * zf + 1.0) ** 3
 
 
 def reference_volume(params: ModelParams) -> float:
-    """v_tot of mu (Appendix 'Perceived value': 'a reference volume, e.g. the total volume
-    encompassed by the FoC'): ``reference_volume_units3`` when set, else ``field_volume``."""
+    """v_tot of mu: ``reference_volume_units3`` when set, else ``field_volume``.
+
+    Parameters
+    ----------
+    params : ModelParams
+        Gives ``reference_volume_units3`` and, when it is None, the field.
+
+    Returns
+    -------
+    float
+        v_tot in chart units^3.
+
+    Notes
+    -----
+    Appendix B.5.1 'Perceived value': 'a reference volume, e.g. the total volume
+    encompassed by the FoC' (docs/model.md, row 'reference volume v_tot').
+    """
     if params.reference_volume_units3 is not None:
         return float(params.reference_volume_units3)
     return float(field_volume(params))
@@ -152,8 +199,25 @@ def _clipped_cone_volume(tris: np.ndarray, params: ModelParams) -> np.ndarray:
 def triangle_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
     """Signed chart volume of the eye-cone over each triangle, clipped to the field.
 
-    ``tris`` (M, 3, 3) in viewer frames (units).  Summed over a closed mesh's
-    triangles this is the chart volume of the mesh's part inside the field.
+    Parameters
+    ----------
+    tris : ndarray, shape (M, 3, 3)
+        M triangles (corner, up/right/front) in a viewer's frame, in model units,
+        wound outward on a closed mesh.
+    params : ModelParams
+        Gives the field (apertures, far bound) and c.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        Signed volumes in chart units^3.  Summed over a closed mesh's triangles
+        this is the chart volume of the mesh's part inside the field.
+
+    Notes
+    -----
+    The v_p of Section 4.3 'Perceived value and basic cost function', exact
+    clipping to the field being an open choice (docs/model.md, row 'clipping of
+    a body partly out of the field').
     """
     normals = field_side_normals(params)
     dist = tris @ normals.T  # (M, 3, 4)
@@ -172,11 +236,28 @@ def triangle_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
 def classify_placements(verts: np.ndarray, params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
     """(inside, outside) masks for mesh placements (P, V, 3) in viewer frames.
 
-    Inside: every vertex within the field, so v_p needs no clipping.  Outside:
-    every vertex beyond one side plane, or every vertex beyond the far plane, so
-    v_p = 0.  The rest straddle.  (A body wholly beyond the far plane must not be
+    Parameters
+    ----------
+    verts : ndarray, shape (P, V, 3)
+        P placements of a mesh's V vertices, each in its viewer's frame (up,
+        right, front), in model units.
+    params : ModelParams
+        Gives the field (apertures, far bound).
+
+    Returns
+    -------
+    inside : ndarray of bool, shape (P,)
+        Every vertex within the field, so v_p needs no clipping.
+    outside : ndarray of bool, shape (P,)
+        Every vertex beyond one side plane, or every vertex beyond the far
+        plane, so v_p = 0.
+
+    Notes
+    -----
+    The rest straddle.  (A body wholly beyond the far plane must not be
     clipped: its cones projected onto the far plane cancel only up to rounding,
-    and the quartic root of perceived value turns a 1e-16 residue into 1e-4.)
+    and the quartic root of perceived value, Section 4.3, turns a 1e-16 residue
+    into 1e-4.)  The field is that of docs/model.md, row 'field of view'.
     """
     ok = (verts @ field_side_normals(params).T) >= 0.0  # (P, V, 4)
     outside = (~ok).all(axis=1).any(axis=1) | (verts[..., 2] > params.far_units).all(axis=1)
@@ -185,22 +266,84 @@ def classify_placements(verts: np.ndarray, params: ModelParams) -> tuple[np.ndar
 
 
 def inside_mesh_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
-    """Chart volume of placements wholly inside the field: a sum of mapped tetrahedra."""
+    """Chart volume of placements wholly inside the field: a sum of mapped tetrahedra.
+
+    Parameters
+    ----------
+    verts : ndarray, shape (P, V, 3)
+        P placements of a closed mesh, each in its viewer's frame, in model units,
+        every vertex inside the field (``classify_placements``).
+    faces : ndarray of int, shape (F, 3)
+        The mesh's outward-wound triangles.
+    params : ModelParams
+        Gives c.
+
+    Returns
+    -------
+    ndarray, shape (P,)
+        v_p in chart units^3: the sum over faces of det(phi(a), phi(b), phi(c)) / 6.
+
+    Notes
+    -----
+    The v_p of Section 4.3 'Perceived value and basic cost function' under the
+    chart phi of Appendix A.2.
+    """
     t = projective_chart(verts, params.c)[:, faces]  # (P, F, 3, 3)
     return _det3(t[..., 0, :], t[..., 1, :], t[..., 2, :]).sum(axis=1) / 6.0
 
 
 def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
-    """v_p of placements (P, V, 3) of one closed mesh, each in its viewer's frame (units)."""
+    """v_p of placements (P, V, 3) of one closed mesh, each in its viewer's frame (units).
+
+    Parameters
+    ----------
+    verts : ndarray, shape (P, V, 3)
+        P placements of the mesh's V vertices, each in its viewer's frame (up,
+        right, front), in model units.
+    faces : ndarray of int, shape (F, 3) or (P, F, 3)
+        The mesh's outward-wound triangles, shared or per placement.
+    params : ModelParams
+        Gives the field and c.
+
+    Returns
+    -------
+    ndarray, shape (P,)
+        v_p in chart units^3, clipped to the field.
+
+    Notes
+    -----
+    Section 4.3 'Perceived value and basic cost function' and Appendix B.5.1:
+    v_p, the volume of the entity in the subject's chart (``placement_volumes``
+    in the layout it wants).
+    """
     return placement_volumes(np.ascontiguousarray(np.transpose(verts, (2, 1, 0))), faces, params)
 
 
 def placement_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of mesh placements given as coordinate planes, (xyz, V, P) in viewer frames (units), (P,).
 
-    ``faces`` (F, 3), or (P, F, 3) per placement.  A placement beyond a side plane,
-    or wholly beyond the far plane, is exactly 0 (as in ``classify_placements``);
-    the triangles of the others go through ``_corner_volumes``.
+    Parameters
+    ----------
+    verts : ndarray, shape (3, V, P)
+        The mesh's V vertices for P placements, coordinate-major (up, right,
+        front), each in its viewer's frame, in model units.
+    faces : ndarray of int, shape (F, 3) or (P, F, 3)
+        The mesh's outward-wound triangles, shared or per placement.
+    params : ModelParams
+        Gives the field and c.
+
+    Returns
+    -------
+    ndarray, shape (P,)
+        v_p in chart units^3, clipped to the field.
+
+    Notes
+    -----
+    The v_p of Section 4.3 and Appendix B.5.1 'Perceived value', clipped as in
+    docs/model.md, row 'clipping of a body partly out of the field'.  A
+    placement beyond a side plane, or wholly beyond the far plane, is exactly 0
+    (as in ``classify_placements``); the triangles of the others go through
+    ``_corner_volumes``.
 
     Layout is what makes this fast: numpy loops over the innermost axis, so the
     long axis (placements, triangles) is kept innermost and coordinates, corners
@@ -260,7 +403,25 @@ def _plane_distances(points: np.ndarray, params: ModelParams) -> np.ndarray:
 
 
 def cut_cone_volumes(tris: np.ndarray, params: ModelParams) -> np.ndarray:
-    """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form."""
+    """``triangle_cone_volumes`` (M, 3, 3) -> (M,), the common straddling case in closed form.
+
+    Parameters
+    ----------
+    tris : ndarray, shape (M, 3, 3)
+        M triangles (corner, up/right/front) in a viewer's frame, in model units.
+    params : ModelParams
+        Gives the field and c.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        Signed volumes in chart units^3, equal to ``triangle_cone_volumes``.
+
+    Notes
+    -----
+    The v_p of Section 4.3, clipped as in docs/model.md, row 'clipping of a
+    body partly out of the field'.
+    """
     t = np.ascontiguousarray(np.transpose(tris, (2, 1, 0)))  # (xyz, corner, M)
     d = _plane_distances(t, params)  # (4, corner, M)
     return _corner_volumes(np.concatenate([t, d, _codes(d, t[2], params.far_units)[None]]), params)
@@ -329,8 +490,28 @@ def _corner_volumes(corners: np.ndarray, params: ModelParams) -> np.ndarray:
 def apparent_volume(body: Body, body_poses: np.ndarray, viewer_poses: np.ndarray, params: ModelParams) -> np.ndarray:
     """v_p of ``body`` placed at each of ``body_poses`` as seen from ``viewer_poses``.
 
-    Poses are (..., 3) floor poses (metres, radians) broadcast together; the
-    result has the broadcast leading shape.
+    Parameters
+    ----------
+    body : Body
+        The body's closed mesh, in metres in its own frame.
+    body_poses : ndarray, shape (..., 3)
+        Floor poses (x, y, theta) of the body, in metres and radians.
+    viewer_poses : ndarray, shape (..., 3), broadcastable with ``body_poses``
+        Floor poses of the viewers.
+    params : ModelParams
+        Gives the unit, the eye height, the field and c.
+
+    Returns
+    -------
+    ndarray, the broadcast leading shape
+        v_p in chart units^3, clipped to the viewer's field.
+
+    Notes
+    -----
+    Section 4.3 'Perceived value and basic cost function' and Appendix B.5.1
+    'Perceived value': v_p is the volume of the body's image under psi_a
+    (Appendix A.2), restricted to the bounded field of view; by Stevens' law
+    (Appendix A.2, Theorem) v_p / v ~ 1 / (c z)^4 far in front.
     """
     body_poses, viewer_poses = np.broadcast_arrays(
         np.asarray(body_poses, dtype=float), np.asarray(viewer_poses, dtype=float)

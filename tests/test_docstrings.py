@@ -28,6 +28,7 @@ MODULES = (
     "moves",
     "visibility",
     "beliefs",
+    "volume",
 )
 
 # "Section 4.2.2", "Appendix B.3", "eq. (FE)", "Table 2", "Algorithm 3", "Situation 4", "docs/model.md"
