@@ -101,12 +101,35 @@ class FieldView:
 def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> FieldView:
     """v_p, gamma and sigma of each entity in each row's field.
 
-    ``viewers`` (N,) entity indices; ``viewer_poses`` (N, 3) their poses, which
-    may differ from their row of ``entity_poses`` (N, E, 3) (Scb aims a field
-    without moving the body).  gamma is taken at the chart image of the
-    entity's centre (0 when the centre is behind the chart's pole, c z + 1 <= 0);
-    sigma from the floor distance and the floor-plane bearing of the centre
-    (docs/model.md).  All volumes of the batch go through one clipping pass.
+    Parameters
+    ----------
+    scene : Scene
+        The entities' bodies, the parameters and the reference volume v_tot.
+    viewers : ndarray of int, shape (N,)
+        The entity index of each row's viewer.
+    viewer_poses : ndarray, shape (N, 3)
+        The viewers' floor poses (x, y, theta) in metres and radians, which may
+        differ from their row of ``entity_poses`` (Scb aims a field without
+        moving the body).
+    entity_poses : ndarray, shape (N, E, 3)
+        Every entity's floor pose in each row's world, metres and radians.
+
+    Returns
+    -------
+    FieldView
+        ``v_p`` (N, E) in chart units^3, ``gamma`` (N, E) and ``sigma`` (N, E)
+        in [0, 1]; the viewer's own column is meaningless.
+
+    Notes
+    -----
+    Algorithm 2's ComputeUncertainty and the geometric part of
+    GetPerceivedValue, for each field: v_p (Section 4.3, ``volume``), gamma
+    (Appendix B.3) and sigma (Section 4.2.2).  gamma is taken at the chart
+    image of the entity's centre (0 when the centre is behind the chart's pole,
+    c z + 1 <= 0); sigma from the floor distance and the floor-plane bearing of
+    the centre (docs/model.md, rows 'point where gamma is taken' and
+    'eccentricity eps in zeta').  All volumes of the batch go through one
+    clipping pass.
     """
     p = scene.params
     viewers = np.asarray(viewers)
@@ -216,8 +239,25 @@ def _sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray) -> np.
 def view_sigma(scene: Scene, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
     """sigma of each entity in each row's field, (N, E): ``view_fields(...).sigma`` without the volumes.
 
-    ``viewer_poses`` (N, 3), ``entity_poses`` (N, E, 3).  What inference reads
-    of a field (c_{s,a,e}) needs no v_p and no gamma.
+    Parameters
+    ----------
+    scene : Scene
+        The entities' bodies and the parameters.
+    viewer_poses : ndarray, shape (N, 3)
+        The viewers' floor poses in metres and radians.
+    entity_poses : ndarray, shape (N, E, 3)
+        Every entity's floor pose in each row's world.
+
+    Returns
+    -------
+    ndarray, shape (N, E)
+        sigma in [0, 1] of each entity's centre in each row's field.
+
+    Notes
+    -----
+    Section 4.2.2 'Uncertainty with respect to sensory evidence and epistemic
+    drives'.  What inference reads of a field (c_{s,a,e}, Appendix B.4) needs
+    no v_p and no gamma.
     """
     viewer_poses = np.asarray(viewer_poses, dtype=float)
     centres = place(scene.centroids, np.asarray(entity_poses, dtype=float))
@@ -241,7 +281,28 @@ class PoseTable:
 
 
 def pose_table(scene: Scene, frame: np.ndarray, entities: np.ndarray) -> PoseTable:
-    """The table of poses ``frame`` (5, P): x, y, theta, cos theta, sin theta; ``entities[i]`` at pose i."""
+    """The table of poses ``frame`` (5, P): x, y, theta, cos theta, sin theta; ``entities[i]`` at pose i.
+
+    Parameters
+    ----------
+    scene : Scene
+        The entities' bodies and the parameters.
+    frame : ndarray, shape (5, P)
+        P floor poses as rows x, y (metres), theta (radians), cos theta, sin theta.
+    entities : ndarray of int, shape (P,)
+        The entity standing at each pose.
+
+    Returns
+    -------
+    PoseTable
+        Each pose's frame, the mesh of its entity placed there (x, y in metres,
+        up in the viewer's units) and P's part of the KL (``kl_const``).
+
+    Notes
+    -----
+    The poses of a planning tree (Algorithm 6; Appendix B.7.5 'More
+    sophisticated case'), computed once so that ``pose_kl`` names them by id.
+    """
     p = scene.params
     x, y, _, cos_t, sin_t = frame
     px, py, pz = scene.mesh_points.transpose(2, 0, 1).take(entities, axis=2)  # body frames (1 + V, P)
@@ -256,11 +317,32 @@ def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.nda
             aim: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """D_KL(Q(.|mu_e, sigma_e) || P) of one summand per row, (Q,), poses by id in ``table``.
 
-    Row i: the viewer at pose ``viewers[i]``, the entity at pose ``at[i]``, the
-    viewer's preference ``prefs[i]`` for it.  ``aim`` (rows, target pose ids):
-    those viewers turned to face their targets (Scb, ``problem.aim_at``).  The
-    quantities of ``view_fields`` and ``field_free_energy``, every body in one
-    pass, coordinates as planes (xyz, point, row) so that numpy loops over rows.
+    Parameters
+    ----------
+    table : PoseTable
+        The poses the rows name.
+    viewers : ndarray of int, shape (Q,)
+        The pose id of each row's viewer.
+    at : ndarray of int, shape (Q,)
+        The pose id of each row's entity.
+    prefs : ndarray, shape (Q,)
+        The viewer's preference p_{s,viewer,e} for the entity, in [0, 1].
+    aim : tuple of two int ndarrays of equal length, or None, optional
+        (rows, target pose ids): those rows' viewers turned to face their targets
+        (Scb, ``problem.aim_at``).
+
+    Returns
+    -------
+    ndarray, shape (Q,)
+        D_KL in nats of each summand.
+
+    Notes
+    -----
+    The summand of the cost of Section 4.4.2 'Action selection steps' and
+    Appendix B.7.3 'Intermediary case', D_KL(Q(.|mu_{a,psi_a(m),p_{s,a,.}}(e),
+    sigma_{a,psi_a(m)}(e)) || P): the quantities of ``view_fields`` and
+    ``field_free_energy``, every body in one pass, coordinates as planes (xyz,
+    point, row) so that numpy loops over rows.  Scb is that of Situation 3.
     """
     scene = table.scene
     p = scene.params
@@ -312,15 +394,56 @@ def _pose_geometry(table: PoseTable, viewers: np.ndarray, at: np.ndarray,
 
 
 def field_values(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
-    """mu of every entity, (N, E), from each row's preferences (N, E) or (E,)."""
+    """mu of every entity, (N, E), from each row's preferences (N, E) or (E,).
+
+    Parameters
+    ----------
+    scene : Scene
+        Gives v_tot and q_n.
+    view : FieldView
+        The fields' v_p and gamma, (N, E) each (``view_fields``).
+    prefs : ndarray, shape (N, E) or (E,)
+        The preferences p_{s,viewer,e} each row's viewer is given, in [0, 1].
+
+    Returns
+    -------
+    ndarray, shape (N, E)
+        The perceived values mu (``appraisal.perceived_value``).
+
+    Notes
+    -----
+    Section 4.3 'Perceived value and basic cost function' and Appendix B.5.1:
+    mu_{s,psi_s,q_s}(X_e) in each field.
+    """
     return perceived_value(np.asarray(prefs, dtype=float), view.gamma, view.v_p, scene.v_tot, scene.params.q_n)
 
 
 def field_free_energy(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
     """sum_{e != viewer} alpha_e D_KL(Q(.|mu_e, sigma_e) || P), alpha_e = 1/(|E|-1).
 
-    The per-perspective term of the cost (Model > 'Action selection steps'),
-    (N,) over the batch; ``prefs`` are p_{s,viewer,.} per row.
+    Parameters
+    ----------
+    scene : Scene
+        Gives the number of entities |E|, P and the variance floor.
+    view : FieldView
+        The fields, (N, E) each (``view_fields``).
+    prefs : ndarray, shape (N, E) or (E,)
+        p_{s,viewer,.} per row: the preferences the subject attributes to each
+        row's viewer.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        The per-perspective term of the cost, in nats.
+
+    Notes
+    -----
+    Section 4.4.2 'Action selection steps' and Appendix B.7.3 'Intermediary
+    case': the cost is a weighted mean over agents b of
+
+        sum_{e != b} alpha_e D_KL(Q(.|mu_{b,psi_b,p_{s,b,.}}(X_e), sigma_{b,psi_b}(X_e)) || P),
+
+    alpha_e = 1 / (|E| - 1); this is that term for each row's field.
     """
     p = scene.params
     mu = field_values(scene, view, prefs)

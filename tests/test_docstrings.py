@@ -29,6 +29,7 @@ MODULES = (
     "visibility",
     "beliefs",
     "volume",
+    "perspective",
 )
 
 # "Section 4.2.2", "Appendix B.3", "eq. (FE)", "Table 2", "Algorithm 3", "Situation 4", "docs/model.md"
