@@ -35,10 +35,37 @@ class WorldModel:
 
     @classmethod
     def initial(cls, poses: np.ndarray) -> "WorldModel":
+        """A world model holding ``poses``, none of them corrected yet.
+
+        Parameters
+        ----------
+        poses : array_like, shape (n_entities, 3)
+            Believed floor poses (x, y, theta) in metres and radians; copied.
+
+        Returns
+        -------
+        WorldModel
+            ``last_seen`` (n_entities,) all -1.
+
+        Notes
+        -----
+        A state's beliefs about entities' positions (Appendix D.2.2 'States', item a).
+        """
         poses = np.array(poses, dtype=float)
         return cls(poses, np.full(poses.shape[0], -1, dtype=int))
 
     def copy(self) -> "WorldModel":
+        """An independent copy: its arrays are new.
+
+        Returns
+        -------
+        WorldModel
+            The same poses and last-seen ticks.
+
+        Notes
+        -----
+        Appendix D.2.2 'States': each agent's state holds its own beliefs.
+        """
         return WorldModel(self.poses.copy(), self.last_seen.copy())
 
 
@@ -180,11 +207,47 @@ class Beliefs:
 
     @classmethod
     def initial(cls, subject: int, n_agents: int, kinds: tuple[str | None, ...], poses: np.ndarray) -> "Beliefs":
+        """Beliefs in which every world model, own and attributed, is ``poses``.
+
+        Parameters
+        ----------
+        subject : int
+            The subject's index s.
+        n_agents : int
+            The number of agents A.
+        kinds : tuple of (str or None), length n_entities
+            The look-alike class of each entity, None for a distinguishable one.
+        poses : ndarray, shape (n_entities, 3)
+            The initial floor poses in metres and radians.
+
+        Returns
+        -------
+        Beliefs
+            The subject's own model and one attributed model per agent, each a copy.
+
+        Notes
+        -----
+        Appendix D.2.2 'States', items a and c: beliefs about entities' positions
+        and about other agents' beliefs.
+        """
         own = WorldModel.initial(poses)
         return cls(subject, n_agents, kinds, own, [own.copy() for _ in range(n_agents)])
 
     def attributed_poses(self) -> np.ndarray:
-        """(A, E, 3) world models attributed to each agent, the subject's own included."""
+        """(A, E, 3) world models attributed to each agent, the subject's own included.
+
+        Returns
+        -------
+        ndarray, shape (n_agents, n_entities, 3)
+            Row a: the poses the subject believes agent a believes, in metres and
+            radians; row s is the subject's own model.
+
+        Notes
+        -----
+        The worlds the other agents appraise in the subject's imagination
+        (Appendix B.7.5 'More sophisticated case'; docs/model.md, row 'whose world
+        the other appraises').
+        """
         worlds = np.stack([w.poses for w in self.attributed])
         worlds[self.subject] = self.own.poses
         return worlds
@@ -224,13 +287,35 @@ class Beliefs:
     def update(self, own_pose: np.ndarray, sightings: list[Sighting], tick: int, params: ModelParams) -> None:
         """correctPredictions (Algorithm 3): correct what was witnessed, keep the rest.
 
+        The world models are corrected in place.
+
+        Parameters
+        ----------
+        own_pose : ndarray, shape (3,)
+            The subject's own floor pose now, in metres and radians.
+        sightings : list of Sighting
+            What the subject sees now (``visibility.sightings``).
+        tick : int
+            The iteration, recorded as ``last_seen`` of what is corrected.
+        params : ModelParams
+            Gives the field that decides what another agent could witness.
+
+        Raises
+        ------
+        ValueError
+            If an anonymous sighting has no look-alike kind or no track id.
+
+        Notes
+        -----
         The subject corrects its own model with its pose and its sightings.  For
         each other agent a, it corrects the model it attributes to a with each
         entity it saw now that it believes a could witness (inside a's field at
-        a's believed pose), under a's label for it; a look-alike that a
-        re-acquires after not witnessing it is labelled as a would label it, by
-        nearest position in a's model.  Agents' poses in every attributed model
-        are the subject's own beliefs (only what is believed of objects differs).
+        a's believed pose), under a's label for it; a look-alike that a re-acquires
+        after not witnessing it is labelled as a would label it, by nearest
+        position in a's model.  Agents' poses in every attributed model are the
+        subject's own beliefs (only what is believed of objects differs).
+        Situation 4 (false belief) and docs/model.md, rows 'what an agent
+        witnesses' and 'agents in attributed worlds'.
         """
         s = self.subject
         self.own.poses[s] = own_pose

@@ -27,8 +27,23 @@ class MoveSet:
     def from_params(cls, params: ModelParams) -> "MoveSet":
         """stay, forward, left, right (and back if allowed), in this order.
 
-        'stay' first: the predicted other, whose ties are broken by order, stays
-        when nothing distinguishes its moves.
+        Parameters
+        ----------
+        params : ModelParams
+            Gives ``step_m`` (metres), ``turn_deg`` (degrees) and ``allow_backward``.
+
+        Returns
+        -------
+        MoveSet
+            The names and the (M,) forward distances (metres) and turns (radians).
+
+        Notes
+        -----
+        Appendix B.7.2 'Simplest case': 'moving in a given direction, orienting in
+        a given direction, or not moving' (docs/model.md, row 'move set').  'stay'
+        first: the predicted other, whose ties are broken by order, stays when
+        nothing distinguishes its moves (docs/model.md, row 'the other's predicted
+        move').
         """
         t = math.radians(params.turn_deg)
         names = ["stay", "forward", "left", "right"]
@@ -44,6 +59,27 @@ class MoveSet:
         return len(self.names)
 
     def index(self, name: str) -> int:
+        """The index of the move called ``name`` in this set.
+
+        Parameters
+        ----------
+        name : str
+            A move's name ('stay', 'forward', 'left', 'right' or 'back').
+
+        Returns
+        -------
+        int
+            Its index into ``names``, ``forward_m`` and ``turn_rad``.
+
+        Raises
+        ------
+        ValueError
+            If the set has no such move; the message lists the set.
+
+        Notes
+        -----
+        The move set of docs/model.md, row 'move set'.
+        """
         try:
             return self.names.index(name)
         except ValueError:

@@ -79,6 +79,28 @@ class Scene:
         return len(self.names)
 
     def index(self, name: str) -> int:
+        """The index of the entity called ``name``: agents first, then objects.
+
+        Parameters
+        ----------
+        name : str
+            An entity's name.
+
+        Returns
+        -------
+        int
+            Its index in every (E,)-shaped array of the run.
+
+        Raises
+        ------
+        ValueError
+            If no entity has that name; the message lists the entities.
+
+        Notes
+        -----
+        Section 5.1 'General setting of simulations': tuples are in the order agent
+        1 (the subject), agent 2, object 1, object 2.
+        """
         try:
             return self.names.index(name)
         except ValueError:
@@ -204,7 +226,20 @@ class FieldMemo:
         return view
 
     def sigma(self, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
-        """``view_sigma`` of the scene, kept the same way."""
+        """``view_sigma`` of the scene, kept the same way.
+
+        Parameters
+        ----------
+        viewer_poses : ndarray, shape (N, 3)
+            The viewers' floor poses in metres and radians.
+        entity_poses : ndarray, shape (N, E, 3)
+            Every entity's floor pose in each row's world.
+
+        Returns
+        -------
+        ndarray, shape (N, E)
+            sigma in [0, 1] (Section 4.2.2), shared with the memo: read, do not write.
+        """
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
         key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))

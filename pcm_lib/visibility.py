@@ -74,6 +74,22 @@ class Tracks:
 
     @classmethod
     def new(cls, n_entities: int) -> "Tracks":
+        """No entity seen yet and no track: the state before an observer's first tick.
+
+        Parameters
+        ----------
+        n_entities : int
+            The number of entities E.
+
+        Returns
+        -------
+        Tracks
+            ``seen`` (E,) all False, ``ids`` (E,) all -1, ``next_id`` 0.
+
+        Notes
+        -----
+        The tracks of look-alikes of Situation 4 (docs/model.md, row 'look-alikes').
+        """
         return cls(np.zeros(n_entities, dtype=bool), np.full(n_entities, -1))
 
 

@@ -1,10 +1,11 @@
 """The maths' docstrings: numpydoc form, parameters named as in the code, the paper cited.
 
-Every public function of the listed ``pcm_lib`` modules must have a docstring
-that ``numpydoc.docscrape.FunctionDoc`` parses without a warning, with a
-one-line summary, a Parameters section naming exactly the function's
-parameters (so a renamed or added argument fails here), a Returns section,
-and a reference to the paper (a section, appendix, equation, table,
+Every public function of the listed ``pcm_lib`` modules, and every public
+method of their classes, must have a docstring that
+``numpydoc.docscrape.FunctionDoc`` parses without a warning, with a one-line
+summary, a Parameters section naming exactly the function's parameters (so a
+renamed or added argument fails here), a Returns section unless it returns
+None, and a reference to the paper (a section, appendix, equation, table,
 algorithm or situation) or to docs/model.md for an open choice.
 """
 
@@ -39,12 +40,21 @@ CITATION = re.compile(
 
 
 def public_functions(module_name: str) -> list[tuple[str, object]]:
+    """The module's public functions and the public methods of its classes, by qualified name."""
     module = importlib.import_module(f"pcm_lib.{module_name}")
-    return [
-        (f"{module_name}.{name}", obj)
-        for name, obj in vars(module).items()
-        if not name.startswith("_") and inspect.isfunction(obj) and obj.__module__ == module.__name__
-    ]
+    out = []
+    for name, obj in vars(module).items():
+        if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
+            continue
+        if inspect.isfunction(obj):
+            out.append((f"{module_name}.{name}", obj))
+        elif inspect.isclass(obj):
+            for attr, member in vars(obj).items():
+                if isinstance(member, (classmethod, staticmethod)):
+                    member = member.__func__
+                if not attr.startswith("_") and inspect.isfunction(member):
+                    out.append((f"{module_name}.{name}.{attr}", member))
+    return out
 
 
 def docstring_problems(func) -> list[str]:
@@ -66,7 +76,8 @@ def docstring_problems(func) -> list[str]:
     documented = [p.name for p in doc["Parameters"]]
     if documented != expected:
         problems.append(f"Parameters document {documented}, the signature has {expected}")
-    if not doc["Returns"]:
+    returns_none = inspect.signature(func).return_annotation in (None, "None")
+    if not doc["Returns"] and not returns_none:
         problems.append("no Returns section")
     if not CITATION.search(text):
         problems.append("cites neither the paper (section, appendix, equation, table, algorithm) nor docs/model.md")
