@@ -35,10 +35,37 @@ class WorldModel:
 
     @classmethod
     def initial(cls, poses: np.ndarray) -> "WorldModel":
+        """A world model holding ``poses``, none of them corrected yet.
+
+        Parameters
+        ----------
+        poses : array_like, shape (n_entities, 3)
+            Believed floor poses (x, y, theta) in metres and radians; copied.
+
+        Returns
+        -------
+        WorldModel
+            ``last_seen`` (n_entities,) all -1.
+
+        Notes
+        -----
+        A state's beliefs about entities' positions (Appendix D.2.2 'States', item a).
+        """
         poses = np.array(poses, dtype=float)
         return cls(poses, np.full(poses.shape[0], -1, dtype=int))
 
     def copy(self) -> "WorldModel":
+        """An independent copy: its arrays are new.
+
+        Returns
+        -------
+        WorldModel
+            The same poses and last-seen ticks.
+
+        Notes
+        -----
+        Appendix D.2.2 'States': each agent's state holds its own beliefs.
+        """
         return WorldModel(self.poses.copy(), self.last_seen.copy())
 
 
@@ -59,7 +86,28 @@ class Sighting:
 
 
 def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams) -> np.ndarray:
-    """Whether a point is inside the horizontal aperture and range of a viewer's field."""
+    """Whether a point is inside the horizontal aperture and range of a viewer's field.
+
+    Parameters
+    ----------
+    viewer_pose : ndarray, shape (..., 3)
+        The viewer's floor pose (x, y, theta) in metres and radians.
+    target_xy : ndarray, shape (..., 2) or (..., 3)
+        The points' floor positions in metres.
+    params : ModelParams
+        Gives the horizontal aperture ``fov_h_deg``, the far bound ``far_units``
+        and the unit.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        True where |bearing| <= half the aperture and the distance <= the far bound.
+
+    Notes
+    -----
+    What an agent can witness for Algorithm 3's correctPredictions (docs/model.md,
+    rows 'what an agent witnesses' and 'field of view').
+    """
     b = np.abs(bearing(viewer_pose, target_xy))
     d = floor_distance(viewer_pose, target_xy) / params.unit_m
     return (b <= params.half_fov_h) & (d <= params.far_units)
@@ -68,7 +116,24 @@ def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams
 def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """Match anonymous sightings (k, 2) to believed look-alikes (m, 2) by nearest total distance.
 
-    Returns, for each sighting, the index into ``believed`` it is taken for (-1 if none is left).
+    Parameters
+    ----------
+    believed : ndarray, shape (m, 2) or (m, 3)
+        The believed floor positions of the candidate look-alikes, in metres.
+    seen : ndarray, shape (k, 2) or (k, 3)
+        The floor positions of the anonymous sightings, in metres.
+
+    Returns
+    -------
+    ndarray of int, shape (k,)
+        For each sighting, the index into ``believed`` it is taken for (-1 if
+        none is left), minimising the sum of distances (scipy's
+        ``linear_sum_assignment``).
+
+    Notes
+    -----
+    Situation 4: look-alikes are told apart 'based on their locations' only
+    (docs/model.md, row 'look-alikes').
     """
     cost = np.linalg.norm(seen[:, None, :2] - believed[None, :, :2], axis=-1)
     rows, cols = linear_sum_assignment(cost)
@@ -79,7 +144,30 @@ def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:
 
 def assign_lookalikes(kinds: tuple[str | None, ...], model: WorldModel, seen: list[tuple[str, np.ndarray]],
                       taken: set[int]) -> list[int]:
-    """Labels for re-acquired look-alikes ``(kind, pose)``: nearest believed ones not ``taken``."""
+    """Labels for re-acquired look-alikes ``(kind, pose)``: nearest believed ones not ``taken``.
+
+    Parameters
+    ----------
+    kinds : tuple of (str or None), length n_entities
+        The look-alike class of each entity, None for a distinguishable one.
+    model : WorldModel
+        The world model whose believed poses (n_entities, 3) are matched.
+    seen : list of (str, ndarray)
+        The re-acquired sightings: kind and floor pose (3,) in metres and radians.
+    taken : set of int
+        Entities already labelled this tick, not to be chosen again.
+
+    Returns
+    -------
+    list of int, length len(seen)
+        The entity each sighting is taken for, -1 where no candidate is left.
+
+    Notes
+    -----
+    Situation 4 (false belief): an observer that did not watch look-alikes swap
+    assigns them by where it believes they are (``associate``; docs/model.md,
+    row 'look-alikes').
+    """
     out = [-1] * len(seen)
     for kind in {k for k, _ in seen}:
         idx = [i for i, (k, _) in enumerate(seen) if k == kind]
@@ -119,11 +207,47 @@ class Beliefs:
 
     @classmethod
     def initial(cls, subject: int, n_agents: int, kinds: tuple[str | None, ...], poses: np.ndarray) -> "Beliefs":
+        """Beliefs in which every world model, own and attributed, is ``poses``.
+
+        Parameters
+        ----------
+        subject : int
+            The subject's index s.
+        n_agents : int
+            The number of agents A.
+        kinds : tuple of (str or None), length n_entities
+            The look-alike class of each entity, None for a distinguishable one.
+        poses : ndarray, shape (n_entities, 3)
+            The initial floor poses in metres and radians.
+
+        Returns
+        -------
+        Beliefs
+            The subject's own model and one attributed model per agent, each a copy.
+
+        Notes
+        -----
+        Appendix D.2.2 'States', items a and c: beliefs about entities' positions
+        and about other agents' beliefs.
+        """
         own = WorldModel.initial(poses)
         return cls(subject, n_agents, kinds, own, [own.copy() for _ in range(n_agents)])
 
     def attributed_poses(self) -> np.ndarray:
-        """(A, E, 3) world models attributed to each agent, the subject's own included."""
+        """(A, E, 3) world models attributed to each agent, the subject's own included.
+
+        Returns
+        -------
+        ndarray, shape (n_agents, n_entities, 3)
+            Row a: the poses the subject believes agent a believes, in metres and
+            radians; row s is the subject's own model.
+
+        Notes
+        -----
+        The worlds the other agents appraise in the subject's imagination
+        (Appendix B.7.5 'More sophisticated case'; docs/model.md, row 'whose world
+        the other appraises').
+        """
         worlds = np.stack([w.poses for w in self.attributed])
         worlds[self.subject] = self.own.poses
         return worlds
@@ -163,13 +287,35 @@ class Beliefs:
     def update(self, own_pose: np.ndarray, sightings: list[Sighting], tick: int, params: ModelParams) -> None:
         """correctPredictions (Algorithm 3): correct what was witnessed, keep the rest.
 
+        The world models are corrected in place.
+
+        Parameters
+        ----------
+        own_pose : ndarray, shape (3,)
+            The subject's own floor pose now, in metres and radians.
+        sightings : list of Sighting
+            What the subject sees now (``visibility.sightings``).
+        tick : int
+            The iteration, recorded as ``last_seen`` of what is corrected.
+        params : ModelParams
+            Gives the field that decides what another agent could witness.
+
+        Raises
+        ------
+        ValueError
+            If an anonymous sighting has no look-alike kind or no track id.
+
+        Notes
+        -----
         The subject corrects its own model with its pose and its sightings.  For
         each other agent a, it corrects the model it attributes to a with each
         entity it saw now that it believes a could witness (inside a's field at
-        a's believed pose), under a's label for it; a look-alike that a
-        re-acquires after not witnessing it is labelled as a would label it, by
-        nearest position in a's model.  Agents' poses in every attributed model
-        are the subject's own beliefs (only what is believed of objects differs).
+        a's believed pose), under a's label for it; a look-alike that a re-acquires
+        after not witnessing it is labelled as a would label it, by nearest
+        position in a's model.  Agents' poses in every attributed model are the
+        subject's own beliefs (only what is believed of objects differs).
+        Situation 4 (false belief) and docs/model.md, rows 'what an agent
+        witnesses' and 'agents in attributed worlds'.
         """
         s = self.subject
         self.own.poses[s] = own_pose
