@@ -120,6 +120,21 @@ def _spec(args: argparse.Namespace, run_id: str) -> RunSpec:
                    getattr(args, "robots", None))
 
 
+def _check_pages(args: argparse.Namespace, setup) -> None:
+    """A whole run's pages: --view-port needs the launched run; a busy port is refused before anything starts."""
+    from .runtime.launcher import check_http_port
+
+    view_port = getattr(args, "view_port", None)
+    if view_port is not None and args.transport != "zenoh":
+        raise ValueError(f"--view-port serves the live view of a launched run; it needs --transport zenoh, "
+                         f"not {args.transport}")
+    humans = set(args.human or ()) | set(setup.humans)
+    if len(humans) == 1 and args.transport == "zenoh":
+        check_http_port(args.http_port)
+    if view_port:
+        check_http_port(view_port, "--view-port")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .runtime.launcher import Launcher, new_run_id, run_inproc
 
@@ -127,6 +142,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         spec = _spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
         setup, initial = resolve(spec)
+        if args.service is None:
+            _check_pages(args, setup)
         if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
         if args.service == "gateway":
@@ -136,7 +153,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
                 else None)
             client = client_credentials(args.user, args.credentials, own)
-    except ValueError as exc:  # ScenarioError, a bad --param, an unwritable --out, CredentialsError
+    except (ValueError, HttpPortError) as exc:  # ScenarioError, a bad --param, an unwritable --out, a busy port
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.service:
@@ -221,17 +238,37 @@ def cmd_human(args: argparse.Namespace) -> int:
     return cmd_run(args)
 
 
+def _replay_setup_named(args: argparse.Namespace, recorded, rec: Path):
+    """The setup a user named for a replay: the recording's condition and seed where they gave none; a
+    scenario or condition that contradicts the recording's summary.json is refused."""
+    from .ui.view import ViewError
+
+    if recorded is not None:
+        args.condition = args.condition or recorded.condition
+        if args.seed is None:
+            args.seed = json.loads((rec.parent / "summary.json").read_text()).get("seed", 0)
+    args.seed = 0 if args.seed is None else args.seed
+    setup = resolve(_spec(args, "replay"))[0]
+    if recorded is not None and (setup.scenario, setup.condition) != (recorded.scenario, recorded.condition):
+        raise ViewError(f"{rec} records {recorded.scenario} / {recorded.condition}, not {setup.scenario} / "
+                        f"{setup.condition}; leave the scenario out to view the recording's own")
+    return setup
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from .ui.view import ViewError, ViewService, live_bus, recording_path, replay_setup
 
     async def go() -> None:
         if args.replay:
             rec = recording_path(args.replay)
-            setup = resolve(_spec(args, "replay"))[0] if args.scenario else replay_setup(rec)
+            setup = replay_setup(rec)
+            if args.scenario:
+                setup = _replay_setup_named(args, setup, rec)
             await ViewService(None, "replay", setup, rec).run(args.http_port)
             return
         if not args.connect:
             raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
+        args.seed = 0 if args.seed is None else args.seed
         setup = resolve(_spec(args, args.run_id or "*"))[0] if args.scenario else None
         client = client_credentials(args.user, args.credentials, "view")
         with live_bus(args.connect, client["user"], client["password"], asyncio.get_running_loop()) as bus:
@@ -245,7 +282,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # the page's port
-        print(f"error: --http-port {args.http_port}: {exc.strerror or exc}", file=sys.stderr)
+        from .agent.human import http_port_error
+
+        print(f"error: {http_port_error(args.http_port, exc)}", file=sys.stderr)
         return 2
     except (CredentialsError, BusError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -390,16 +429,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a scenario (every service, or one with --service)")
     p.add_argument("scenario", help="situation1..situation4, crowd, or a scenario TOML file")
     p.add_argument("--condition", help="condition name (default: the scenario's first)")
-    p.add_argument("--seed", type=NATURAL, default=0)
+    p.add_argument("--seed", type=NATURAL, default=0, help="fixes every random choice of the run (default 0)")
     p.add_argument("--out", help="directory for run.mcap, summary.json, trajectory.json")
     connection_args(p, connect_help="join this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of an embedded one")
     p.add_argument("--transport", choices=["zenoh", "inproc", "direct"], default="zenoh",
                    help="zenoh: a process per service; inproc: the same services in one process; "
                         "direct: the pure pcm_lib loop")
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep (default): each tick waits for every agent; realtime: a tick every --period s")
     p.add_argument("--deadline", type=SECONDS, default=10.0, help="lockstep: seconds to wait for the agents' moves")
     p.add_argument("--period", type=SECONDS, default=0.5, help="realtime: seconds per tick")
-    p.add_argument("--planner", choices=["fast", "reference"], default="fast")
+    p.add_argument("--planner", choices=["fast", "reference"], default="fast",
+                   help="fast (default): the vectorised planner; reference: its node-by-node oracle (same moves)")
     p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
     p.add_argument("--agent", help="the agent id, with --service agent")
     p.add_argument("--run-id", help="run id shared by every service of a run")
@@ -437,13 +478,16 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("directory")
     rp.set_defaults(func=cmd_report)
     v = sub.add_parser("view", help="a spectator's page of a run, live or replayed")
-    v.add_argument("scenario", nargs="?", help="the run's scenario (for the bodies' shapes)")
+    v.add_argument("scenario", nargs="?", help="the run's scenario: bodies, preferences, scripted events (a replay "
+                                               "with summary.json beside it needs none)")
     connection_args(v, connect_help="the run's Zenoh router")
     v.add_argument("--run-id", help="the run to watch (default: any)")
-    v.add_argument("--replay", help="a run.mcap to play back")
-    v.add_argument("--condition")
-    v.add_argument("--seed", type=NATURAL, default=0)
-    v.add_argument("--http-port", type=PORT, default=0)
+    v.add_argument("--replay", help="a run.mcap, or the run's directory, to play back")
+    v.add_argument("--condition", help="the run's condition, with a scenario (default: the recording's, else the "
+                                       "scenario's first)")
+    v.add_argument("--seed", type=NATURAL, default=None, help="the run's seed, with a scenario (default: the "
+                                                               "recording's, else 0)")
+    v.add_argument("--http-port", type=PORT, default=0, help="the page's loopback port (default 0: any free port)")
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
                    param=None, human=None)
     mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")
@@ -488,7 +532,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # `pcm explain ... | head`: the reader has what it wanted
+        # the interpreter flushes stdout again at exit; point it at /dev/null so that flush cannot fail
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -82,7 +82,7 @@ class AgentService(AgentPort):
                 any(t >= tick for t in self.heard.get(p, {})) for p in peers)
 
         if not await wait_until(settled, self._news, self.valence_timeout_s):
-            self.log.warning("tick %d: no valence from %s", tick + 1,
+            self.log.warning("tick %d: no valence of tick %d from %s", tick + 1, tick,
                              [p for p in peers if tick not in self.heard.get(p, {})])
 
     def _on_observation(self, key: str, msg: Observation) -> None:

@@ -425,8 +425,9 @@ class Launcher:
                 stack.callback(self.creds.remove)
             if not self.quiet:
                 view = self.creds.file("view") if self.creds is not None else None
-                print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id "
-                      f"{s.run_id}" + (f" --credentials {view}" if view else ""), flush=True)
+                print(f"# router {endpoint}; watch live: pcm view {s.scenario} --condition {self.setup.condition} "
+                      f"--seed {s.seed} --connect {endpoint} --run-id {s.run_id}"
+                      + (f" --credentials {view}" if view else ""), flush=True)
                 estop = self.creds.file("estop") if self.creds is not None else None
                 if self.robots and estop:
                     print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from pcm_lib.messages import MessageError, MindMsg
+from pcm_lib.messages import Diagnostics, MessageError, MindMsg
 
 from ..runtime.recorder import read_messages
 
@@ -33,6 +33,12 @@ class ExplainError(ValueError):
 
 def load_mind(path: Path, agent: str, tick: int) -> MindMsg:
     """The agent's ``pcm.Mind`` message of ``tick`` in the recording at ``path`` (a run.mcap or its directory)."""
+    return load_decision(path, agent, tick)[0]
+
+
+def load_decision(path: Path, agent: str, tick: int) -> tuple[MindMsg, float | None]:
+    """The agent's ``pcm.Mind`` message of ``tick``, and the FE of its present field at that tick (its
+    ``pcm.Diagnostics`` ``fe``: what ``pcm run``, ``pcm inspect`` and the view show; None if not recorded)."""
     path = Path(path)
     if not path.exists():
         raise ExplainError(f"{path}: no such file")
@@ -42,11 +48,17 @@ def load_mind(path: Path, agent: str, tick: int) -> MindMsg:
             if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
                 raise ExplainError(f"{main}: not a recording (no MCAP header)")
     found: MindMsg | None = None
+    present: float | None = None
     agents: set[str] = set()
     ticks: set[int] = set()
-    minds = 0
+    minds = seen = 0
     try:
         for _, schema, _, data in read_messages(path):
+            seen += 1
+            if schema == Diagnostics.SCHEMA:
+                head = json.loads(data)
+                if head.get("agent") == agent and head.get("tick") == tick:
+                    present = float(head["fe"])
             if schema != MindMsg.SCHEMA:
                 continue
             minds += 1
@@ -63,13 +75,14 @@ def load_mind(path: Path, agent: str, tick: int) -> MindMsg:
     except Exception as exc:  # the mcap reader's own errors: not a recording
         raise ExplainError(f"{path}: not a recording ({type(exc).__name__}: {exc})") from None
     if minds == 0:
-        raise ExplainError(f"{path}: no pcm.Mind messages (a recording made without them)")
+        raise ExplainError(f"{path}: no pcm.Mind messages among its {seen} messages (a recording made without "
+                           "them, or cut short)")
     if agent not in agents:
         raise ExplainError(f"{path}: no agent {agent!r} (agents with a mind: {', '.join(sorted(agents))})")
     if found is None:
         raise ExplainError(f"{path}: {agent} has no mind message at tick {tick} "
                            f"(ticks {min(ticks)}..{max(ticks)})")
-    return found
+    return found, present
 
 
 def term_label(msg: MindMsg, viewer: int, entity: int) -> str:
@@ -93,9 +106,12 @@ def path_terms(msg: MindMsg) -> list[tuple[str, float]]:
     return [(term_label(msg, b, ent), v) for (b, ent), v in ranked]
 
 
-def explain(msg: MindMsg, top: int = TOP_TERMS) -> str:
-    """The decision of ``msg`` as text."""
+def explain(msg: MindMsg, top: int = TOP_TERMS, present_fe: float | None = None) -> str:
+    """The decision of ``msg`` as text; ``present_fe``: the FE of the agent's present field at that tick."""
     lines = [f"{msg.agent} at tick {msg.tick}: moves {msg.chosen}"]
+    if present_fe is not None:
+        lines.append(f"FE of its present field: {present_fe:.6f} (what pcm run, pcm inspect and the view show); "
+                     "the FEs below are of imagined paths")
     if not msg.planned:
         lines.append("held in place by the scene: no plan was made this tick")
         lines += _beliefs(msg)
@@ -112,13 +128,18 @@ def explain(msg: MindMsg, top: int = TOP_TERMS) -> str:
     me = msg.agent
     lines.append("the imagined path:")
     before = msg.own[me]
+    blocked = False
     for k, step in enumerate(msg.path, start=1):
         x, y, th = step.poses[me]
         held = step.move != "stay" and tuple(step.poses[me]) == tuple(before)  # nothing moved: blocked in imagination
         pred = ", ".join(f"{o} {m}" for o, m in step.predicted.items())
+        blocked = blocked or held
         lines.append(f"  step {k}: {step.move + (' (blocked)' if held else ''):<18} -> ({x:+.3f}, {y:+.3f}, "
                      f"{th:+.2f} rad)  C_s {step.cost:.6f}" + (f"  predicted: {pred}" if pred else ""))
         before = step.poses[me]
+    if blocked:
+        lines.append("  (blocked: in imagination, where a step is imagined_step_scale times the world's (docs/model.md);"
+                     " the same move may go through in the world)")
     terms = path_terms(msg)
     total = sum(v for _, v in terms)
     steps = f"{msg.dp} steps" if msg.dp > 1 else "step"
@@ -186,7 +207,8 @@ def _beliefs(msg: MindMsg) -> list[str]:
 
 def main(recording: str, agent: str, tick: int) -> int:
     try:
-        print(explain(load_mind(Path(recording), agent, tick)))
+        msg, present = load_decision(Path(recording), agent, tick)
+        print(explain(msg, present_fe=present))
     except ExplainError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,8 @@ from ..runtime.bus import Bus
 from ..runtime.recorder import read_messages
 from .chart import chart_facts, chart_triangles
 from .web import WebFront
+
+log = logging.getLogger("pcm.view")
 
 TELEPORTS = ("swap", "reset")  # events that move a body's position without a move of its own
 
@@ -56,17 +59,28 @@ class Timeline:
         self.minds = set(minds) if minds is not None else None
         self.speakers: set[str] = set()
         self.diagnosed: set[str] = set()
+        self.rejected: dict[str, int] = {}  # why -> how many messages were dropped for it (logged once per why)
+
+    def _reject(self, why: str) -> bool:
+        self.rejected[why] = self.rejected.get(why, 0) + 1
+        if self.rejected[why] == 1:
+            log.warning("view: dropped a message: %s (counted; said once per kind)", why)
+        return False
 
     def _tick(self, t: int) -> dict:
         return self.ticks.setdefault(t, {"tick": t, "poses": {}, "events": [], "valence": {}, "fe": {}, "move": {},
                                          "prefs": {}, "mind": {}})
 
     def feed(self, key: str, payload: bytes) -> bool:
+        """Take one message; False if it is not for the timeline or is rejected (counted in ``rejected``)."""
+        run = key.split("/")[1] if key.count("/") >= 2 else None
         try:
             if key.endswith("/world/state"):
                 st = WorldState.decode(payload)
                 if st.sender != "world":
-                    return False
+                    return self._reject(f"a world state from {st.sender!r}")
+                if st.run_id != run:
+                    return self._reject(f"a world state of run {st.run_id!r} on {key}")
                 self.run_id = self.run_id or st.run_id
                 if st.done:
                     self.done = True
@@ -82,9 +96,11 @@ class Timeline:
                 return False
             m = cls.decode(payload)
             if not m.agent == m.sender == topics.agent_of(key):
-                return False
-        except MessageError:
-            return False
+                return self._reject(f"a {kind} on {key} from {m.sender!r} for {m.agent!r}")
+            if m.run_id != run:
+                return self._reject(f"a {kind} of run {m.run_id!r} on {key}")
+        except MessageError as exc:
+            return self._reject(f"malformed: {exc}")
         row = self._tick(m.tick)
         self.speakers.add(m.agent)
         if kind == "valence":
