@@ -53,7 +53,7 @@ from .scenario import ScenarioDef, build, draw_layout, load_scenario
 from .simulation import TickRecord, agent_seeds, make_minds, tick_metrics
 from .trajectory import Trajectory, layout_rng
 from .visibility import Tracks, sightings
-from .world import World
+from .world import TickStart, World
 
 
 def to_own_frame(own: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -130,7 +130,7 @@ class PcmParallelEnv(ParallelEnv):
             self.seed = int(seed)
         sc = self.setup.scene
         self.initial = draw_layout(self.scenario, sc, layout_rng(self.seed))
-        self.world = World(sc, self.initial, self.setup.events)
+        self.world = World(sc, self.initial, self.setup.events, self.setup.iterations)
         self.minds = make_minds(self.setup, self.initial, self.seed, self.planner)
         self.tracks = [Tracks.new(sc.n_entities) for _ in self.minds]
         self.valence = {i: 0.0 for i in range(sc.n_agents)}  # Table 2: v^0 = 0
@@ -138,7 +138,7 @@ class PcmParallelEnv(ParallelEnv):
         self.records = []
         self.tick = 0
         self.agents = list(self.possible_agents)
-        self._observe(fire_events=True)
+        self._observe(self.world.reset())
         return self._observations(), self._infos()
 
     def step(self, actions: dict):
@@ -159,12 +159,12 @@ class PcmParallelEnv(ParallelEnv):
                 d = decisions[i]
                 decisions[i] = dataclasses.replace(d, move=move, move_name=self.moves.names[move],
                                                    plan_fe=d.fe if held else float("nan"))
-        self.blocked = [self.world.apply_move(i, d.move).blocked for i, d in enumerate(decisions)]
+        step = self.world.step({a: d.move for a, d in zip(names, decisions)})
+        self.blocked = [a in step.blocked for a in names]
         self.valence = {i: d.valence for i, d in enumerate(decisions)}
         self.records.append(TickRecord(self.tick, self.poses, decisions, list(self.blocked), self.fired))
-        self.tick += 1
-        over = self.tick >= self.setup.iterations
-        self._observe(fire_events=not over)
+        over = step.next.over
+        self._observe(step.next)
         obs, infos = self._observations(), self._infos()
         rewards = {a: -float(self.decisions[names.index(a)].fe) for a in self.agents}
         terminations = {a: False for a in self.agents}
@@ -173,25 +173,27 @@ class PcmParallelEnv(ParallelEnv):
             self.agents = []
         return obs, rewards, terminations, truncations, infos
 
-    def _observe(self, fire_events: bool) -> None:
-        """The state at the start of ``self.tick``: events, sightings, every mind's step.
+    def _observe(self, now: TickStart) -> None:
+        """The state at the start of tick ``now`` (after its events): sightings, every mind's step.
 
         The PCM agents plan their move; the exposed agents' minds perceive, infer
         and express only (their move comes with the next ``step``).  After the
         last tick no event fires and nobody plans: the minds only appraise the
         final state (the last rewards).
         """
-        sc, t = self.setup.scene, self.tick
-        self.fired = [ev.action for ev in self.world.apply_events(t)] if fire_events else []
-        self.held = self.world.held(t) if fire_events else set()
-        self.poses = self.world.poses.copy()
+        sc, t = self.setup.scene, now.tick
+        self.tick = t
+        self.fired = list(now.events)
+        self.held = set(now.held)
+        self.poses = now.poses
+        playing = not now.over
         names = sc.names[: sc.n_agents]
         self.sights: list[list[Sighting]] = []
         self.decisions: list[Decision] = []
         for i, mind in enumerate(self.minds):
             sights = sightings(sc, self.poses, i, self.tracks[i], self.setup.kinds)
             heard = {j: v for j, v in self.valence.items() if j != i}
-            plans = fire_events and names[i] in self.pcm_agents
+            plans = playing and names[i] in self.pcm_agents
             self.decisions.append(mind.step(t, self.poses[i], sights, heard, hold=(i in self.held) or not plans))
             self.sights.append(sights)
 

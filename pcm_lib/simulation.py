@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import aa_look, aa_move, joint_attention
+from .metrics import aa_look, aa_move, mean_joint_attention
 from .mind import Decision, Mind
 from .scenario import Setup
 from .visibility import Tracks, sightings
@@ -50,38 +50,65 @@ def run(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast", on_
     mind's state stays that of its decision until its next step).
     """
     sc = setup.scene
-    world = World(sc, initial, setup.events)
+    world = World(sc, initial, setup.events, setup.iterations)
     minds = make_minds(setup, initial, seed, planner) if minds is None else minds
     tracks = [Tracks.new(sc.n_entities) for _ in minds]
     valence = {i: 0.0 for i in range(sc.n_agents)}  # Table 2: v^0 = 0
     records = []
-    for t in range(setup.iterations):
-        fired = world.apply_events(t)
-        held = world.held(t)
-        poses = world.poses.copy()
+    now = world.reset()
+    while not now.over:
         decisions = []
         for i, mind in enumerate(minds):
-            sights = sightings(sc, poses, i, tracks[i], setup.kinds)
+            sights = sightings(sc, now.poses, i, tracks[i], setup.kinds)
             heard = {j: v for j, v in valence.items() if j != i}
-            decisions.append(mind.step(t, poses[i], sights, heard, hold=i in held))
-        blocked = [world.apply_move(i, d.move).blocked for i, d in enumerate(decisions)]
+            decisions.append(mind.step(now.tick, now.poses[i], sights, heard, hold=i in now.held))
+        step = world.step({a: d.move for a, d in zip(world.agents, decisions)})
         valence = {i: d.valence for i, d in enumerate(decisions)}
-        rec = TickRecord(t, poses, decisions, blocked, [ev.action for ev in fired])
+        rec = TickRecord(now.tick, now.poses, decisions, [a in step.blocked for a in world.agents], list(now.events))
         records.append(rec)
         if on_tick is not None:
             on_tick(rec)
+        now = step.next
     return records
 
 
-def tick_metrics(setup: Setup, rec: TickRecord, subject: int = 0) -> dict[str, float]:
-    """FE, valence and the behavioural metrics of the subject towards each target."""
-    d = rec.decisions[subject]
-    out = {"fe": d.fe, "valence": d.valence}
-    other = 1 - subject if setup.scene.n_agents == 2 else None
-    for t in setup.targets:
-        name = setup.scene.names[t]
-        out[f"aa_move_{name}"] = float(aa_move(rec.poses[subject], rec.poses[t]))
-        out[f"aa_look_{name}"] = float(aa_look(rec.poses[subject], rec.poses[t]))
-        if other is not None:
-            out[f"ja_{name}"] = float(joint_attention(rec.poses[subject], rec.poses[other], rec.poses[t]))
+def behaviour_metrics(poses: np.ndarray, subject: int, others: list[int], targets: dict[str, int]) -> dict:
+    """The behavioural metrics of the subject towards each target (Appendix 'Behavioural metrics').
+
+    Parameters
+    ----------
+    poses : (..., E, 3) array
+        Poses of the entities, at one tick or a stack of ticks.
+    subject : int
+        The subject's index in ``poses``.
+    others : list of int
+        The other agents' indices: ``ja_*`` is the subject's joint attention with
+        them (``metrics.mean_joint_attention``; with one other, the paper's JA);
+        no ``ja_*`` without others.
+    targets : dict
+        Target name -> its index in ``poses``.
+
+    Returns
+    -------
+    dict
+        ``aa_move_<t>``, ``aa_look_<t>`` and ``ja_<t>`` per target, each of shape ``poses.shape[:-2]``.
+    """
+    poses = np.asarray(poses, dtype=float)
+    me = poses[..., subject, :]
+    out = {}
+    for name, t in targets.items():
+        c = poses[..., t, :]
+        out[f"aa_move_{name}"] = aa_move(me, c)
+        out[f"aa_look_{name}"] = aa_look(me, c)
+        if others:
+            out[f"ja_{name}"] = mean_joint_attention(me[..., None, :], poses[..., others, :], c[..., None, :])
     return out
+
+
+def tick_metrics(setup: Setup, rec: TickRecord, subject: int = 0) -> dict[str, float]:
+    """FE, valence and the behavioural metrics (``behaviour_metrics``) of the subject at one tick."""
+    d = rec.decisions[subject]
+    others = [j for j in range(setup.scene.n_agents) if j != subject]
+    targets = {setup.scene.names[t]: t for t in setup.targets}
+    metrics = behaviour_metrics(rec.poses, subject, others, targets)
+    return {"fe": d.fe, "valence": d.valence, **{k: float(v) for k, v in metrics.items()}}

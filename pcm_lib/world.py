@@ -1,14 +1,18 @@
 """The scene as physics: bodies that moves displace, block, and scripted events.
 
-Pure rules, used in-process and by the world service alike (Algorithm 3's
+Pure rules, used by every loop alike: the in-process loop (``simulation.run``),
+the PettingZoo environment and the world service all drive ``World.reset`` and
+``World.step``, in the manner of PettingZoo's ``ParallelEnv`` (Algorithm 3's
 ``updateEntitiesPositions``: 'the execution of a in the external ambient world
-could succeed or fail').  Agents' moves are applied one agent after another in
-index order, each checked against the bodies where they stand at that moment.
+could succeed or fail').  A step applies the agents' moves one agent after
+another in index order, each checked against the bodies where they stand at
+that moment, then opens the next tick: its scripted events fire.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -46,15 +50,80 @@ class MoveOutcome:
     blocked: bool
 
 
-class World:
-    """Ground truth: where every body is."""
+@dataclass(frozen=True)
+class TickStart:
+    """The scene at the start of a tick, after its scripted events: what the agents act on.
 
-    def __init__(self, scene: Scene, poses: np.ndarray, events: tuple[SceneEvent, ...] = ()):
+    ``poses`` (E, 3) is a copy; ``held``: the agents (indices) the scene keeps in
+    place during the tick; ``events``: the actions of the events that fired.
+    ``over``: the run's last tick has been played (no event fires, nobody is held).
+    """
+
+    tick: int
+    poses: np.ndarray
+    held: frozenset[int] = frozenset()
+    events: tuple[str, ...] = ()
+    over: bool = False
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one ``World.step`` did: the moves applied, the blocked ones, and the tick it opened."""
+
+    acted: tuple[str, ...]  # agents whose move was applied, in index order
+    blocked: tuple[str, ...]  # those whose translation was blocked (they kept their position)
+    next: TickStart = field(repr=False)
+
+
+class World:
+    """Ground truth: where every body is, and the tick being played.
+
+    ``iterations``: the run's length; after its last tick a step fires no event
+    (None: the events of every tick fire).
+    """
+
+    def __init__(self, scene: Scene, poses: np.ndarray, events: tuple[SceneEvent, ...] = (),
+                 iterations: int | None = None):
         self.scene = scene
         self.initial = np.array(poses, dtype=float)
         self.poses = self.initial.copy()
         self.events = tuple(sorted(events, key=lambda ev: ev.at))
         self.moves = MoveSet.from_params(scene.params)
+        self.iterations = iterations
+        self.agents = tuple(scene.names[: scene.n_agents])
+        self.tick = 0
+
+    def reset(self) -> TickStart:
+        """Every body back to its initial pose; tick 0 opens (its events fire)."""
+        self.poses = self.initial.copy()
+        return self._open(0)
+
+    def step(self, moves: Mapping[str, int | str]) -> StepResult:
+        """Play the current tick: each agent's move (an index or a name into the move set), then open the next.
+
+        Moves are applied in the agents' index order, each against the bodies
+        where they stand at that moment; an agent without a move stays.  Then
+        the tick advances and, unless the run is over, its scripted events fire.
+        """
+        for name in moves:
+            if name not in self.agents:
+                raise ValueError(f"moves: {name!r} is not an agent of the scene ({', '.join(self.agents)})")
+        acted, blocked = [], []
+        for i, name in enumerate(self.agents):
+            if name not in moves:
+                continue
+            m = moves[name]
+            acted.append(name)
+            if self.apply_move(i, self.moves.index(m) if isinstance(m, str) else int(m)).blocked:
+                blocked.append(name)
+        return StepResult(tuple(acted), tuple(blocked), self._open(self.tick + 1))
+
+    def _open(self, tick: int) -> TickStart:
+        self.tick = tick
+        if self.iterations is not None and tick >= self.iterations:
+            return TickStart(tick, self.poses.copy(), over=True)
+        fired = self.apply_events(tick)
+        return TickStart(tick, self.poses.copy(), frozenset(self.held(tick)), tuple(ev.action for ev in fired))
 
     def apply_events(self, tick: int) -> list[SceneEvent]:
         fired = [ev for ev in self.events if ev.at == tick]

@@ -27,21 +27,8 @@ LABELS = {"fe": "FE", "valence": "valence", "aa_move": "AA move (m)", "aa_look":
 
 
 def load_metrics(path: Path) -> dict[str, dict]:
-    """situation -> {"columns", "conditions": {cond: {trial: {col: array over iterations}}}}."""
-    data: dict[str, dict] = {}
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        cols = [c for c in reader.fieldnames if c not in ("situation", "condition", "trial")]
-        rows: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
-        for r in reader:
-            rows[r["situation"]][r["condition"]][int(r["trial"])].append([float(r[c]) for c in cols])
-    for sit, conds in rows.items():
-        data[sit] = {"columns": cols, "conditions": {}}
-        for cond, trials in conds.items():
-            data[sit]["conditions"][cond] = {
-                t: dict(zip(cols, np.array(sorted(v, key=lambda x: x[0])).T)) for t, v in sorted(trials.items())
-            }
-    return data
+    """metrics.csv: situation -> {"columns", "conditions": {cond: {trial: {col: array over iterations}}}}."""
+    return load_table(path)
 
 
 def _scenario_for(situation: str, scenario: str | None = None):
@@ -413,7 +400,10 @@ def pairwise(sit_data: dict, order: list[str], targets: list[str], paper: list) 
 
 
 def load_table(path: Path) -> dict[str, dict]:
-    """A per-iteration CSV (metrics.csv, mechanisms.csv) as load_metrics reads it; empty cells are NaN."""
+    """A per-iteration CSV (metrics.csv, mechanisms.csv) by situation, condition and trial; empty cells are NaN.
+
+    situation -> {"columns", "conditions": {cond: {trial: {col: array over iterations, in iteration order}}}}.
+    """
     data: dict[str, dict] = {}
     with open(path, newline="") as f:
         reader = csv.DictReader(f)

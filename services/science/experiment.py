@@ -29,9 +29,9 @@ import numpy as np
 from tqdm import tqdm
 
 from pcm_lib.mechanisms import MECHANISMS, probe_run
-from pcm_lib.metrics import aa_look, aa_move, mean_joint_attention
 from pcm_lib.scenario import build, condition_order, draw_layout, load_scenario
 
+from pcm_lib.simulation import behaviour_metrics
 from pcm_lib.simulation import run as simulate
 
 from ..runtime.node import RunSpec, layout_rng, resolve
@@ -66,21 +66,19 @@ def metric_rows(situation: str, condition: str, trial: int, targets: list[str], 
         return []
     if agents is None:
         agents = [SUBJECT] + [k for k in rows[0] if k not in ("tick", "poses", "entities", SUBJECT)]
-    poses = np.array([[r["entities"][a] for a in agents] for r in rows], dtype=float)  # (T, A, 3)
-    subject, others = poses[:, 0], poses[:, 1:]
-    per_target = []
-    for t in targets:
-        c = np.array([r["entities"][t] for r in rows], dtype=float)
-        ja = mean_joint_attention(subject[:, None, :], others, c[:, None, :])
-        per_target.append((aa_move(subject, c), aa_look(subject, c), ja, c))
+    names = list(agents) + list(targets)
+    poses = np.array([[r["entities"][n] for n in names] for r in rows], dtype=float)  # (T, A + targets, 3)
+    metrics = behaviour_metrics(poses, 0, list(range(1, len(agents))),
+                                {t: len(agents) + k for k, t in enumerate(targets)})
+    alone = np.full(len(rows), np.nan)  # no joint attention without another agent
     out = []
     for i, r in enumerate(rows):
         d = r.get(SUBJECT) or {}
         row = [situation, condition, trial, r["tick"] + 1, d.get("fe", np.nan), d.get("valence", np.nan)]
-        for move, look, ja, _ in per_target:
-            row += [float(move[i]), float(look[i]), float(ja[i])]
-        out.append(row + [float(v) for v in poses[i].reshape(-1)]
-                   + [float(c[i, k]) for _, _, _, c in per_target for k in (0, 1)])
+        for t in targets:
+            row += [float(metrics.get(f"{k}_{t}", alone)[i]) for k in ("aa_move", "aa_look", "ja")]
+        out.append(row + [float(v) for v in poses[i, : len(agents)].reshape(-1)]
+                   + [float(poses[i, len(agents) + k, j]) for k in range(len(targets)) for j in (0, 1)])
     return out
 
 
@@ -116,12 +114,10 @@ def direct_rows(spec: RunSpec) -> list[dict]:
     The same minds, perception rule and world as the services, without the bus:
     the same metrics for the same seed (tests/test_speed_fixture.py).
     """
-    if spec.humans or spec.robots:
-        raise ValueError(f"{spec.scenario}: people and robots take part through the bus: use --transport inproc")
     sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
-    initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
-    if setup.humans or setup.robots:
+    if spec.humans or spec.robots or setup.humans or setup.robots:  # the run's or the scenario's
         raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
+    initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
     names = setup.scene.names
     agents = names[: setup.scene.n_agents]
     rows = []
@@ -154,6 +150,27 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
     return metric_rows(situation, condition, trial, targets, rows, list(agents))
 
 
+def run_tasks(tasks: list[tuple[str, int]], jobs: int, desc: str, quiet: bool, fn, args_of) -> dict:
+    """``fn(*args_of(cond, trial))`` for every (condition, trial) of ``tasks``, in ``jobs`` processes
+    (this one when ``jobs`` <= 1), with a progress bar; results by task."""
+    results: dict[tuple[str, int], list[list]] = {}
+    bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=quiet, dynamic_ncols=True)
+    try:
+        if jobs <= 1:
+            for task in tasks:
+                results[task] = fn(*args_of(*task))
+                bar.update()
+        else:
+            with ProcessPoolExecutor(jobs) as pool:
+                futs = {pool.submit(fn, *args_of(*task)): task for task in tasks}
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    bar.update()
+    finally:
+        bar.close()
+    return results
+
+
 def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, jobs: int = 1,
                    transport: str = "direct", quiet: bool = False, params: tuple = (), frame: bool = False,
                    mechanism_trials: int | None = MECHANISM_TRIALS):
@@ -178,24 +195,9 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
         with open(path, "w", newline="") as f:
             csv.writer(f).writerow(cols)
     tasks = [(cond, i) for i in range(trials) for cond in condition_order(sc)]
-    results: dict[tuple[str, int], list[list]] = {}
     started = time.perf_counter()
-    bar = tqdm(total=len(tasks), desc=sc.name, unit="run", disable=quiet, dynamic_ncols=True)
-    try:
-        if jobs <= 1:
-            for cond, i in tasks:
-                results[(cond, i)] = run_trial(scenario, sc.name, cond, seed, i, transport, targets, params, agents)
-                bar.update()
-        else:
-            with ProcessPoolExecutor(jobs) as pool:
-                futs = {pool.submit(run_trial, scenario, sc.name, cond, seed, i, transport, targets, params, agents):
-                        (cond, i)
-                        for cond, i in tasks}
-                for fut in as_completed(futs):
-                    results[futs[fut]] = fut.result()
-                    bar.update()
-    finally:
-        bar.close()
+    results = run_tasks(tasks, jobs, sc.name, quiet, run_trial,
+                        lambda cond, i: (scenario, sc.name, cond, seed, i, transport, targets, params, agents))
     with open(path, "a", newline="") as f:
         w = csv.writer(f)
         for key in tasks:  # a fixed order, whatever order the jobs finished in
@@ -257,22 +259,8 @@ def run_mechanisms(scenario: str, out: Path, trials: int, seed: int = 0, jobs: i
     cols = mechanism_columns(names, names[: setup.scene.n_agents])
     path = out / "mechanisms.csv"
     tasks = [(cond, i) for i in range(trials) for cond in condition_order(sc)]
-    results: dict[tuple[str, int], list[list]] = {}
-    bar = tqdm(total=len(tasks), desc=f"{sc.name} probes", unit="run", disable=quiet, dynamic_ncols=True)
-    try:
-        if jobs <= 1:
-            for cond, i in tasks:
-                results[(cond, i)] = probe_trial(scenario, sc.name, cond, seed, i, params)
-                bar.update()
-        else:
-            with ProcessPoolExecutor(jobs) as pool:
-                futs = {pool.submit(probe_trial, scenario, sc.name, cond, seed, i, params): (cond, i)
-                        for cond, i in tasks}
-                for fut in as_completed(futs):
-                    results[futs[fut]] = fut.result()
-                    bar.update()
-    finally:
-        bar.close()
+    results = run_tasks(tasks, jobs, f"{sc.name} probes", quiet, probe_trial,
+                        lambda cond, i: (scenario, sc.name, cond, seed, i, params))
     new = not path.exists()
     if not new:
         with open(path) as f:

@@ -36,7 +36,7 @@ from pcm_lib import topics
 from pcm_lib.messages import Heartbeat, MoveMsg, RobotCommand, RobotOutcome, RobotPose, Status, Stop, WorldState
 from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
-from pcm_lib.world import World
+from pcm_lib.world import TickStart, World
 
 from ..runtime.base import Service, wait_until
 from ..runtime.bus import Bus
@@ -53,7 +53,7 @@ class WorldService(Service):
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"unknown clock {clock!r}")
         self.setup = setup
-        self.world = World(setup.scene, initial, setup.events)
+        self.world = World(setup.scene, initial, setup.events, setup.iterations)
         self.moves = MoveSet.from_params(setup.scene.params)
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
         self.clock, self.deadline_s, self.period_s, self.start_timeout_s = clock, deadline_s, period_s, start_timeout_s
@@ -224,24 +224,28 @@ class WorldService(Service):
         """Lockstep: every agent of the run has moved and every awaited service is live."""
         return all(a in self.pending for a in self.agents) and all(s in self.live for s in self.services)
 
+    def _state(self, now: TickStart, acted: list[str], blocked: list[str], down: list[str]) -> WorldState:
+        """The ground truth of the tick ``now`` opened (the final one, ``done``, once the run is over)."""
+        names = self.setup.scene.names
+        return WorldState.make(
+            run_id=self.run_id, tick=now.tick, sender=self.name,
+            poses={n: tuple(map(float, p)) for n, p in zip(names, self.world.poses)},
+            held=sorted(names[i] for i in now.held), acted=acted, blocked=blocked, down=down,
+            events=list(now.events), done=now.over)
+
     async def _play(self) -> int:
         acted: list[str] = []
         blocked: list[str] = []
         down: list[str] = []
-        for t in range(self.setup.iterations):
-            self.tick = t
+        now = self.world.reset()
+        while not now.over:
+            t = self.tick = now.tick
             self._take_robot_poses()
-            fired = self.world.apply_events(t)
-            for ev in fired:
+            for ev in (ev for ev in self.world.events if ev.at == t and ev.action in ("swap", "reset", "turn")):
                 moved = [self.setup.scene.names[i] for i in ev.entities if self.setup.scene.names[i] in self.physical]
-                if moved and ev.action in ("swap", "reset", "turn"):
+                if moved:
                     self.log.warning("scripted %s of %s at tick %d: a robot does not perform it", ev.action, moved, t)
-            held = sorted(self.setup.scene.names[i] for i in self.world.held(t))
-            state = WorldState.make(
-                run_id=self.run_id, tick=t, sender=self.name,
-                poses={n: tuple(map(float, p)) for n, p in zip(self.setup.scene.names, self.world.poses)},
-                held=held, acted=acted, blocked=blocked, down=down, events=[ev.action for ev in fired],
-            )
+            state = self._state(now, acted, blocked, down)
             self.pending = {}
             self.state = state
             self.publish(topics.world_state(self.run_id), state)
@@ -257,12 +261,8 @@ class WorldService(Service):
                 self.log.warning("tick %d ended without %s", t, ", ".join(
                     [f"the move of {a}" for a in missing] + [f"{s} (down)" for s in down]))
             self.tick = t + 1  # anything arriving now is late
-            acted, blocked = [], []
-            for i, name in enumerate(self.agents):
-                if name in moves and name not in self.physical:
-                    acted.append(name)
-                    if self.world.apply_move(i, self.moves.index(moves[name])).blocked:
-                        blocked.append(name)
+            step = self.world.step({a: m for a, m in moves.items() if a not in self.physical})
+            now, acted, blocked = step.next, list(step.acted), list(step.blocked)
             if self.physical:
                 r_acted, r_blocked = await self._move_robots(moves)
                 acted = [a for a in self.agents if a in acted or a in r_acted]
@@ -270,11 +270,7 @@ class WorldService(Service):
             self.history.append({"tick": t, "moves": moves, "live": sorted(self.live), "missing": missing,
                                  "down": down, "wait_s": time.monotonic() - start})
             self.ticks_done = t + 1
-        final = WorldState.make(
-            run_id=self.run_id, tick=self.setup.iterations, sender=self.name,
-            poses={n: tuple(map(float, p)) for n, p in zip(self.setup.scene.names, self.world.poses)},
-            acted=acted, blocked=blocked, down=down, done=True,
-        )
+        final = self._state(now, acted, blocked, down)
         self.state = final
         self.publish(topics.world_state(self.run_id), final)
         self.status("done", self.ticks_done, f"late moves: {self.late}; states published again: {self.republished}")
