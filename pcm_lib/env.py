@@ -162,7 +162,8 @@ class PcmParallelEnv(ParallelEnv):
         step = self.world.step({a: d.move for a, d in zip(names, decisions)})
         self.blocked = [a in step.blocked for a in names]
         self.valence = {i: d.valence for i, d in enumerate(decisions)}
-        self.records.append(TickRecord(self.tick, self.poses, decisions, list(self.blocked), self.fired))
+        self.records.append(TickRecord(self.tick, self.poses, decisions, list(self.blocked), self.fired,
+                                       frozenset(self.held)))
         over = step.next.over
         self._observe(step.next)
         obs, infos = self._observations(), self._infos()
@@ -236,7 +237,7 @@ class PcmParallelEnv(ParallelEnv):
 
     def trajectory(self) -> Trajectory:
         """The ticks played so far, as the notebook API's Trajectory."""
-        return Trajectory(self.setup, self.seed, self.initial.copy(), tuple(self.records))
+        return Trajectory.of_records(self.setup, self.seed, self.initial.copy(), self.records)
 
 
 def parallel_env(scenario: str | Path | ScenarioDef, condition: str | None = None, seed: int = 0,

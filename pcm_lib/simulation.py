@@ -27,6 +27,7 @@ class TickRecord:
     decisions: list[Decision]
     blocked: list[bool]
     events: list[str] = field(default_factory=list)
+    held: frozenset[int] = frozenset()  # the agents the scene kept in place
 
 
 def agent_seeds(seed: int, n_agents: int) -> list[int]:
@@ -64,7 +65,8 @@ def run(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast", on_
             decisions.append(mind.step(now.tick, now.poses[i], sights, heard, hold=i in now.held))
         step = world.step({a: d.move for a, d in zip(world.agents, decisions)})
         valence = {i: d.valence for i, d in enumerate(decisions)}
-        rec = TickRecord(now.tick, now.poses, decisions, [a in step.blocked for a in world.agents], list(now.events))
+        rec = TickRecord(now.tick, now.poses, decisions, [a in step.blocked for a in world.agents], list(now.events),
+                         now.held)
         records.append(rec)
         if on_tick is not None:
             on_tick(rec)

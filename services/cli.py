@@ -192,29 +192,19 @@ def cmd_estop(args: argparse.Namespace) -> int:
 
 def _run_direct(setup, initial, spec: RunSpec) -> int:
     """The pure pcm_lib loop (no services, no bus): the oracle of the other transports."""
-    from .runtime.launcher import TickTable
+    from pcm_lib.trajectory import Trajectory
 
-    agents = setup.scene.names[: setup.scene.n_agents]
-    print("\n".join(TickTable.header(list(agents))))
-    rows = []
+    from .runtime.launcher import TickTable, run_summary, tick_incidents, write_outputs
 
-    def show(rec):
-        cells = [(d.fe, d.valence, d.move_name, rec.poses[i][0], rec.poses[i][1]) for i, d in enumerate(rec.decisions)]
-        print(TickTable.line(rec.tick, cells), flush=True)
-        rows.append({"tick": rec.tick, "poses": {a: rec.poses[i].tolist() for i, a in enumerate(agents)},
-                     **{a: {"fe": rec.decisions[i].fe, "valence": rec.decisions[i].valence,
-                            "move": rec.decisions[i].move_name} for i, a in enumerate(agents)}})
-
-    run_direct(setup, initial, spec.seed, spec.planner, on_tick=show)
-    from .agent.service import write_atomic
-
+    started = time.time()
+    table = TickTable(list(setup.scene.names[: setup.scene.n_agents]),
+                      trajectory=Trajectory(setup, spec.seed, initial))
+    run_direct(setup, initial, spec.seed, spec.planner, on_tick=table.add)
+    traj = table.trajectory
+    summary = run_summary(spec, "direct", setup.iterations, len(traj), len(traj) == setup.iterations,
+                          tick_incidents(traj, setup.iterations), started, recorded=False)
     spec.out.mkdir(parents=True, exist_ok=True)
-    try:
-        write_atomic(spec.out / "trajectory.json", json.dumps(rows))
-    except OSError as exc:
-        print(f"error: cannot write {spec.out / 'trajectory.json'}: {exc.strerror or exc}", file=sys.stderr)
-        return 1
-    return 0
+    return 0 if write_outputs(spec.out, summary, table.rows) else 1
 
 
 def cmd_human(args: argparse.Namespace) -> int:

@@ -118,6 +118,35 @@ def test_false_belief_scene_over_zenoh_matches_the_pure_loop(tmp_path):
                            direct_trajectory(scenario, "fb", 1))
 
 
+def test_every_transport_writes_the_same_trajectory_json_and_summary_layout(tmp_path):
+    """`pcm run` direct, inproc and zenoh: trajectory.json equal to the last bit (scripted swaps, holds and
+    turns included), summary.json with the same keys in the same order."""
+    import subprocess
+    import sys
+
+    scenario = short_scenario(tmp_path, "situation4", 32)  # resets and holds at tick 28, the swap at 30
+    outputs = {}
+    for transport in ("direct", "inproc", "zenoh"):
+        out = tmp_path / transport
+        r = subprocess.run([sys.executable, "-m", "services.cli", "run", scenario, "--condition", "fb", "--seed", "1",
+                            "--transport", transport, "--out", str(out)], capture_output=True, text=True,
+                           cwd=Path(__file__).parent.parent, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        outputs[transport] = (json.loads((out / "summary.json").read_text()),
+                              json.loads((out / "trajectory.json").read_text()))
+    (sd, td), (si, ti), (sz, tz) = outputs["direct"], outputs["inproc"], outputs["zenoh"]
+    assert len(td) == 32 and set(td[0]) == {"tick", "poses", "entities", "agent1", "agent2"}
+    assert td == ti == tz
+    assert td[30]["entities"]["cube1"][:2] == td[29]["entities"]["cube2"][:2]  # the swap opens tick 30
+    for t in (28, 30):  # both agents put back where they started
+        assert all(td[t]["poses"][a][:2] == td[0]["poses"][a][:2] for a in ("agent1", "agent2"))
+    assert list(sd) == list(si) == list(sz)
+    assert [s["transport"] for s in (sd, si, sz)] == ["direct", "inproc", "zenoh"]
+    assert all(s["completed"] and s["ticks_completed"] == 32 and s["incidents"] == [] for s in (sd, si, sz))
+    assert sd["endpoint"] is None and sz["endpoint"].startswith("tcp/127.0.0.1:")
+    assert sd["recordings"] == [] and si["recordings"] and sz["recordings"]
+
+
 async def _wait_for(predicate, timeout):
     end = asyncio.get_running_loop().time() + timeout
     while not predicate():

@@ -34,12 +34,11 @@ def test_run_is_the_services_trajectory(tmp_path):
     rc, rows = asyncio.run(run_inproc(RunSpec(scenario, "sad", 5, "nb5", tmp_path / "run"), quiet=True,
                                       record=False))
     assert rc == 0 and len(traj) == len(rows) == 12
-    for rec, row in zip(traj.records, rows):
+    assert traj.json_rows() == rows  # one trajectory model: the same rows to the last bit
+    for k, row in enumerate(rows):
         for i, a in enumerate(traj.agents):
-            np.testing.assert_allclose(rec.poses[i], row["poses"][a], rtol=0, atol=1e-12)
-            assert rec.decisions[i].move_name == row[a]["move"]
-            assert rec.decisions[i].fe == pytest.approx(row[a]["fe"], abs=1e-12)
-            assert rec.decisions[i].valence == pytest.approx(row[a]["valence"], abs=1e-12)
+            assert list(traj.poses[k, i]) == row["poses"][a] and traj.moves[k][i] == row[a]["move"]
+            assert (traj.fe[k, i], traj.valence[k, i]) == (row[a]["fe"], row[a]["valence"])
     # the table holds the experiment's metrics of agent1, row for row
     df = traj.to_pandas()
     assert len(df) == 12 * len(traj.agents) and set(df.agent) == set(traj.agents)

@@ -34,7 +34,9 @@ from dataclasses import dataclass, field
 import zenoh
 
 from pcm_lib import topics
-from pcm_lib.messages import Diagnostics, MessageError, MoveMsg, Status, ValenceMsg, WorldState
+from pcm_lib.messages import MessageError, Status, WorldState
+from pcm_lib.simulation import TickRecord
+from pcm_lib.trajectory import Trajectory
 
 from ..agent.human import HumanService, http_port_error
 from ..agent.service import AgentService, write_atomic
@@ -102,16 +104,14 @@ class TickTable:
     WIDE_UP_TO = 4
     CELL = 9
 
-    def __init__(self, agents: list[str], quiet: bool = False, humans: tuple[str, ...] = ()):
+    def __init__(self, agents: list[str], quiet: bool = False, humans: tuple[str, ...] = (),
+                 trajectory: Trajectory | None = None):
+        """``trajectory``: where the messages fed go (default: a new one of these agents)."""
         self.agents = agents
         self.humans = set(humans)
         self.quiet = quiet
-        self.states: dict[int, WorldState] = {}
-        self.diag: dict[int, dict[str, Diagnostics]] = {}
-        self.moves: dict[int, dict[str, MoveMsg]] = {}
-        self.valences: dict[int, dict[str, ValenceMsg]] = {}
+        self.trajectory = trajectory if trajectory is not None else Trajectory(agents=agents)
         self.printed = -1
-        self.rows: list[dict] = []
         if not quiet:
             print("\n".join(self.header(agents)), flush=True)
 
@@ -146,50 +146,38 @@ class TickTable:
         return " ".join(out)
 
     def feed(self, key: str, payload: bytes) -> None:
-        try:
-            if key.endswith("/world/state"):
-                st = WorldState.decode(payload)
-                if st.sender == "world":  # nobody else speaks for the world
-                    self.states[st.tick] = st
-            elif key.endswith(("/diagnostics", "/move", "/valence")):
-                kind = {"diagnostics": Diagnostics, "move": MoveMsg, "valence": ValenceMsg}[key.rsplit("/", 1)[1]]
-                m = kind.decode(payload)
-                if not (m.agent == m.sender == topics.agent_of(key)):
-                    return  # an impostor
-                store = {Diagnostics: self.diag, MoveMsg: self.moves, ValenceMsg: self.valences}[kind]
-                store.setdefault(m.tick, {})[m.agent] = m
-            else:
-                return
-        except MessageError:
-            return
+        if self.trajectory.feed(key, payload):
+            self._flush()
+
+    def add(self, rec: TickRecord) -> None:
+        """One tick of the pure loop (``simulation.run``'s ``on_tick``)."""
+        self.trajectory.add(rec)
         self._flush()
 
+    @property
+    def rows(self) -> list[dict]:
+        """The printed ticks as trajectory.json has them."""
+        return [self.trajectory.json_row(t) for t in range(self.printed + 1)]
+
     def _flush(self, force: bool = False) -> None:
+        traj = self.trajectory
         while True:
             t = self.printed + 1
-            st, nxt = self.states.get(t), self.states.get(t + 1)
-            if st is None or st.done:
+            tk = traj.ticks.get(t)
+            if tk is None or tk.poses is None:
                 return
-            have = self.diag.get(t, {})
-            moved = self.moves.get(t, {})
             # an agent that acted at t has its diagnostics (a person: its move) of t on the way
-            expected = set(nxt.acted) if nxt is not None else set(self.agents)
+            expected = set(tk.acted) if tk.ended else set(self.agents)
+            have = {a for a, at in tk.agents.items() if at.diagnosed}
+            moved = {a for a, at in tk.agents.items() if at.move is not None}
             if not force and not all((a in moved) if a in self.humans else (a in have) for a in expected):
                 return
-            row = {"tick": t, "poses": {a: list(st.poses[a]) for a in self.agents},
-                   "entities": {n: list(p) for n, p in st.poses.items()}}
+            row = traj.json_row(t)
             cells = []
             for a in self.agents:
-                d = have.get(a)
-                x, y, _ = st.poses[a]
-                if d is None and a in moved:  # a person: no free energy, only what it expressed and did
-                    v = self.valences.get(t, {}).get(a)
-                    row[a] = {"fe": None, "valence": v.valence if v else None, "move": moved[a].move}
-                    cells.append((None, row[a]["valence"], moved[a].move, x, y))
-                else:
-                    row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move} if d else None
-                    cells.append((d.fe, d.valence, d.move, x, y) if d else (None, None, "absent", x, y))
-            self.rows.append(row)
+                x, y, _ = tk.poses[a]
+                r = row[a]
+                cells.append((r["fe"], r["valence"], r["move"], x, y) if r else (None, None, "absent", x, y))
             if not self.quiet:
                 print(self.line(t, cells), flush=True)
             self.printed = t
@@ -475,8 +463,8 @@ class Launcher:
                 router.close()
             if self.creds is not None:
                 self.creds.remove()
-        ticks = self._ticks(table)
-        incidents = self._incidents(table)
+        ticks = self._ticks(table.trajectory)
+        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, self._spans())
         completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
                      and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
                      and not self.recording_errors)
@@ -502,12 +490,12 @@ class Launcher:
         if st.service == "recorder" and st.state == "failed" and st.detail not in self.recording_errors:
             self.recording_errors.append(st.detail)
 
-    def _ticks(self, table: TickTable) -> int:
+    def _ticks(self, traj: Trajectory) -> int:
         """Ticks played to their end (the next state was heard)."""
         world = self.statuses.get("world")
         if world is not None and world.state == "done":
             return world.tick
-        return sum(1 for t in range(self.iterations) if t + 1 in table.states)
+        return sum(1 for t in range(self.iterations) if t in traj.ticks and traj.ticks[t].ended)
 
     async def _supervise(self, stop: asyncio.Event) -> int | None:
         """Until the world finishes: restart what crashed; return the world's exit code (None: stopped)."""
@@ -558,28 +546,13 @@ class Launcher:
         ticks = [k for k, at in self.state_times.items() if at <= t]
         return max(ticks) if ticks else -1
 
-    def _incidents(self, table: TickTable) -> list[dict]:
-        """Per tick with anything amiss: agents without a decision of their own (and why), services down."""
+    def _spans(self) -> list[dict]:
+        """The outages, each with the ticks it spanned."""
         end = time.monotonic()
-        spans = [{"service": o["service"], "why": o["why"], "from_tick": self._tick_of(o["start"]),
-                  "to_tick": self._tick_of(o["end"] if o["end"] is not None else end)} for o in self.outages]
-        out = []
-        for t in range(self.iterations):
-            nxt = table.states.get(t + 1)
-            down_now = {sp["service"]: sp["why"] for sp in spans if sp["from_tick"] <= t <= sp["to_tick"]}
-            if nxt is None:
-                if t in table.states or t == 0:
-                    out.append({"tick": t, "no_decision": {a: "the tick never ended" for a in self.agents},
-                                "timed_out_humans": [], "waited_in_vain": [], "down": down_now})
-                break
-            acted = set(nxt.acted)
-            no_decision = {a: (f"{a} down: {down_now[a]}" if a in down_now else "no move before the deadline")
-                           for a in self.agents if a not in acted and a not in self.humans}
-            timed_out = [a for a in self.agents if a not in acted and a in self.humans]
-            if no_decision or timed_out or nxt.down or down_now:
-                out.append({"tick": t, "no_decision": no_decision, "timed_out_humans": timed_out,
-                            "waited_in_vain": list(nxt.down), "down": down_now})
-        return out
+        return [{"service": o["service"], "why": o["why"], "from_tick": self._tick_of(o["start"]),
+                 "to_tick": self._tick_of(o["end"] if o["end"] is not None else end),
+                 "seconds": round((o["end"] if o["end"] is not None else end) - o["start"], 3),
+                 "came_back": o["end"] is not None} for o in self.outages]
 
     def _shortfall(self, ticks: int, incidents: list[dict]) -> str:
         bad = [i["tick"] for i in incidents if i["no_decision"] or i["waited_in_vain"]]
@@ -591,27 +564,65 @@ class Launcher:
     def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable,
                        incidents: list[dict]) -> bool:
         """summary.json and trajectory.json, each whole or not at all; False (and one line) if not written."""
-        s = self.spec
-        rejected = {name: sum(st.rejected.values()) for name, st in self.statuses.items()}
-        end = time.monotonic()
-        summary = {
-            "scenario": s.scenario, "condition": s.condition, "seed": s.seed, "run_id": s.run_id,
-            "transport": "zenoh", "endpoint": endpoint, "clock": s.clock,
-            "processes": {n: {"pids": p.pids, "exit_codes": p.exits, "restarts": p.restarts}
-                          for n, p in self.procs.items()},
-            "ticks_completed": ticks, "iterations": self.iterations, "completed": completed,
-            "interrupted": self.interrupted, "failure": self.failure,
-            "incidents": incidents,
-            "outages": [{"service": o["service"], "why": o["why"], "from_tick": self._tick_of(o["start"]),
-                         "to_tick": self._tick_of(o["end"] if o["end"] is not None else end),
-                         "seconds": round((o["end"] if o["end"] is not None else end) - o["start"], 3),
-                         "came_back": o["end"] is not None} for o in self.outages],
-            "messages_rejected": rejected, "human_pages": self.pages,
-            "rejected_by_schema": {n: st.rejected for n, st in self.statuses.items()},
-            "recordings": recordings_of(s.out), "recording_errors": self.recording_errors,
-            "wall_time_s": round(time.time() - started, 3),
-        }
-        return write_outputs(s.out, summary, table.rows)
+        summary = run_summary(
+            self.spec, "zenoh", self.iterations, ticks, completed, incidents, started, endpoint=endpoint,
+            processes={n: {"pids": p.pids, "exit_codes": p.exits, "restarts": p.restarts} for n, p in self.procs.items()},
+            interrupted=self.interrupted, failure=self.failure, outages=self._spans(),
+            rejected_by_schema={n: st.rejected for n, st in self.statuses.items()}, human_pages=self.pages,
+            recording_errors=self.recording_errors)
+        return write_outputs(self.spec.out, summary, table.rows)
+
+
+def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = (),
+                   spans: list[dict] = ()) -> list[dict]:
+    """Per tick with anything amiss: agents without a decision of their own (and why), services down.
+
+    ``spans``: the outages (service, why, from_tick, to_tick) of the run's processes.
+    """
+    out = []
+    for t in range(iterations):
+        tk = traj.ticks.get(t)
+        down_now = {sp["service"]: sp["why"] for sp in spans if sp["from_tick"] <= t <= sp["to_tick"]}
+        if tk is None or not tk.ended:
+            if (tk is not None and tk.poses is not None) or t == 0:
+                out.append({"tick": t, "no_decision": {a: "the tick never ended" for a in traj.agents},
+                            "timed_out_humans": [], "waited_in_vain": [], "down": down_now})
+            break
+        acted = set(tk.acted)
+        no_decision = {a: (f"{a} down: {down_now[a]}" if a in down_now else "no move before the deadline")
+                       for a in traj.agents if a not in acted and a not in humans}
+        timed_out = [a for a in traj.agents if a not in acted and a in humans]
+        if no_decision or timed_out or tk.down or down_now:
+            out.append({"tick": t, "no_decision": no_decision, "timed_out_humans": timed_out,
+                        "waited_in_vain": list(tk.down), "down": down_now})
+    return out
+
+
+def run_summary(spec: RunSpec, transport: str, iterations: int, ticks: int, completed: bool, incidents: list[dict],
+                started: float, *, endpoint: str | None = None, processes: dict | None = None,
+                interrupted: bool = False, failure: str | None = None, outages: list[dict] = (),
+                rejected_by_schema: dict | None = None, human_pages: dict | None = None,
+                recording_errors: list[str] = (), recorded: bool = True) -> dict:
+    """summary.json: one layout for every transport (docs/reliability.md, "summary.json").
+
+    ``processes`` defaults to this process alone (``inproc``, ``direct``);
+    ``rejected_by_schema``: per service, its rejected messages by schema;
+    ``recorded``: the run wrote run.mcap (its files are listed in ``recordings``).
+    """
+    rejected_by_schema = rejected_by_schema or {}
+    return {
+        "scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
+        "transport": transport, "endpoint": endpoint, "clock": spec.clock,
+        "processes": processes if processes is not None else {
+            "launcher": {"pids": [os.getpid()], "exit_codes": [], "restarts": 0}},
+        "ticks_completed": ticks, "iterations": iterations, "completed": completed,
+        "interrupted": interrupted, "failure": failure,
+        "incidents": incidents, "outages": list(outages),
+        "messages_rejected": {name: sum(by.values()) for name, by in rejected_by_schema.items()},
+        "human_pages": human_pages or {}, "rejected_by_schema": rejected_by_schema,
+        "recordings": recordings_of(spec.out) if recorded else [], "recording_errors": list(recording_errors),
+        "wall_time_s": round(time.time() - started, 3),
+    }
 
 
 def recordings_of(out) -> list[dict]:
@@ -681,10 +692,7 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
             mcap.close()
     table.finish()
     # a scripted person always acts; an agent without its move at a tick (real time: late) voids completion
-    incidents = [{"tick": h["tick"], "no_decision": {a: "no move before the deadline" for a in h["missing"]
-                                                     if a not in scripts},
-                  "timed_out_humans": [a for a in h["missing"] if a in scripts], "waited_in_vain": h["down"],
-                  "down": {}} for h in world.history if h["missing"] or h["down"]]
+    incidents = tick_incidents(table.trajectory, setup.iterations, tuple(scripts))
     completed = ticks == setup.iterations and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
     if not record:
         return (0 if completed else 1), table.rows
@@ -692,13 +700,9 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     for why in errors:
         print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
     completed = completed and not errors
-    summary = {"scenario": spec.scenario, "condition": spec.condition, "seed": spec.seed, "run_id": spec.run_id,
-               "transport": "inproc", "clock": spec.clock, "processes": {"launcher": {"pids": [os.getpid()]}},
-               "ticks_completed": ticks, "iterations": setup.iterations, "completed": completed,
-               "incidents": incidents,
-               "messages_rejected": {sv.name: sum(sv.rejected.values()) for sv in [world, *services]},
-               "recordings": recordings_of(spec.out), "recording_errors": errors,
-               "wall_time_s": round(time.time() - started, 3)}
+    summary = run_summary(spec, "inproc", setup.iterations, ticks, completed, incidents, started,
+                          rejected_by_schema={sv.name: dict(sv.rejected) for sv in [world, *services]},
+                          recording_errors=errors)
     if not write_outputs(spec.out, summary, table.rows):
         completed = False
     return (0 if completed else 1), table.rows
@@ -708,4 +712,4 @@ def new_run_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
-__all__ = ["Launcher", "launched_services", "run_inproc", "new_run_id"]
+__all__ = ["Launcher", "launched_services", "run_inproc", "new_run_id", "run_summary", "tick_incidents"]

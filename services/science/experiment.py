@@ -33,6 +33,7 @@ from pcm_lib.scenario import build, condition_order, draw_layout, load_scenario
 
 from pcm_lib.simulation import behaviour_metrics
 from pcm_lib.simulation import run as simulate
+from pcm_lib.trajectory import Trajectory
 
 from ..runtime.node import RunSpec, layout_rng, resolve
 
@@ -118,15 +119,7 @@ def direct_rows(spec: RunSpec) -> list[dict]:
     if spec.humans or spec.robots or setup.humans or setup.robots:  # the run's or the scenario's
         raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
     initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
-    names = setup.scene.names
-    agents = names[: setup.scene.n_agents]
-    rows = []
-    for rec in simulate(setup, initial, spec.seed):
-        row = {"tick": rec.tick, "entities": {n: [float(v) for v in p] for n, p in zip(names, rec.poses)}}
-        for a, d in zip(agents, rec.decisions):
-            row[a] = {"fe": d.fe, "valence": d.valence, "move": d.move_name}
-        rows.append(row)
-    return rows
+    return Trajectory.of_records(setup, spec.seed, initial, simulate(setup, initial, spec.seed)).json_rows()
 
 
 def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: int, transport: str,

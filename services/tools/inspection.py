@@ -2,43 +2,32 @@
 
 from __future__ import annotations
 
-import json
-from collections import defaultdict
 from pathlib import Path
+
+from pcm_lib.trajectory import Trajectory
 
 from ..runtime.launcher import TickTable
 from ..runtime.recorder import read_messages
 
 
+def load_trajectory(path: Path) -> Trajectory:
+    """The trajectory a run.mcap (or its directory) holds: the world's states and the agents' messages."""
+    traj = Trajectory()
+    for topic, schema, _, data in read_messages(path):
+        if schema is not None and schema.startswith("pcm."):  # Foxglove's channels have no tick
+            traj.feed(topic, data)
+    return traj
+
+
 def load_ticks(path: Path) -> tuple[list[str], dict[int, dict]]:
     """Per tick: world poses, and per agent its move, valence and FE, from a run.mcap."""
-    ticks: dict[int, dict] = defaultdict(lambda: {"poses": {}, "agents": defaultdict(dict)})
-    agents: list[str] = []
-    for topic, schema, _, data in read_messages(path):
-        if schema is None or schema.startswith("foxglove."):  # Foxglove's channels have no tick
-            continue
-        msg = json.loads(data)
-        t = msg["tick"]
-        if schema == "pcm.WorldState" and not msg.get("done"):
-            ticks[t]["poses"] = msg["poses"]
-        elif schema in ("pcm.Move", "pcm.Valence", "pcm.Diagnostics"):
-            a = msg["agent"]
-            if a not in agents:
-                agents.append(a)
-            rec = ticks[t]["agents"][a]
-            if schema == "pcm.Move":
-                rec["move"] = msg["move"]
-            elif schema == "pcm.Valence":
-                rec["valence"] = msg["valence"]
-            else:
-                rec["fe"] = msg["fe"]
-    return sorted(agents, key=_natural), dict(ticks)
-
-
-def _natural(name: str) -> tuple:
-    """agent2 before agent10."""
-    stem = name.rstrip("0123456789")
-    return (stem, int(name[len(stem):]) if name[len(stem):] else -1)
+    traj = load_trajectory(path)
+    ticks = {}
+    for tk in traj.played():
+        agents = {a: {k: v for k, v in (("move", at.move), ("valence", at.valence), ("fe", at.fe)) if v is not None}
+                  for a, at in tk.agents.items()}
+        ticks[tk.tick] = {"poses": {n: list(p) for n, p in tk.poses.items()}, "agents": agents}
+    return traj.agents, ticks
 
 
 def inspect_table(path: Path) -> str:
