@@ -135,9 +135,11 @@ class Trajectory:
 
     def add(self, rec: TickRecord) -> None:
         """One tick of the pure loop: every agent decided and acted."""
-        names = self.entities if self.entities else [str(i) for i in range(len(rec.poses))]
+        if len(self._entities) != len(rec.poses) or len(self._agents) != len(rec.decisions):
+            raise ValueError(f"add: a tick of {len(rec.poses)} entities and {len(rec.decisions)} agents, in a trajectory "
+                             f"of {len(self._entities)} and {len(self._agents)} (give it the run's setup)")
         tk = self._tick(rec.tick)
-        tk.poses = {n: tuple(float(v) for v in p) for n, p in zip(names, rec.poses)}
+        tk.poses = {n: tuple(float(v) for v in p) for n, p in zip(self._entities, rec.poses)}
         tk.events = tuple(rec.events)
         tk.held = tuple(self.agents[i] for i in sorted(rec.held))
         for a, d in zip(self.agents, rec.decisions):
