@@ -32,12 +32,13 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib.beliefs import Beliefs, Sighting
-from pcm_lib.geometry import body_vertices_world, projective_chart, world_to_local, wrap_angle
+from pcm_lib.geometry import wrap_angle
 from pcm_lib.messages import Observation
 from pcm_lib.moves import MoveSet, apply_moves, blocked
 from pcm_lib.scenario import Setup
 
 from ..runtime.bus import Bus
+from ..ui.chart import chart_facts, chart_triangles
 from ..ui.web import WebFront
 from .port import AgentPort
 
@@ -96,8 +97,11 @@ def move_outcome(move: str | None, before: np.ndarray, after: np.ndarray, moves:
 class HumanService(AgentPort):
     def __init__(self, bus: Bus, run_id: str, setup: Setup, agent: str, initial: np.ndarray,
                  clock: str = "lockstep", deadline_s: float = 10.0, script: list[tuple[str, float]] | None = None,
-                 out: Path | None = None):
+                 out: Path | None = None, http_port: int = 0):
+        """``script``: (move, valence) per tick instead of a person (no page); ``http_port``: the page's
+        port on 127.0.0.1 (0: any free port); ``out``: the run's directory, offered on the page at the end."""
         super().__init__(bus, run_id, setup, agent)
+        self.http_port = http_port
         sc = setup.scene
         self.moves = MoveSet.from_params(sc.params)
         self.beliefs = Beliefs.initial(self.index, sc.n_agents, setup.kinds, initial)
@@ -120,7 +124,6 @@ class HumanService(AgentPort):
         self.finished: dict | None = None
         self.last_view: list[dict] = []
         self.web = WebFront("human.html", self.command, self.snapshot, on_connect=self.person_connected)
-        self.done = asyncio.Event()
         self._static = self._scene_facts()
 
     def _scene_facts(self) -> dict:
@@ -128,20 +131,12 @@ class HumanService(AgentPort):
         sc, p = self.setup.scene, self.setup.scene.params
         q = self.setup.specs[self.index].prefs[self.index]
         prefs = {n: float(q[i]) for i, n in enumerate(self.names) if i != self.index}
-        floor = []
-        for d_m in (0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0):  # floor lines this far ahead, through the chart
-            half = d_m * math.tan(p.half_fov_h) * 1.5
-            pts = np.array([[0.0, -half, d_m], [0.0, half, d_m]])  # (z, right, front) in metres, z = floor
-            local = np.stack([pts[:, 0] - p.eye_height_m, pts[:, 1], pts[:, 2]], axis=-1) / p.unit_m
-            ch = projective_chart(local, p.c)
-            floor.append({"label": f"{d_m * 100:.0f} cm", "pts": np.round(ch[:, [1, 0]], 5).tolist()})
         return {
             "scenario": self.setup.scenario, "condition": self.setup.condition, "q_n": p.q_n, "prefs": prefs,
             "kinds": {n: ("you" if i == self.index else "agent" if i < sc.n_agents else "object")
                       for i, n in enumerate(self.names)},
-            "moves": list(self.moves.names), "fov_h_deg": p.fov_h_deg,
-            "chart_extent": [math.tan(p.half_fov_h) / p.c, math.tan(p.half_fov_v) / p.c],
-            "floor": floor, "step_m": p.step_m, "turn_deg": p.turn_deg,
+            "moves": list(self.moves.names), "fov_h_deg": p.fov_h_deg, **chart_facts(p),
+            "step_m": p.step_m, "turn_deg": p.turn_deg,
         }
 
     def hear(self, agent: str, tick: int, valence: float) -> None:
@@ -200,20 +195,11 @@ class HumanService(AgentPort):
 
     def field_view(self, own_pose: np.ndarray, sightings: list[Sighting]) -> list[dict]:
         """The bodies seen, through the agent's chart: triangles in (right', up', z')."""
-        sc = self.setup.scene
-        p = sc.params
-        out = []
+        entries = []
         for s in sightings:
             e = s.entity if s.entity is not None else next(i for i, k in enumerate(self.setup.kinds) if k == s.kind)
-            body = sc.bodies[e]
-            local = world_to_local(body_vertices_world(body.vertices, s.pose), own_pose, p)
-            tris = local[body.faces]
-            keep = (tris[..., 2] > 1e-3).all(axis=1)
-            chart = projective_chart(tris[keep], p.c)
-            name = self.names[s.entity] if s.entity is not None else f"{s.kind}?"
-            out.append({"name": name, "entity": self.names[e],
-                        "tris": np.round(chart[..., [1, 0, 2]], 5).tolist()})
-        return out
+            entries.append((self.names[s.entity] if s.entity is not None else f"{s.kind}?", e, s.pose))
+        return chart_triangles(self.setup.scene, own_pose, entries)
 
     def _outcome_of(self, prev: Observation, obs: Observation) -> dict:
         """What the move of tick ``prev.tick`` did, seen at ``obs``."""
@@ -257,12 +243,12 @@ class HumanService(AgentPort):
                    "replay": f"pcm view --replay {self.out}"}
         self.finished = {"ticks": obs.tick, "run_id": self.run_id, "outcomes": counts, "outputs": out}
 
-    async def run(self, http_port: int = 0) -> None:
+    async def run(self) -> int:
         if self.script is None:  # the page's port first: nobody is told we are alive before it is ours
             try:
-                url = await self.web.start("127.0.0.1", http_port)
+                url = await self.web.start("127.0.0.1", self.http_port)
             except OSError as exc:
-                raise http_port_error(http_port, exc) from None
+                raise http_port_error(self.http_port, exc) from None
         self.declare()
         if self.script is None:
             print(f"# {self.name}: open {url}", flush=True)
@@ -309,3 +295,4 @@ class HumanService(AgentPort):
         finally:
             await self.web.stop("run finished" if self.finished else "")
         self.status("done", self.tick)
+        return 0

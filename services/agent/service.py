@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib import topics
-from pcm_lib.messages import Diagnostics, Observation
-from pcm_lib.mind import Mind, mind_state, restore_mind
+from pcm_lib.messages import Diagnostics, MindMsg, Observation
+from pcm_lib.mind import Mind, imagination, mind_state, restore_mind
 from pcm_lib.scenario import Setup
 from pcm_lib.simulation import agent_seeds
 
@@ -42,7 +42,6 @@ class AgentService(AgentPort):
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
         self.checkpoint = checkpoint
         self.checkpoint_failing = False
-        self.resumed = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
         self.said: list[tuple[str, bytes]] = []  # (key, payload) of the last decision, said again on request
@@ -57,7 +56,6 @@ class AgentService(AgentPort):
                 self.heard[a] = {int(t): float(x) for t, x in v.items()}
             self.said = [(k, p.encode()) for k, p in saved.get("said", [])]
             self.valences_said = {int(t): p.encode() for t, p in saved.get("valences_said", {}).items()}
-            self.resumed = True
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
         self._news = asyncio.Event()
         self.decisions = 0
@@ -90,7 +88,7 @@ class AgentService(AgentPort):
         self._news.set()  # a waiting decision re-checks whether the world moved on
 
     def act(self, obs: Observation) -> None:
-        """Decide the tick, checkpoint, then say it: valence, move, diagnostics."""
+        """Decide the tick, checkpoint, then say it: valence, move, diagnostics, mind."""
         t = obs.tick
         sights = self.sightings_of(obs)
         heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
@@ -103,7 +101,9 @@ class AgentService(AgentPort):
             mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
             believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)},
             heard={self.names[j]: float(v) for j, v in heard.items()})
-        self.said = [valence, move, (topics.diagnostics(self.run_id, self.name), diag.encode())]
+        mind = MindMsg.make(**common, **imagination(self.mind, d))
+        self.said = [valence, move, (topics.diagnostics(self.run_id, self.name), diag.encode()),
+                     (topics.mind(self.run_id, self.name), mind.encode())]
         self.valences_said = {k: v for k, v in self.valences_said.items() if k == t - 1} | {t: valence[1]}
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
@@ -132,7 +132,7 @@ class AgentService(AgentPort):
         for key, payload in self.said[1:]:
             self.bus.publish(key, payload)
 
-    async def run(self) -> None:
+    async def run(self) -> int:
         self.declare()
         while True:
             obs = await self.queue.get()
@@ -147,3 +147,4 @@ class AgentService(AgentPort):
             await self._await_valences(obs.peers, obs.tick - 1)
             self.act(obs)
         self.status("done", self.mind.tick)
+        return 0

@@ -14,13 +14,14 @@ a process cannot come back (no restart left, or it died before joining),
 stops everything cleanly on Ctrl-C, prints each tick as it completes, and
 writes ``summary.json`` beside the recording: per tick, which agent had no
 decision of its own and which service was down, and why.  Its children die
-with it (Linux parent-death signal).  ``inproc`` runs the same services as
-tasks of one process on an in-process bus.
+with it (Linux parent-death signal, ``procs.spawn``).  ``inproc`` runs the
+same services as tasks of one process on an in-process bus.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import signal
@@ -30,34 +31,27 @@ import time
 import uuid
 from dataclasses import dataclass, field
 
-
-import zenoh
-
 from pcm_lib import topics
 from pcm_lib.messages import MessageError, Status, WorldState
 from pcm_lib.simulation import TickRecord
 from pcm_lib.trajectory import Trajectory
 
-from ..agent.human import HumanService, http_port_error
+from ..agent.human import HttpPortError, HumanService, http_port_error
 from ..agent.service import AgentService, write_atomic
-from .bus import Hub, InProcBus, ZenohBus, open_session, zenoh_config
+from .bus import Hub, InProcBus, ZenohBus, open_router, zenoh_config
 from ..tools.foxglove import foxglove_tap
-from .node import RunSpec, parent_death_hook, physical_robots, resolve
+from .node import RunSpec, physical_robots, resolve
 from ..perception.service import PerceptionService
+from .procs import free_port, free_udp_port, reap, spawn
 from .recorder import McapLog, recording_files, recording_info
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from ..world.service import WorldService
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def check_http_port(port: int) -> None:
-    """Fail now, before anything starts, if a person's page cannot have ``port`` (0: any port will do)."""
+def check_http_port(port: int, option: str = "--http-port") -> None:
+    """Fail now, before anything starts, if a page cannot have ``port`` (0: any port will do);
+    ``option`` names the port's option in the one line."""
     if not port:
         return
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -65,11 +59,12 @@ def check_http_port(port: int) -> None:
         try:
             s.bind(("127.0.0.1", port))
         except OSError as exc:
-            raise http_port_error(port, exc) from None
+            raise port_error(port, exc, option) from None
 
 
-def open_router(port: int) -> zenoh.Session:
-    return zenoh.open(zenoh_config(listen=f"tcp/127.0.0.1:{port}", mode="router"))
+def port_error(port: int, exc: OSError, option: str) -> HttpPortError:
+    """The one line of a page's port that cannot be listened on, naming its option."""
+    return HttpPortError(str(http_port_error(port, exc)).replace("--http-port", option, 1))
 
 
 def launched_services(agents: list[str], humans: tuple[str, ...] = (),
@@ -86,19 +81,14 @@ def launched_services(agents: list[str], humans: tuple[str, ...] = (),
                for a in agents] + [("world", "world", None)])
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class TickTable:
     """Prints one line per tick once its state and every acting agent's diagnostics are in.
 
     Up to ``WIDE_UP_TO`` agents, five columns each (fe, valence, move, x, y); beyond,
     a compact form: one 9-character cell per agent, its move's initial and its
     valence (a line of 5 + 10 N characters: 65 for six agents, 165 for sixteen;
-    ``trajectory.json`` keeps every value).
+    ``trajectory.json`` keeps every value).  A person's line waits for its move
+    and the valence it expressed with it; a valence that never came is '-'.
     """
 
     WIDE_UP_TO = 4
@@ -122,7 +112,7 @@ class TickTable:
             head = ["tick"] + [f"{a}.{k}" for a in agents for k in ("fe", "valence", "move", "x", "y")]
             return [" ".join(f"{h:>13}" for h in head)]
         legend = ("# each cell: the agent's move (s stay, f forward, l left, r right, b back; "
-                  "- no diagnostics) and its valence")
+                  "t a person's move timed out, - no diagnostics) and its valence ('-' none expressed)")
         return [legend, " ".join([f"{'tick':>5}"] + [f"{a[-cls.CELL:]:>{cls.CELL}}" for a in agents])]
 
     @classmethod
@@ -134,7 +124,8 @@ class TickTable:
                 if move == "absent":
                     out += [f"{'-':>13}"] * 2 + [f"{'absent':>13}"]
                 elif fe is None:  # a person: no free energy, only what it expressed and did
-                    out += [f"{'(human)':>13}", f"{valence or 0.0:13.6f}", f"{move:>13}"]
+                    out += [f"{'(human)':>13}", f"{'-':>13}" if valence is None else f"{valence:13.6f}",
+                            f"{move:>13}"]
                 else:
                     out += [f"{fe:13.6f}", f"{valence:13.6f}", f"{move:>13}"]
                 out += [f"{x:13.4f}", f"{y:13.4f}"]
@@ -142,7 +133,8 @@ class TickTable:
         out = [f"{tick:5d}"]
         for fe, valence, move, _, _ in cells:
             out.append(f"{'-':>{cls.CELL}}" if move == "absent" else
-                       f"{move[:1]}{(valence or 0.0):+{cls.CELL - 2}.3f}".rjust(cls.CELL))
+                       f"{move[:1]}{'-':>{cls.CELL - 2}}".rjust(cls.CELL) if valence is None else
+                       f"{move[:1]}{valence:+{cls.CELL - 2}.3f}".rjust(cls.CELL))
         return " ".join(out)
 
     def feed(self, key: str, payload: bytes) -> None:
@@ -166,17 +158,22 @@ class TickTable:
             tk = traj.ticks.get(t)
             if tk is None or tk.poses is None:
                 return
-            # an agent that acted at t has its diagnostics (a person: its move) of t on the way
-            expected = set(tk.acted) if tk.ended else set(self.agents)
             have = {a for a, at in tk.agents.items() if at.diagnosed}
             moved = {a for a, at in tk.agents.items() if at.move is not None}
-            if not force and not all((a in moved) if a in self.humans else (a in have) for a in expected):
+            said = {a for a, at in tk.agents.items() if at.valence is not None}
+            # an agent that acted at t has its diagnostics (a person: its valence and move) of t on the way
+            expected = set(tk.acted) if tk.ended else set(self.agents)
+            if not force and not all((a in moved and a in said) if a in self.humans else (a in have)
+                                     for a in expected):
                 return
             row = traj.json_row(t)
             cells = []
             for a in self.agents:
                 x, y, _ = tk.poses[a]
                 r = row[a]
+                if r is None and a in self.humans:  # a person who sent no move in time
+                    cells.append((None, tk.agents[a].valence if a in said else None, "timed out", x, y))
+                    continue
                 cells.append((r["fe"], r["valence"], r["move"], x, y) if r else (None, None, "absent", x, y))
             if not self.quiet:
                 print(self.line(t, cells), flush=True)
@@ -218,17 +215,18 @@ def token_name(proc_name: str) -> str | None:
 def live_services(endpoint: str, run_id: str, client: dict | None = None, timeout_s: float = 2.0) -> list[str]:
     """The services of ``run_id`` whose liveliness token is on the router at ``endpoint``
     (``client``: the launcher's ``user``/``password``, for a router that asks for them)."""
-    with open_session(zenoh_config(connect=endpoint, **(client or {}))) as session:
-        replies = session.liveliness().get(topics.all_alive(run_id), timeout=timeout_s)
-        return sorted({str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None})
+    with ZenohBus(zenoh_config(connect=endpoint, **(client or {}))) as bus:
+        return sorted({key.rsplit("/", 1)[-1] for key in bus.alive_now(topics.all_alive(run_id), timeout_s)})
 
 
 class Launcher:
     def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False,
-                 user: str | None = None, credentials: str | None = None):
+                 user: str | None = None, credentials: str | None = None, view_port: int | None = None):
         """``credentials`` (with ``connect``): a ``user:password`` file for the launcher (``user``,
-        default 'launcher'); when it holds the other users too, each child gets its own line."""
+        default 'launcher'); when it holds the other users too, each child gets its own line.
+        ``view_port``: serve the live view of this run there (0: any free port), as a spectator."""
         self.spec = spec
+        self.view_port = view_port
         self.connect = connect
         self.credentials = credentials
         # the launcher's own user and password (None: an anonymous client of an open router)
@@ -237,6 +235,7 @@ class Launcher:
         self.max_restarts = max_restarts
         self.quiet = quiet
         setup, self.initial = resolve(spec)  # refuse a bad scenario before starting anything
+        self.setup = setup
         self.robots = physical_robots(spec, setup)
         self.robot_addresses: dict[str, str] = {}
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
@@ -277,21 +276,17 @@ class Launcher:
 
     def _fake_robot_argv(self, body: str) -> list[str]:
         """A simulated Cozmo on loopback, put where the scenario starts its body."""
-        from ..cozmo_gateway.fake_robot import launch_argv
+        from ..cozmo_gateway.sim.fake_robot import launch_argv
 
         argv, self.robot_addresses[body] = launch_argv(self.robots[body], self.initial[self.agents.index(body)],
                                                        self.spec.out / f"truth-{body}.jsonl", free_udp_port)
         return argv
 
     async def _start(self, p: Proc) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
         p.token = token_name(p.name)
         p.joined = p.token is None
-        # Forked from the event loop's thread: the parent-death signal follows the thread that forked.
-        # SIGKILL ends a child at once whatever it is doing (even stopped); a gateway gets SIGTERM, on
-        # which it stops its robot's wheels before it exits.
-        death = signal.SIGTERM if p.name.startswith("gateway:") else signal.SIGKILL
-        p.process = await asyncio.create_subprocess_exec(*p.argv, env=env, preexec_fn=parent_death_hook(death))
+        # a gateway dies of SIGTERM with the launcher, on which it stops its robot's wheels before it exits
+        p.process = await spawn(p.argv, signal.SIGTERM if p.name.startswith("gateway:") else signal.SIGKILL)
         p.pids.append(p.process.pid)
 
     def _on_alive(self, key: str, up: bool) -> None:
@@ -386,7 +381,8 @@ class Launcher:
         s = self.spec
         if self.humans and len(self.humans) == 1:
             check_http_port(s.http_port)
-        router = None
+        if self.view_port:
+            check_http_port(self.view_port, "--view-port")
         endpoint = self.connect
         cred_dir = s.out / "credentials"
         if endpoint is not None:
@@ -400,31 +396,47 @@ class Launcher:
             stale.unlink()
         for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
             stale.unlink()
-        if endpoint is None:
-            port = free_port()
-            self.creds = RunCredentials.generate(cred_dir, self.agents, list(self.robots))
-            router = zenoh.open(run_router_config(f"tcp/127.0.0.1:{port}", s.run_id, self.agents, list(self.robots),
-                                                  self.creds.files["router"]))
-            endpoint = f"tcp/127.0.0.1:{port}"
-        elif self.credentials is not None and len(dictionary_users(self.credentials)) > 1:
-            self.creds = RunCredentials.from_dictionary(cred_dir, self.credentials)
-        if not self.quiet:
-            view = self.creds.file("view") if self.creds is not None else None
-            print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id {s.run_id}"
-                  + (f" --credentials {view}" if view else ""), flush=True)
-            estop = self.creds.file("estop") if self.creds is not None else None
-            if self.robots and estop:
-                print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
+        with contextlib.ExitStack() as stack:  # closed in reverse: the bus, the router, the credentials files
+            if endpoint is None:
+                port = free_port()
+                self.creds = RunCredentials.generate(cred_dir, self.agents, list(self.robots))
+                stack.callback(self.creds.remove)
+                stack.enter_context(open_router(run_router_config(f"tcp/127.0.0.1:{port}", s.run_id, self.agents,
+                                                                  list(self.robots), self.creds.files["router"])))
+                endpoint = f"tcp/127.0.0.1:{port}"
+            elif self.credentials is not None and len(dictionary_users(self.credentials)) > 1:
+                self.creds = RunCredentials.from_dictionary(cred_dir, self.credentials)
+                stack.callback(self.creds.remove)
+            if not self.quiet:
+                view = self.creds.file("view") if self.creds is not None else None
+                print(f"# router {endpoint}; watch live: pcm view {s.scenario} --connect {endpoint} --run-id "
+                      f"{s.run_id}" + (f" --credentials {view}" if view else ""), flush=True)
+                estop = self.creds.file("estop") if self.creds is not None else None
+                if self.robots and estop:
+                    print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
+            client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
+            bus = stack.enter_context(ZenohBus(zenoh_config(connect=endpoint, **client)))
+            table, started, world_rc = await self._run_services(bus, endpoint, client)
+        ticks = self._ticks(table.trajectory)
+        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, self._spans())
+        completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
+                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
+                     and not self.recording_errors)
+        for why in self.recording_errors:
+            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
+        if not self._write_summary(started, ticks, completed, endpoint, table, incidents):
+            completed = False
+        if self.interrupted:
+            return 130
+        if not completed and self.failure is None and not self.quiet:
+            print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
+        return 0 if completed else 1
+
+    async def _run_services(self, bus: ZenohBus, endpoint: str, client: dict) -> tuple[TickTable, float, int | None]:
+        """Start every process, supervise them until the world ends (or the run fails or is stopped), then
+        stop them: the tick table, the start time and the world's exit code (None: it did not end)."""
+        s = self.spec
         loop = asyncio.get_running_loop()
-        client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
-        try:
-            bus = ZenohBus(zenoh_config(connect=endpoint, **client), loop)
-        except Exception:
-            if router is not None:
-                router.close()
-            if self.creds is not None:
-                self.creds.remove()
-            raise
         self.alive: set[str] = set()
         table = TickTable(self.agents, self.quiet, self.humans)
         bus.watch_alive(topics.all_alive(s.run_id), self._on_alive)
@@ -435,6 +447,7 @@ class Launcher:
             bus.subscribe(topics.all_moves(s.run_id), table.feed)
             bus.subscribe(topics.all_valences(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/status/*", self._on_status)
+        view = await self._start_view(endpoint, client, loop) if self.view_port is not None else None
         stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, lambda: (setattr(self, "interrupted", True), stop.set()))
@@ -458,25 +471,28 @@ class Launcher:
             table.finish()
         finally:
             await self._shutdown()
-            bus.close()
-            if router is not None:
-                router.close()
-            if self.creds is not None:
-                self.creds.remove()
-        ticks = self._ticks(table.trajectory)
-        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, self._spans())
-        completed = (world_rc == 0 and not self.interrupted and self.failure is None and ticks == self.iterations
-                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
-                     and not self.recording_errors)
-        for why in self.recording_errors:
-            print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
-        if not self._write_summary(started, ticks, completed, endpoint, table, incidents):
-            completed = False
-        if self.interrupted:
-            return 130
-        if not completed and self.failure is None and not self.quiet:
-            print(f"# not completed: {self._shortfall(ticks, incidents)}", file=sys.stderr, flush=True)
-        return 0 if completed else 1
+            if view is not None:
+                await view[0].stop()
+                view[1].close()
+        return table, started, world_rc
+
+    async def _start_view(self, endpoint: str, client: dict, loop) -> tuple:
+        """The live view of this run on ``view_port``, listening as the spectator (the 'view' user
+        when the run has credentials); (the view, its bus)."""
+        from ..ui.view import ViewService
+
+        who = self.creds.client("view") if self.creds is not None and self.creds.file("view") else client
+        vbus = ZenohBus(zenoh_config(connect=endpoint, **who), loop)
+        view = ViewService(vbus, self.spec.run_id, self.setup, chosen_by="this run",
+                           minds=[a for a in self.agents if a not in self.humans])
+        view.replay_dir = str(self.spec.out)
+        try:
+            url = await view.start(self.view_port)
+        except OSError as exc:
+            vbus.close()
+            raise port_error(self.view_port, exc, "--view-port") from None
+        print(f"# view: open {url} (the live view of this run)", flush=True)
+        return view, vbus
 
     def _on_status(self, key: str, payload: bytes) -> None:
         try:
@@ -525,19 +541,12 @@ class Launcher:
             await self._reap([rec], grace=0.0)
 
     async def _reap(self, procs: list[Proc], grace: float) -> None:
+        """Give ``procs`` ``grace`` s in all to end on their own, then stop each (procs.reap)."""
         end = time.monotonic() + grace
         for p in procs:
             if p.process is None:
                 continue
-            while p.process.returncode is None and time.monotonic() < end:
-                await asyncio.sleep(0.05)
-            if p.process.returncode is None:
-                p.process.send_signal(signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(p.process.wait(), 5.0)
-                except asyncio.TimeoutError:
-                    p.process.kill()
-                    await p.process.wait()
+            await reap(p.process, max(0.0, end - time.monotonic()))
             if len(p.exits) < len(p.pids):
                 p.exits.append(p.process.returncode)
 
@@ -683,9 +692,12 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     try:
         tasks = [asyncio.ensure_future(sv.run()) for sv in services]
         await asyncio.sleep(0)
-        ticks = await world.run()
+        await world.run()
+        ticks = world.ticks_done
         await asyncio.wait_for(asyncio.gather(*tasks), 10.0)
     finally:
+        for sv in [world, *services]:
+            sv.close()
         for b in buses:
             b.close()
         if mcap is not None:
