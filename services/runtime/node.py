@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from ..cozmo_gateway.robots_file import RobotDef
 
 SERVICES = ("world", "perception", "agent", "human", "recorder", "gateway")
-STOP_GRACE_S = 1.0  # a stopped service that has not finished by then exits anyway
+STOP_GRACE_S = 3.0  # a stopped service that has not finished by then exits anyway (the launcher kills at 5 s)
 
 
 @dataclass(frozen=True)
@@ -172,8 +172,9 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None,
     instead of the robots file's)."""
     setup, initial = resolve(spec)
     if kind == "world":
+        robots = physical_robots(spec, setup)  # the robots file, read once
         return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s,
-                            physical=tuple(b for b in setup.scene.names if b in physical_robots(spec, setup)),
+                            physical=tuple(b for b in setup.scene.names if b in robots),
                             services=("perception", "recorder"))
     if kind == "perception":
         return PerceptionService(bus, spec.run_id, setup, checkpoint_path(spec, "perception"))

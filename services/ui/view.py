@@ -210,6 +210,9 @@ def recording_path(arg: str) -> Path:
         path = path / "run.mcap"
     elif not path.exists():
         raise ViewError(f"--replay {arg}: no such file or directory")
+    with open(path, "rb") as f:
+        if f.read(8) != b"\x89MCAP0\r\n":
+            raise ViewError(f"--replay {arg}: not a pcm recording (not MCAP: no MCAP header)")
     return path
 
 
@@ -297,7 +300,7 @@ class ViewService:
         agent, tick = request.query.get("agent", ""), request.query.get("tick", "")
         if self.setup is None:
             return web.json_response({"error": "the scenario is not known: start pcm view with it "
-                                               "(pcm view SCENARIO ...) to see fields of consciousness"})
+                                               "(pcm view SCENARIO ...) to see fields of consciousness"}, status=404)
         row = self.timeline.ticks.get(int(tick)) if tick.lstrip("-").isdigit() else None
         if row is None or not row["poses"] or agent not in self.info["agents"]:
             return web.json_response({"error": f"no tick {tick!r} of agent {agent!r}"}, status=404)
