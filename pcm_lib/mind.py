@@ -78,6 +78,7 @@ class Mind:
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan] | None = None
+        self._last_appraisal: tuple[bytes, tuple] | None = None  # (its inputs, ``_appraise`` of them)
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
         self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
@@ -126,6 +127,33 @@ class Mind:
             view = self._fields(self.scene, np.array([s]), own[None, s], own[None])
         return float(costs[0][0]), view
 
+    def _appraise(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, np.ndarray, float, float]:
+        """C_s and the own field (``_current_cost_and_field``), mu of that field, and E+ and E-.
+
+        A pure function of the subject's own poses, the objects and
+        preferences of the perspectives C_s weighs, and the subject's own
+        preferences: inputs equal bit for bit to the last tick's give the last
+        tick's values, which are returned again (shared: read them, do not
+        write them).
+        """
+        s, sc = self.subject, self.scene
+        a = sc.n_agents
+        weights = prob.im[s]
+        parts = [own.tobytes(), prob.prefs[s].tobytes()]
+        for b in range(a):
+            if weights[b] != 0.0 and b != s:
+                parts += [prob.objects[b].tobytes(), prob.prefs[b].tobytes()]
+        key = b"|".join(parts)
+        if self._last_appraisal is not None and self._last_appraisal[0] == key:
+            return self._last_appraisal[1]
+        fe, view = self._current_cost_and_field(prob, own)
+        mu = field_values(sc, view, self.prefs[s])[0]
+        others = np.arange(sc.n_entities) != s
+        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
+        out = (fe, view, mu, e_pos, e_neg)
+        self._last_appraisal = (key, out)
+        return out
+
     def _decide(self, prob: PlanningProblem) -> Plan:
         """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
 
@@ -157,10 +185,7 @@ class Mind:
         self.infer(valences)
         own = self.beliefs.own.poses
         prob = self.problem()
-        fe, view = self._current_cost_and_field(prob, own)
-        mu = field_values(sc, view, self.prefs[s])[0]
-        others = np.arange(sc.n_entities) != s
-        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
+        fe, view, mu, e_pos, e_neg = self._appraise(prob, own)
         self.plan = None
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
