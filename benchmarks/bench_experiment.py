@@ -5,9 +5,14 @@ process (one core), on the path ``pcm experiment`` uses (``--transport direct``
 by default; ``inproc`` runs the services on the in-process bus).  The planner of
 every mind is timed as it runs, so the planning share is a ratio within one run:
 planning time / trial time, both wall clock and CPU time of this process (the
-CPU share is less sensitive to other processes on the machine).  The last lines
-are one JSON object per situation: median seconds per trial, trials/s per core,
-planning share.
+CPU share is less sensitive to other processes on the machine).  The rest of a
+tick is timed the same way, part by part (CPU shares, ``other_cpu``): the
+appraisal of the current state (``Mind._appraise``: C_s, the own field, mu and
+the emotions), inference (``Mind.infer``), the beliefs' correction
+(``Beliefs.update``), and, on the in-process loop, the world's sightings and
+moves; what remains is the loop, the metrics and the rest of ``Mind.step``.
+The last lines are one JSON object per situation: median seconds per trial,
+trials/s per core, planning share, the other parts' shares.
 
     .venv/bin/python benchmarks/bench_experiment.py [--trials N] [--transport direct|inproc]
 """
@@ -20,10 +25,27 @@ import statistics
 import time
 
 from pcm_lib import mind as mind_module
+from pcm_lib import simulation
+from pcm_lib.beliefs import Beliefs
 from pcm_lib.scenario import BUILTIN, condition_order, load_scenario
+from pcm_lib.world import World
 from services.science.experiment import run_trial
 
 _spent = {"wall": 0.0, "cpu": 0.0}
+#: The parts of a tick outside the planner that are timed: name -> (owner, attribute).
+_PARTS = {"appraisal": (mind_module.Mind, "_appraise"), "inference": (mind_module.Mind, "infer"),
+          "beliefs": (Beliefs, "update"), "sightings": (simulation, "sightings"), "world": (World, "apply_move")}
+_other = dict.fromkeys(_PARTS, 0.0)
+
+
+def _timed_part(name: str, fn):
+    def part(*args, **kwargs):
+        c = time.process_time()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            _other[name] += time.process_time() - c
+    return part
 
 
 def _timed(planner):
@@ -45,12 +67,15 @@ def main() -> None:
     ap.add_argument("--situations", nargs="*", default=list(BUILTIN))
     args = ap.parse_args()
     mind_module.plan_fast = _timed(mind_module.plan_fast)  # read by Mind.__init__
+    for name, (owner, attr) in _PARTS.items():
+        setattr(owner, attr, _timed_part(name, getattr(owner, attr)))
     rows = []
     for sit in args.situations:
         sc = load_scenario(sit)
         run_trial(sit, sc.name, condition_order(sc)[0], args.seed, 10_000, args.transport, list(sc.targets))  # warm-up
         walls, cpus = [], []
         _spent.update(wall=0.0, cpu=0.0)
+        _other.update(dict.fromkeys(_PARTS, 0.0))
         for i in range(args.trials):
             for cond in condition_order(sc):
                 w, c = time.perf_counter(), time.process_time()
@@ -62,7 +87,9 @@ def main() -> None:
                "cpu_s_per_trial_median": round(statistics.median(cpus), 4),
                "trials_per_s_per_core": round(len(walls) / sum(cpus), 3),
                "planning_share_wall": round(_spent["wall"] / sum(walls), 3),
-               "planning_share_cpu": round(_spent["cpu"] / sum(cpus), 3)}
+               "planning_share_cpu": round(_spent["cpu"] / sum(cpus), 3),
+               "other_cpu": {k: round(v / sum(cpus), 3) for k, v in _other.items()}}
+        row["other_cpu"]["rest"] = round(1.0 - row["planning_share_cpu"] - sum(row["other_cpu"].values()), 3)
         rows.append(row)
         print(f"{sc.name}: {row['s_per_trial_median']:.3f} s/trial, {row['trials_per_s_per_core']:.2f} trials/s/core, "
               f"planning {100 * row['planning_share_cpu']:.0f} % of a tick (CPU)", flush=True)

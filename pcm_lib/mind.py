@@ -16,7 +16,7 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import FieldMemo, FieldView, Scene, field_values
+from .perspective import FieldMemo, FieldView, Scene, field_free_energy, field_values
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
@@ -78,7 +78,7 @@ class Mind:
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan] | None = None
-        self._last_appraisal: tuple[bytes, tuple] | None = None  # (its inputs, ``_appraise`` of them)
+        self._last_appraisal: tuple | None = None  # the last ``_appraise``: its inputs, fields and values
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
         self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
@@ -110,8 +110,8 @@ class Mind:
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
 
-    def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView]:
-        """C_s of the current state (``subject_cost``) and the subject's own field (``view_fields``).
+    def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, FieldView]:
+        """C_s of the current state (``subject_cost``), the subject's own field (``view_fields``), and C_s's fields.
 
         When C_s weighs only the subject's own perspective, its batch of fields
         is the own field itself, computed once.  Otherwise the own field is its
@@ -120,38 +120,40 @@ class Mind:
         """
         s = self.subject
         request = subject_request(prob, own[None, : self.scene.n_agents])
-        if request.used == [s]:
-            costs, view = evaluate_with_fields(prob, [request], keep=True, fields=self._fields)
-        else:
-            costs, _ = evaluate_with_fields(prob, [request], fields=self._fields)
-            view = self._fields(self.scene, np.array([s]), own[None, s], own[None])
-        return float(costs[0][0]), view
+        costs, batch = evaluate_with_fields(prob, [request], keep=True, fields=self._fields)
+        view = batch if request.used == [s] else self._fields(self.scene, np.array([s]), own[None, s], own[None])
+        return float(costs[0][0]), view, batch
 
     def _appraise(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, np.ndarray, float, float]:
         """C_s and the own field (``_current_cost_and_field``), mu of that field, and E+ and E-.
 
-        A pure function of the subject's own poses, the objects and
-        preferences of the perspectives C_s weighs, and the subject's own
-        preferences: inputs equal bit for bit to the last tick's give the last
-        tick's values, which are returned again (shared: read them, do not
-        write them).
+        The fields are a pure function of the subject's own poses and of the
+        objects of the perspectives C_s weighs; C_s, mu and the emotions add
+        the preferences of those perspectives and the subject's own.  Poses
+        equal bit for bit to the last tick's reuse its fields (C_s is then
+        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it),
+        and preferences equal too reuse everything (shared: read it, do not
+        write it).
         """
         s, sc = self.subject, self.scene
-        a = sc.n_agents
         weights = prob.im[s]
-        parts = [own.tobytes(), prob.prefs[s].tobytes()]
-        for b in range(a):
-            if weights[b] != 0.0 and b != s:
-                parts += [prob.objects[b].tobytes(), prob.prefs[b].tobytes()]
-        key = b"|".join(parts)
-        if self._last_appraisal is not None and self._last_appraisal[0] == key:
-            return self._last_appraisal[1]
-        fe, view = self._current_cost_and_field(prob, own)
+        used = [b for b in range(sc.n_agents) if weights[b] != 0.0]
+        where = b"|".join([own.tobytes()] + [prob.objects[b].tobytes() for b in used if b != s])
+        key = b"|".join([where, prob.prefs[s].tobytes()] + [prob.prefs[b].tobytes() for b in used])
+        last = self._last_appraisal
+        if last is not None and last[1] == key:
+            return last[3]
+        if last is not None and last[0] == where:
+            view, batch = last[2]
+            fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
+            fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
+        else:
+            fe, view, batch = self._current_cost_and_field(prob, own)
         mu = field_values(sc, view, self.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
         out = (fe, view, mu, e_pos, e_neg)
-        self._last_appraisal = (key, out)
+        self._last_appraisal = (where, key, (view, batch), out)
         return out
 
     def _decide(self, prob: PlanningProblem) -> Plan:

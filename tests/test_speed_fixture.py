@@ -52,8 +52,13 @@ def test_services_on_the_inproc_bus_match_the_recorded_metrics(key):
 
 
 
-def test_a_minds_reused_fields_and_plans_equal_the_plain_functions():
-    """Every tick: C_s and the own field as subject_cost and view_fields give them, the plan as plan_fast's."""
+@pytest.mark.parametrize("situation, condition", [("situation3", "sad"), ("situation4", "fb")])
+def test_a_minds_reused_fields_and_plans_equal_the_plain_functions(situation, condition):
+    """Every tick: C_s and the own field as subject_cost and view_fields give them, the plan as plan_fast's.
+
+    Situation 4's agent1 weighs agent2's perspective in C_s (I^m), so its own
+    field is not C_s's batch of fields; situation 3's agents weigh only their own.
+    """
     import numpy as np
 
     from pcm_lib.perspective import field_values, view_fields
@@ -64,8 +69,8 @@ def test_a_minds_reused_fields_and_plans_equal_the_plain_functions():
     from pcm_lib.world import World
     from services.runtime.node import layout_rng
 
-    sc = load_scenario(HERE / "situation3.toml")
-    setup = build(sc, "sad", dict(PARAMS))
+    sc = load_scenario(HERE / f"{situation}.toml")
+    setup = build(sc, condition, dict(PARAMS))
     initial = draw_layout(sc, setup.scene, layout_rng(4))
     world, minds = World(setup.scene, initial, setup.events), make_minds(setup, initial, 4)
     tracks = [Tracks.new(setup.scene.n_entities) for _ in minds]
