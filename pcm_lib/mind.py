@@ -95,13 +95,16 @@ class Mind:
         s, sc = self.subject, self.scene
         before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
         own = self.beliefs.own.poses
-        worlds = self.beliefs.attributed_poses()
         heard = [(a, v) for a, v in valences.items() if a != s]
         if not heard:
             self.prefs[s] = update_own(before, self.spec.ip[s], s)
             return
-        sigma = self._fields.sigma(np.stack([own[s]] + [worlds[a][a] for a, _ in heard]),
-                                   np.stack([own] + [worlds[a] for a, _ in heard]))
+        viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
+        viewers[0], worlds[0] = own[s], own
+        for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
+            worlds[row] = self.beliefs.attributed[a].poses
+            viewers[row] = worlds[row, a]
+        sigma = self._fields.sigma(viewers, worlds)
         p = sc.params
         for row, (a, v) in enumerate(heard, start=1):
             c = certainty(sigma[0, a], sigma[row])
