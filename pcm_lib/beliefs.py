@@ -179,17 +179,19 @@ class Beliefs:
             self.own.poses[e] = pose
             self.own.last_seen[e] = tick
         agents = slice(0, self.n_agents)
+        objects = [(e, pose) for e, pose in resolved if e >= self.n_agents]
+        where = np.stack([pose[:2] for _, pose in objects]) if objects else None
         for a in range(self.n_agents):
             if a == s:
                 continue
             model = self.attributed[a]
             model.poses[agents] = self.own.poses[agents]
             model.last_seen[agents] = self.own.last_seen[agents]
-            a_pose = self.own.poses[a]
             now = np.zeros(len(self.kinds), dtype=bool)
             kept, fresh = [], []
-            for e, pose in resolved:
-                if e < self.n_agents or not bool(in_field(a_pose, pose[None, :2], params)[0]):
+            seen = in_field(self.own.poses[a], where, params) if objects else ()
+            for (e, pose), witnessed in zip(objects, seen):
+                if not witnessed:
                     continue
                 now[e] = True
                 if self.kinds[e] is None or self.witnessing[a, e]:
