@@ -16,7 +16,7 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import FieldMemo, FieldView, Scene, field_values
+from .perspective import FieldMemo, FieldView, Scene, field_free_energy, field_values
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
@@ -78,6 +78,7 @@ class Mind:
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan] | None = None
+        self._last_appraisal: tuple | None = None  # the last ``_appraise``: its inputs, fields and values
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
         self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
@@ -94,13 +95,16 @@ class Mind:
         s, sc = self.subject, self.scene
         before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
         own = self.beliefs.own.poses
-        worlds = self.beliefs.attributed_poses()
         heard = [(a, v) for a, v in valences.items() if a != s]
         if not heard:
             self.prefs[s] = update_own(before, self.spec.ip[s], s)
             return
-        sigma = self._fields.sigma(np.stack([own[s]] + [worlds[a][a] for a, _ in heard]),
-                                   np.stack([own] + [worlds[a] for a, _ in heard]))
+        viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
+        viewers[0], worlds[0] = own[s], own
+        for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
+            worlds[row] = self.beliefs.attributed[a].poses
+            viewers[row] = worlds[row, a]
+        sigma = self._fields.sigma(viewers, worlds)
         p = sc.params
         for row, (a, v) in enumerate(heard, start=1):
             c = certainty(sigma[0, a], sigma[row])
@@ -109,8 +113,8 @@ class Mind:
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
 
-    def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView]:
-        """C_s of the current state (``subject_cost``) and the subject's own field (``view_fields``).
+    def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, FieldView]:
+        """C_s of the current state (``subject_cost``), the subject's own field (``view_fields``), and C_s's fields.
 
         When C_s weighs only the subject's own perspective, its batch of fields
         is the own field itself, computed once.  Otherwise the own field is its
@@ -119,12 +123,41 @@ class Mind:
         """
         s = self.subject
         request = subject_request(prob, own[None, : self.scene.n_agents])
-        if request.used == [s]:
-            costs, view = evaluate_with_fields(prob, [request], keep=True, fields=self._fields)
+        costs, batch = evaluate_with_fields(prob, [request], keep=True, fields=self._fields)
+        view = batch if request.used == [s] else self._fields(self.scene, np.array([s]), own[None, s], own[None])
+        return float(costs[0][0]), view, batch
+
+    def _appraise(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, np.ndarray, float, float]:
+        """C_s and the own field (``_current_cost_and_field``), mu of that field, and E+ and E-.
+
+        The fields are a pure function of the subject's own poses and of the
+        objects of the perspectives C_s weighs; C_s, mu and the emotions add
+        the preferences of those perspectives and the subject's own.  Poses
+        equal bit for bit to the last tick's reuse its fields (C_s is then
+        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it),
+        and preferences equal too reuse everything (shared: read it, do not
+        write it).
+        """
+        s, sc = self.subject, self.scene
+        weights = prob.im[s]
+        used = [b for b in range(sc.n_agents) if weights[b] != 0.0]
+        where = b"|".join([own.tobytes()] + [prob.objects[b].tobytes() for b in used if b != s])
+        key = b"|".join([where, prob.prefs[s].tobytes()] + [prob.prefs[b].tobytes() for b in used])
+        last = self._last_appraisal
+        if last is not None and last[1] == key:
+            return last[3]
+        if last is not None and last[0] == where:
+            view, batch = last[2]
+            fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
+            fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         else:
-            costs, _ = evaluate_with_fields(prob, [request], fields=self._fields)
-            view = self._fields(self.scene, np.array([s]), own[None, s], own[None])
-        return float(costs[0][0]), view
+            fe, view, batch = self._current_cost_and_field(prob, own)
+        mu = field_values(sc, view, self.prefs[s])[0]
+        others = np.arange(sc.n_entities) != s
+        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
+        out = (fe, view, mu, e_pos, e_neg)
+        self._last_appraisal = (where, key, (view, batch), out)
+        return out
 
     def _decide(self, prob: PlanningProblem) -> Plan:
         """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
@@ -157,10 +190,7 @@ class Mind:
         self.infer(valences)
         own = self.beliefs.own.poses
         prob = self.problem()
-        fe, view = self._current_cost_and_field(prob, own)
-        mu = field_values(sc, view, self.prefs[s])[0]
-        others = np.arange(sc.n_entities) != s
-        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
+        fe, view, mu, e_pos, e_neg = self._appraise(prob, own)
         self.plan = None
         if hold:
             move, plan_fe = self.moves.index("stay"), fe
