@@ -173,7 +173,7 @@ class Replay:
 
 
 def main(args) -> int:
-    """``pcm replay`` (services/cli.py declares its options)."""
+    """``pcm replay`` (services/cli/tools.py declares its options)."""
     from ..runtime.security import client_credentials
 
     recording = Path(args.recording)

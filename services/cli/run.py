@@ -1,0 +1,194 @@
+"""``pcm run``, ``pcm human`` and ``pcm estop``: a run of a scenario, a person in an agent's place on a
+running bus, the emergency stop of every robot on a router; and the run spec built from a command's options."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from pcm_lib.scenario import ScenarioError, load_scenario
+from pcm_lib.simulation import run as run_direct
+
+from ..agent.human import HttpPortError
+from ..runtime.bus import BusError, connection_args
+from ..runtime.node import SERVICES, RunSpec, check_run_id, gateway_robot, parse_params, resolve, serve_on
+from ..runtime.security import CredentialsError, client_credentials, service_user
+from .common import NATURAL, PORT, SECONDS, check_out
+
+
+def run_spec(args: argparse.Namespace, run_id: str) -> RunSpec:
+    """The RunSpec named by a command's options (scenario, condition, seed, out, clock, ...)."""
+    sc = load_scenario(args.scenario)
+    condition = args.condition or next(iter(sc.conditions))
+    if condition not in sc.conditions:
+        raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
+    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{condition}-s{args.seed}-{run_id}"
+    return RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
+                   args.period, parse_params(args.param), tuple(args.human or ()), args.http_port,
+                   getattr(args, "robots", None))
+
+
+def _check_pages(args: argparse.Namespace, setup) -> None:
+    """A whole run's pages: --view-port needs the launched run; a busy port is refused before anything starts."""
+    from ..runtime.launcher import check_http_port
+
+    view_port = getattr(args, "view_port", None)
+    if view_port is not None and args.transport != "zenoh":
+        raise ValueError(f"--view-port serves the live view of a launched run; it needs --transport zenoh, "
+                         f"not {args.transport}")
+    humans = set(args.human or ()) | set(setup.humans)
+    if len(humans) == 1 and args.transport == "zenoh":
+        check_http_port(args.http_port)
+    if view_port:
+        check_http_port(view_port, "--view-port")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..runtime.launcher import Launcher, new_run_id, run_inproc
+
+    logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        spec = run_spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
+        setup, initial = resolve(spec)
+        if args.service is None:
+            _check_pages(args, setup)
+        if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
+            check_out(spec.out)
+        if args.service == "gateway":
+            gateway_robot(spec, setup, args.agent)
+        if args.service or args.connect:
+            own = "launcher" if not args.service else (
+                service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
+                else None)
+            client = client_credentials(args.user, args.credentials, own)
+    except (ValueError, HttpPortError) as exc:  # ScenarioError, a bad --param, an unwritable --out, a busy port
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.service:
+        if not args.connect:
+            print("error: --service needs --connect ENDPOINT (the router to join)", file=sys.stderr)
+            return 2
+        try:
+            return asyncio.run(serve_on(args.service, spec, args.connect, args.agent, client["user"],
+                                        client["password"], robot_address=getattr(args, "robot_address", None)))
+        except HttpPortError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except BusError as exc:
+            print(f"error: {args.service}: {exc} at {args.connect} as user {client['user'] or '(none)'}",
+                  file=sys.stderr)
+            return 2
+    print(f"# {setup.scenario} / {spec.condition}, seed {spec.seed}, {setup.iterations} iterations, "
+          f"transport {args.transport}, run {spec.run_id}, out {spec.out}", flush=True)
+    start = time.perf_counter()
+    if args.transport == "direct":
+        rc = _run_direct(setup, initial, spec)
+    elif args.transport == "inproc":
+        rc, _ = asyncio.run(run_inproc(spec))
+    else:
+        try:
+            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials,
+                                      view_port=getattr(args, "view_port", None)).run())
+        except HttpPortError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except (BusError, CredentialsError) as exc:
+            print(f"error: {exc} at {args.connect or 'the embedded router'}", file=sys.stderr)
+            return 2
+    print(f"# finished in {time.perf_counter() - start:.2f} s with exit code {rc}; "
+          f"recording and summary in {spec.out}", flush=True)
+    return rc
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    from ..cozmo_gateway.main import estop
+
+    try:
+        client = client_credentials(args.user, args.credentials, "estop")
+        estop(args.connect, args.reason, args.release, client["user"], client["password"])
+    except (CredentialsError, BusError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"# {'released the emergency stop' if args.release else 'emergency stop sent'} on {args.connect}")
+    return 0
+
+
+def _run_direct(setup, initial, spec: RunSpec) -> int:
+    """The pure pcm_lib loop (no services, no bus): the oracle of the other transports."""
+    from pcm_lib.trajectory import Trajectory
+
+    from ..runtime.launcher import TickTable, run_summary, tick_incidents, write_outputs
+
+    started = time.time()
+    table = TickTable(list(setup.scene.names[: setup.scene.n_agents]),
+                      trajectory=Trajectory(setup, spec.seed, initial))
+    run_direct(setup, initial, spec.seed, spec.planner, on_tick=table.add)
+    traj = table.trajectory
+    summary = run_summary(spec, "direct", setup.iterations, len(traj), len(traj) == setup.iterations,
+                          tick_incidents(traj, setup.iterations), started, recorded=False)
+    spec.out.mkdir(parents=True, exist_ok=True)
+    return 0 if write_outputs(spec.out, summary, table.rows) else 1
+
+
+def cmd_human(args: argparse.Namespace) -> int:
+    args.service, args.transport, args.out, args.planner, args.period = "human", "zenoh", None, "fast", 0.5
+    args.param, args.human = None, [args.agent]
+    return cmd_run(args)
+
+
+def add_run(sub: argparse._SubParsersAction) -> None:
+    """``pcm run``."""
+    p = sub.add_parser("run", help="run a scenario (every service, or one with --service)")
+    p.add_argument("scenario", help="situation1..situation4, crowd, or a scenario TOML file")
+    p.add_argument("--condition", help="condition name (default: the scenario's first)")
+    p.add_argument("--seed", type=NATURAL, default=0, help="fixes every random choice of the run (default 0)")
+    p.add_argument("--out", help="directory for run.mcap, summary.json, trajectory.json")
+    connection_args(p, connect_help="join this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of an embedded one")
+    p.add_argument("--transport", choices=["zenoh", "inproc", "direct"], default="zenoh",
+                   help="zenoh: a process per service; inproc: the same services in one process; "
+                        "direct: the pure pcm_lib loop")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep (default): each tick waits for every agent; realtime: a tick every --period s")
+    p.add_argument("--deadline", type=SECONDS, default=10.0, help="lockstep: seconds to wait for the agents' moves")
+    p.add_argument("--period", type=SECONDS, default=0.5, help="realtime: seconds per tick")
+    p.add_argument("--planner", choices=["fast", "reference"], default="fast",
+                   help="fast (default): the vectorised planner; reference: its node-by-node oracle (same moves)")
+    p.add_argument("--service", choices=SERVICES, help="run only this service (with --connect)")
+    p.add_argument("--agent", help="the agent id, with --service agent")
+    p.add_argument("--run-id", help="run id shared by every service of a run")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+    p.add_argument("--human", action="append", metavar="AGENT", help="a person plays this agent (repeatable)")
+    p.add_argument("--http-port", type=PORT, default=0, help="port of a human's page (loopback)")
+    p.add_argument("--view-port", type=PORT, help="serve the live view of this run on this loopback port (0: any)")
+    p.add_argument("--robots", help="robots.toml: bodies played by (physical or simulated) Cozmo robots")
+    p.add_argument("--robot-address", help="with --service gateway: the robot's HOST:PORT instead of the file's")
+    p.set_defaults(func=cmd_run)
+
+
+def add_estop(sub: argparse._SubParsersAction) -> None:
+    """``pcm estop``."""
+    es = sub.add_parser("estop", help="stop every robot on a router now (latched until --release)")
+    connection_args(es, required=True, connect_help="the Zenoh router the gateways are on")
+    es.add_argument("--reason", default="pcm estop")
+    es.add_argument("--release", action="store_true", help="lift the emergency stop")
+    es.set_defaults(func=cmd_estop)
+
+
+def add_human(sub: argparse._SubParsersAction) -> None:
+    """``pcm human``."""
+    h = sub.add_parser("human", help="take an agent's place on a running bus, from a web page")
+    h.add_argument("scenario")
+    h.add_argument("--agent", required=True)
+    connection_args(h, required=True, connect_help="the run's Zenoh router")
+    h.add_argument("--run-id", required=True)
+    h.add_argument("--condition")
+    h.add_argument("--seed", type=NATURAL, default=0)
+    h.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    h.add_argument("--deadline", type=SECONDS, default=10.0)
+    h.add_argument("--http-port", type=PORT, default=0)
+    h.set_defaults(func=cmd_human)
