@@ -59,6 +59,8 @@ class AgentTick:
     """One agent at one tick: its move and valence; from its mind's diagnostics, FE, plan FE and emotion.
 
     A person's agent has no diagnostics (``diagnosed`` False): only what it did and expressed.
+    ``heard``: which of its messages of the tick came ("move", "valence", "diagnostics"; a pure
+    loop's tick has none).
     """
 
     move: str | None = None
@@ -68,6 +70,7 @@ class AgentTick:
     e_pos: float | None = None
     e_neg: float | None = None
     diagnosed: bool = False
+    heard: set[str] = field(default_factory=set)
 
 
 @dataclass
@@ -90,6 +93,7 @@ class Tick:
 
 
 _AGENT_SCHEMAS = {"diagnostics": Diagnostics, "move": MoveMsg, "valence": ValenceMsg}
+_KINDS = {cls: kind for kind, cls in _AGENT_SCHEMAS.items()}
 
 
 class Trajectory:
@@ -112,6 +116,7 @@ class Trajectory:
         self.run_id: str | None = None
         self.done = False  # the world's final state was heard
         self.length: int | None = None  # the ticks the world played, from its final state
+        self.rejected: dict[str, int] = {}  # why -> how many messages ``feed`` dropped for it
 
     @classmethod
     def of_records(cls, setup: Setup, seed: int, initial: np.ndarray, records) -> "Trajectory":
@@ -149,22 +154,41 @@ class Trajectory:
         tk.blocked = tuple(a for a, b in zip(self.agents, rec.blocked) if b)
         self.length = max(self.length or 0, rec.tick + 1)
 
-    def feed(self, key: str, payload: bytes | str) -> bool:
-        """One message of the bus on key ``key``; False (nothing kept) if it is none of the trajectory's,
-        not valid, or speaks for someone else than its sender."""
+    def _reject(self, why: str) -> None:
+        self.rejected[why] = self.rejected.get(why, 0) + 1
+
+    def decode(self, key: str, payload: bytes | str, schemas: dict | None = None):
+        """The message on key ``key``: a world state, or an agent's of one of ``schemas``' kinds (last key
+        part -> message class; default move, valence, diagnostics).  None if it is of none of these kinds,
+        or if it is rejected (counted in ``rejected`` by why): malformed, speaking for someone else than
+        its sender, or of another run than the key's."""
+        run = key.split("/")[1] if key.count("/") >= 2 else None
         try:
             if key.endswith("/world/state"):
                 msg = WorldState.decode(payload)
                 if msg.sender != "world":  # nobody else speaks for the world
-                    return False
-            else:
-                kind = _AGENT_SCHEMAS.get(key.rsplit("/", 1)[-1])
-                if kind is None:
-                    return False
-                msg = kind.decode(payload)
-                if not (msg.agent == msg.sender == topics.agent_of(key)):
-                    return False  # an impostor
-        except MessageError:
+                    return self._reject(f"a world state from {msg.sender!r}")
+                if msg.run_id != run:
+                    return self._reject(f"a world state of run {msg.run_id!r} on {key}")
+                return msg
+            kind = key.rsplit("/", 1)[-1]
+            cls = (_AGENT_SCHEMAS if schemas is None else schemas).get(kind)
+            if cls is None:
+                return None
+            msg = cls.decode(payload)
+            if not (msg.agent == msg.sender == topics.agent_of(key)):
+                return self._reject(f"a {kind} on {key} from {msg.sender!r} for {msg.agent!r}")
+            if msg.run_id != run:
+                return self._reject(f"a {kind} of run {msg.run_id!r} on {key}")
+            return msg
+        except MessageError as exc:
+            return self._reject(f"malformed: {exc}")
+
+    def feed(self, key: str, payload: bytes | str) -> bool:
+        """One message of the bus on key ``key``; False (nothing kept) if it is none of the trajectory's
+        or is rejected (``decode``)."""
+        msg = self.decode(key, payload)
+        if msg is None:
             return False
         self.add_message(msg)
         return True
@@ -187,6 +211,7 @@ class Trajectory:
                 self._entities = list(msg.poses)
             return
         at = self._agent(t, msg.agent)
+        at.heard.add(_KINDS[type(msg)])
         if isinstance(msg, Diagnostics):
             at.move, at.valence, at.fe, at.plan_fe, at.e_pos, at.e_neg = (
                 msg.move, msg.valence, msg.fe, msg.plan_fe, msg.e_pos, msg.e_neg)

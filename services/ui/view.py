@@ -28,8 +28,9 @@ import numpy as np
 from aiohttp import web
 
 from pcm_lib import topics
-from pcm_lib.messages import Diagnostics, MessageError, MindMsg, MoveMsg, ValenceMsg, WorldState
+from pcm_lib.messages import Diagnostics, MindMsg, WorldState
 from pcm_lib.scenario import Setup
+from pcm_lib.trajectory import Tick, Trajectory
 from pcm_lib.visibility import visible
 
 from ..runtime.bus import Bus
@@ -43,110 +44,112 @@ TELEPORTS = ("swap", "reset")  # events that move a body's position without a mo
 
 
 class Timeline:
-    """Per tick: poses of every entity and the scene's events; per agent its valence, move, FE,
-    own preferences and mind.
+    """The run's ``Trajectory`` (poses, events, each agent's valence, move and FE, who acted) with the
+    view's extras per tick: each mind's own preferences (from its diagnostics) and its mind's summary.
 
     ``agents`` come from the scenario when it is known, else from what is heard; ``minds`` (the
     agents that send diagnostics, i.e. not played by a person) from whoever knows who plays
     each agent (the launcher), else they are the agents whose diagnostics have been heard.
+    Rejected messages are counted by the trajectory (``rejected``) and logged once per why.
     """
 
     def __init__(self, agents: list[str] | None = None, minds: list[str] | None = None) -> None:
-        self.ticks: dict[int, dict] = {}
-        self.run_id: str | None = None
-        self.done = False
+        self.traj = Trajectory(agents=agents or ())
         self.agents = list(agents) if agents else None
         self.minds = set(minds) if minds is not None else None
         self.speakers: set[str] = set()
         self.diagnosed: set[str] = set()
-        self.rejected: dict[str, int] = {}  # why -> how many messages were dropped for it (logged once per why)
+        self.prefs: dict[int, dict[str, dict[str, float]]] = {}  # tick -> agent -> its preference per other body
+        self.mind: dict[int, dict[str, dict]] = {}  # tick -> agent -> mind_summary
 
-    def _reject(self, why: str) -> bool:
-        self.rejected[why] = self.rejected.get(why, 0) + 1
-        if self.rejected[why] == 1:
-            log.warning("view: dropped a message: %s (counted; said once per kind)", why)
-        return False
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Why -> how many messages were dropped for it."""
+        return self.traj.rejected
 
-    def _tick(self, t: int) -> dict:
-        return self.ticks.setdefault(t, {"tick": t, "poses": {}, "events": [], "valence": {}, "fe": {}, "move": {},
-                                         "prefs": {}, "mind": {}})
+    @property
+    def run_id(self) -> str | None:
+        return self.traj.run_id
+
+    @property
+    def done(self) -> bool:
+        return self.traj.done
+
+    @done.setter
+    def done(self, value: bool) -> None:
+        self.traj.done = value
 
     def feed(self, key: str, payload: bytes) -> bool:
         """Take one message; False if it is not for the timeline or is rejected (counted in ``rejected``)."""
-        run = key.split("/")[1] if key.count("/") >= 2 else None
-        try:
-            if key.endswith("/world/state"):
-                st = WorldState.decode(payload)
-                if st.sender != "world":
-                    return self._reject(f"a world state from {st.sender!r}")
-                if st.run_id != run:
-                    return self._reject(f"a world state of run {st.run_id!r} on {key}")
-                self.run_id = self.run_id or st.run_id
-                if st.done:
-                    self.done = True
-                else:
-                    row = self._tick(st.tick)
-                    row["poses"] = {n: list(p) for n, p in st.poses.items()}
-                    row["events"] = list(st.events)
-                    row["acted"] = list(st.acted)
-                return True
-            kind = key.rsplit("/", 1)[-1]
-            cls = {"valence": ValenceMsg, "move": MoveMsg, "diagnostics": Diagnostics, "mind": MindMsg}.get(kind)
-            if cls is None:
-                return False
-            m = cls.decode(payload)
-            if not m.agent == m.sender == topics.agent_of(key):
-                return self._reject(f"a {kind} on {key} from {m.sender!r} for {m.agent!r}")
-            if m.run_id != run:
-                return self._reject(f"a {kind} of run {m.run_id!r} on {key}")
-        except MessageError as exc:
-            return self._reject(f"malformed: {exc}")
-        row = self._tick(m.tick)
-        self.speakers.add(m.agent)
-        if kind == "valence":
-            row["valence"][m.agent] = m.valence
-        elif kind == "move":
-            row["move"][m.agent] = m.move
-        elif kind == "diagnostics":
-            self.diagnosed.add(m.agent)
-            row["fe"][m.agent] = m.fe
-            row["move"][m.agent] = m.move
-            names = list(m.believed)
-            if m.agent in names and names.index(m.agent) < len(m.prefs):
-                own = m.prefs[names.index(m.agent)]
-                row["prefs"][m.agent] = {n: q for n, q in zip(names, own) if n != m.agent}
+        kinds = len(self.traj.rejected)
+        kind = key.rsplit("/", 1)[-1]
+        if kind == "mind":
+            m = self.traj.decode(key, payload, {"mind": MindMsg})
+            if m is not None:
+                self.mind.setdefault(m.tick, {})[m.agent] = mind_summary(m)
         else:
-            row["mind"][m.agent] = mind_summary(m)
-        return True
+            m = self.traj.decode(key, payload)
+            if m is not None:
+                self.traj.add_message(m)
+                if isinstance(m, Diagnostics):
+                    self.diagnosed.add(m.agent)
+                    names = list(m.believed)
+                    if m.agent in names and names.index(m.agent) < len(m.prefs):
+                        own = m.prefs[names.index(m.agent)]
+                        self.prefs.setdefault(m.tick, {})[m.agent] = {n: q for n, q in zip(names, own) if n != m.agent}
+        if len(self.traj.rejected) > kinds:  # a new why: said once
+            log.warning("view: dropped a message: %s (counted; said once per kind)", next(reversed(self.traj.rejected)))
+        if m is not None and not isinstance(m, WorldState):
+            self.speakers.add(m.agent)
+        return m is not None
+
+    def poses_at(self, t: int) -> dict | None:
+        """Every entity's pose at the start of tick ``t``, None if its state has not been heard."""
+        tk = self.traj.ticks.get(t)
+        return None if tk is None else tk.poses
+
+    def mind_at(self, t: int, agent: str) -> dict | None:
+        """``agent``'s mind summary of tick ``t``, if heard."""
+        return self.mind.get(t, {}).get(agent)
 
     def agents_of(self, poses: dict) -> list[str]:
         if self.agents:
             return self.agents
         return [n for n in poses if n in self.speakers or n.startswith("agent")]
 
-    def _missing(self, t: int, row: dict, nxt: dict | None) -> dict[str, list[str]]:
-        """What has not arrived of tick ``t``, per agent (after the tick: what never came)."""
+    def _missing(self, tk: Tick, nxt: bool) -> dict[str, list[str]]:
+        """What has not arrived of tick ``tk``, per agent (``nxt``: the next tick's state is in, so
+        what is missing never came)."""
         minds = self.minds if self.minds is not None else self.diagnosed
         out = {}
-        for a in self.agents_of(row["poses"]):
-            gone = [what for what, have in (("valence", a in row["valence"]), ("move", a in row["move"]),
-                                            ("diagnostics", a not in minds or a in row["fe"])) if not have]
-            if nxt is not None and a not in nxt.get("acted", [a]):
+        for a in self.agents_of(tk.poses):
+            heard = tk.agents[a].heard if a in tk.agents else set()
+            gone = [what for what, have in (("valence", "valence" in heard),
+                                            ("move", bool(heard & {"move", "diagnostics"})),
+                                            ("diagnostics", a not in minds or "diagnostics" in heard)) if not have]
+            if nxt and a not in tk.acted:
                 gone = [g if g != "move" else "move (none in time)" for g in gone]
             if gone:
                 out[a] = gone
         return out
 
     def frames(self) -> list[dict]:
-        ts = [t for t in sorted(self.ticks) if self.ticks[t]["poses"]]
+        ticks = self.traj.ticks
         out = []
-        for t in ts:
-            row = self.ticks[t]
-            nxt = self.ticks.get(t + 1) if t + 1 in self.ticks and self.ticks[t + 1]["poses"] else None
-            missing = self._missing(t, row, nxt)
-            over = nxt is not None or self.done
+        for tk in self.traj.played():
+            t = tk.tick
+            nxt = t + 1 in ticks and ticks[t + 1].poses is not None
+            missing = self._missing(tk, nxt)
+            over = nxt or self.done
+            heard = {a: at.heard for a, at in tk.agents.items()}
             # minds are fetched one at a time (GET /mind): a crowd's would make every push megabytes
-            out.append({**{k: v for k, v in row.items() if k != "mind"}, "minds": sorted(row["mind"]),
+            out.append({"tick": t, "poses": {n: list(p) for n, p in tk.poses.items()}, "events": list(tk.events),
+                        "valence": {a: at.valence for a, at in tk.agents.items() if "valence" in heard[a]},
+                        "fe": {a: at.fe for a, at in tk.agents.items() if "diagnostics" in heard[a]},
+                        "move": {a: at.move for a, at in tk.agents.items() if heard[a] & {"move", "diagnostics"}},
+                        "prefs": dict(self.prefs.get(t, {})),
+                        "acted": list(ticks[t - 1].acted) if t > 0 and t - 1 in ticks else [],
+                        "minds": sorted(self.mind.get(t, {})),
                         "missing": missing, "over": over, "whole": not missing or over})
         return out
 
@@ -301,18 +304,18 @@ class ViewService:
         if self.setup is None:
             return web.json_response({"error": "the scenario is not known: start pcm view with it "
                                                "(pcm view SCENARIO ...) to see fields of consciousness"}, status=404)
-        row = self.timeline.ticks.get(int(tick)) if tick.lstrip("-").isdigit() else None
-        if row is None or not row["poses"] or agent not in self.info["agents"]:
+        poses = self.timeline.poses_at(int(tick)) if tick.lstrip("-").isdigit() else None
+        if not poses or agent not in self.info["agents"]:
             return web.json_response({"error": f"no tick {tick!r} of agent {agent!r}"}, status=404)
-        return web.json_response({"agent": agent, "tick": int(tick), "view": field_of(self.setup, row["poses"], agent)})
+        return web.json_response({"agent": agent, "tick": int(tick), "view": field_of(self.setup, poses, agent)})
 
     async def _mind(self, request: web.Request) -> web.Response:
         """GET /mind?agent=A&tick=T: what the page draws of A's pcm.Mind of tick T."""
         agent, tick = request.query.get("agent", ""), request.query.get("tick", "")
-        row = self.timeline.ticks.get(int(tick)) if tick.lstrip("-").isdigit() else None
-        if row is None or agent not in row["mind"]:
+        mind = self.timeline.mind_at(int(tick), agent) if tick.lstrip("-").isdigit() else None
+        if mind is None:
             return web.json_response({"error": f"no mind of agent {agent!r} at tick {tick!r}"}, status=404)
-        return web.json_response(row["mind"][agent])
+        return web.json_response(mind)
 
     def _broadcast_soon(self) -> None:
         """One push for a burst of messages (a tick's valences, moves, diagnostics and minds)."""
