@@ -98,6 +98,15 @@ def test_the_trajectory_keeps_only_what_each_sender_may_say():
     assert len(traj) == 2 and traj.poses.shape == (2, 3, 3) and np.isnan(traj.fe[1]).all()
     traj.feed(topics.world_state(run), state(2, done=True))
     assert traj.done and traj.length == 2 and traj.ticks[1].ended and len(traj) == 2
+    # another run's message on this run's key is dropped; every drop is counted by why
+    assert not traj.feed(topics.move(run, "agent2"), MoveMsg.make(run_id="r2", tick=1, sender="agent2",
+                                                                  agent="agent2", move="left").encode())
+    assert traj.ticks[1].agents.get("agent2") is None or traj.ticks[1].agents["agent2"].move != "left"
+    assert traj.rejected == {"a world state from 'agent1'": 1,
+                             "a move on pcm/r1/agent/agent1/move from 'agent2' for 'agent1'": 1,
+                             "a move of run 'r2' on pcm/r1/agent/agent2/move": 1,
+                             **{k: 1 for k in traj.rejected if k.startswith("malformed: ")}}
+    assert sum(1 for k in traj.rejected if k.startswith("malformed: ")) == 1
 
 
 def test_a_recorded_run_and_the_pure_loop_give_one_table():
