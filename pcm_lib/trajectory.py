@@ -60,7 +60,8 @@ class AgentTick:
 
     A person's agent has no diagnostics (``diagnosed`` False): only what it did and expressed.
     ``heard``: which of its messages of the tick came ("move", "valence", "diagnostics"; a pure
-    loop's tick has none).
+    loop's tick has none): how the tick arrived, not what it holds, so two ticks that hold the
+    same compare equal whichever way they were filled.
     """
 
     move: str | None = None
@@ -70,7 +71,7 @@ class AgentTick:
     e_pos: float | None = None
     e_neg: float | None = None
     diagnosed: bool = False
-    heard: set[str] = field(default_factory=set)
+    heard: set[str] = field(default_factory=set, compare=False)
 
 
 @dataclass

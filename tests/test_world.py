@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -134,4 +133,4 @@ def test_a_recorded_run_and_the_pure_loop_give_one_table():
                                       acted=list(pure.agents), blocked=blocked, done=True))
     assert heard.json_rows() == pure.json_rows()
     assert heard.rows() == pure.rows()
-    assert dataclasses.asdict(heard.ticks[3]) == dataclasses.asdict(pure.ticks[3])
+    assert heard.ticks[3] == pure.ticks[3]  # what the tick holds (how it arrived, AgentTick.heard, aside)
