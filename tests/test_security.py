@@ -22,28 +22,17 @@ import zenoh
 
 from pcm_lib import limits, topics
 from pcm_lib.messages import MoveMsg, Observation, Status, ValenceMsg, WorldState
-from pcm_lib.scenario import build, draw_layout, load_scenario
-from pcm_lib.simulation import run as run_direct
 from services.runtime.bus import BusError, Hub, InProcBus, ZenohBus, zenoh_config
 from services.runtime.launcher import free_port
-from services.runtime.node import RunSpec, layout_rng, resolve
+from services.runtime.node import RunSpec, resolve
 from services.perception.service import PerceptionService
 from services.runtime.security import (RunCredentials, read_credentials, router_acl, router_config, run_router_config,
                                run_users, user_rights)
 from services.runtime.recorder import read_messages
+from test_bus import direct_trajectory  # noqa: E402  (the pure loop's trajectory, the oracle)
 
 ROOT = Path(__file__).parent.parent
 AGENTS = ["agent1", "agent2"]
-
-
-def direct_trajectory(scenario: str, condition: str, seed: int) -> list[dict]:
-    sc = load_scenario(scenario)
-    setup = build(sc, condition)
-    recs = run_direct(setup, draw_layout(sc, setup.scene, layout_rng(seed)), seed)
-    agents = setup.scene.names[: setup.scene.n_agents]
-    return [{"tick": r.tick, "poses": {a: r.poses[i].tolist() for i, a in enumerate(agents)},
-             **{a: {"move": r.decisions[i].move_name, "fe": r.decisions[i].fe} for i, a in enumerate(agents)}}
-            for r in recs]
 
 
 def assert_same_trajectory(run: list[dict], oracle: list[dict]) -> None:

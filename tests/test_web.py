@@ -90,6 +90,12 @@ def wait_js(page, expr, timeout=30000):
         raise AssertionError(f"{expr} never held; page state {state}")
 
 
+def start_view(*args: str) -> subprocess.Popen:
+    """``pcm view ARGS`` as its own process, its output discarded."""
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "view", *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def open_page(page, url, timeout=90.0):
     """Go to a service's page, waiting for its server to come up."""
     end = time.monotonic() + timeout
@@ -210,9 +216,7 @@ def test_live_view_draws_every_body_at_its_true_position_and_replays(tmp_path):
     router = open_router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
     watch = BusWatch(endpoint, "view1")
-    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "situation1", "--connect", endpoint,
-                             "--run-id", "view1", "--http-port", str(http)], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    view = start_view("situation1", "--connect", endpoint, "--run-id", "view1", "--http-port", str(http))
     run = replay = None
     pw = b = None
     try:
@@ -230,9 +234,7 @@ def test_live_view_draws_every_body_at_its_true_position_and_replays(tmp_path):
         assert run.wait(60) in (0, 1)
         assert json.loads((tmp_path / "run" / "summary.json").read_text())["ticks_completed"] == 70
         # replay the recording, and scrub to tick 10
-        replay = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay",
-                                   str(tmp_path / "run" / "run.mcap"), "--http-port", str(http2)], cwd=ROOT,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        replay = start_view("--replay", str(tmp_path / "run" / "run.mcap"), "--http-port", str(http2))
         open_page(page, f"http://127.0.0.1:{http2}/")
         page.wait_for_function("window.pcmView.frames === 70", timeout=30000)
         page.evaluate("""() => { const s = document.getElementById('slider'); s.value = 10;
@@ -527,8 +529,7 @@ def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_direc
     endpoint = f"tcp/127.0.0.1:{port}"
     watch = BusWatch(endpoint, "first")
     short = short_situation1(tmp_path, 8)
-    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--connect", endpoint, "--http-port",
-                             str(http)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    view = start_view("--connect", endpoint, "--http-port", str(http))
     runs, replay = [], None
     pw = b = None
     try:
@@ -552,9 +553,7 @@ def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_direc
                                  s.dispatchEvent(new Event('input')); }""")
         check_drawn(page, watch.states[5].poses)  # situation 1's bodies, none of situation 2's
         # a run's directory replays its run.mcap
-        replay = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay", str(tmp_path / "run"),
-                                   "--http-port", str(http2)], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)
+        replay = start_view("--replay", str(tmp_path / "run"), "--http-port", str(http2))
         open_page(page, f"http://127.0.0.1:{http2}/")
         wait_js(page, "window.pcmView.frames === 8")
         assert page.inner_text("#run") == "first"
@@ -661,8 +660,7 @@ def recorded(out, suffix):
 
 
 def open_replay(page, out, http):
-    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--replay", str(out), "--http-port",
-                             str(http)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    view = start_view("--replay", str(out), "--http-port", str(http))
     open_page(page, f"http://127.0.0.1:{http}/")
     wait_js(page, "window.pcmView.frames > 0")
     return view
@@ -798,9 +796,7 @@ def test_live_view_draws_a_tick_once_whole_and_says_in_words_what_is_missing(tmp
     router = open_router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
     watch = BusWatch(endpoint, "whole")
-    view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "situation1", "--connect", endpoint,
-                             "--run-id", "whole", "--http-port", str(vport)], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    view = start_view("situation1", "--connect", endpoint, "--run-id", "whole", "--http-port", str(vport))
     run = start_run(tmp_path, endpoint, "whole", "--human", "agent1", "--http-port", str(http), "--deadline", "120")
     pw = b = None
     try:
