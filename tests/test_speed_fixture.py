@@ -4,10 +4,16 @@
 condition of the four situations, made by ``fixtures/speed/make_fixture.py``
 with every ModelParams field pinned and with copies of the scenario files, so
 the comparison stays valid whatever the defaults or the built-in scenarios
-become.  Equality is exact: a faster path must compute the same floats.
+become.  On the platform that recorded them (numpy's version and the SIMD
+targets it dispatches to, ``spec.platform``) equality is exact: a faster path
+must compute the same floats.  On another CPU numpy's kernels round the last
+bits differently (AVX2 against AVX-512: 2.3e-13 at most over these runs), so
+there every move, flag and count must still be equal and a float may differ
+by ``CROSS_PLATFORM_RTOL`` of itself.
 """
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -18,6 +24,22 @@ HERE = Path(__file__).parent / "fixtures" / "speed"
 FIXTURE = json.loads((HERE / "trials.json").read_text())
 SPEC = FIXTURE["spec"]
 PARAMS = tuple(SPEC["params"].items())
+CROSS_PLATFORM_RTOL = 1e-9
+
+
+def _platform() -> dict:
+    from numpy import __version__
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    return {"numpy": __version__, "simd": [t for t in __cpu_dispatch__ if __cpu_features__.get(t)]}
+
+
+EXACT = SPEC.get("platform") == _platform()
+
+
+def _equal(value, got) -> bool:
+    if EXACT or not isinstance(value, float):
+        return got == value
+    return isinstance(got, float) and math.isclose(got, value, rel_tol=CROSS_PLATFORM_RTOL, abs_tol=1e-15)
 
 
 def _same(run: dict, rows: list[list]) -> None:
@@ -29,7 +51,8 @@ def _same(run: dict, rows: list[list]) -> None:
             if isinstance(value, float) and value != value:  # NaN (no decision recorded)
                 assert got[name] != got[name], (run["situation"], run["condition"], run["trial"], name)
             else:
-                assert got[name] == value, (run["situation"], run["condition"], run["trial"], want[3], name)
+                assert _equal(value, got[name]), (run["situation"], run["condition"], run["trial"], want[3], name,
+                                                  value, got[name], "exact" if EXACT else "across platforms")
 
 
 def _targets(run: dict) -> list[str]:
