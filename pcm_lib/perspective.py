@@ -33,6 +33,7 @@ class Scene:
     params: ModelParams
     v_tot: float = field(init=False)
     radii: np.ndarray = field(init=False)
+    core_radii: np.ndarray = field(init=False)  # (E,) the discs that hide what is behind them
     centroids: np.ndarray = field(init=False)  # (E, 3) body-frame centroids
     groups: tuple[tuple[Body, np.ndarray], ...] = field(init=False)
     # every entity's centroid and mesh, padded to one size (repeated vertex, degenerate faces
@@ -55,6 +56,7 @@ class Scene:
         object.__setattr__(self, "geometry_memo", {})
         object.__setattr__(self, "v_tot", float(reference_volume(self.params)))
         object.__setattr__(self, "radii", np.array([b.footprint_radius_m for b in self.bodies]))
+        object.__setattr__(self, "core_radii", np.array([b.core_radius_m for b in self.bodies]))
         object.__setattr__(self, "centroids", np.array([b.centroid for b in self.bodies]))
         groups: dict[int, list[int]] = {}
         for i, b in enumerate(self.bodies):

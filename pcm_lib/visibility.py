@@ -17,6 +17,10 @@ import numpy as np
 from .beliefs import Sighting, in_field
 from .perspective import Scene
 
+#: How near (metres, per metre of sight line) a line of sight may pass a core's rim for ``visible``
+#: to leave the call to the plain test: far above the rounding of either way of computing it.
+OCCLUSION_MARGIN_M = 1e-9
+
 
 def _segment_hits_disc(a: np.ndarray, b: np.ndarray, centre: np.ndarray, radius: float) -> bool:
     ab = b - a
@@ -46,8 +50,39 @@ def visible(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
     Notes
     -----
     What an agent witnesses, for Algorithm 3's correctPredictions: an open
-    choice (docs/model.md, row 'what an agent witnesses').
+    choice (docs/model.md, row 'what an agent witnesses').  Every line of
+    sight against every body in one batch; a line passing a core's rim closer
+    than ``OCCLUSION_MARGIN_M`` is decided by the plain test
+    (``visible_reference``), so both give the same answer.
     """
+    poses = np.asarray(poses, dtype=float)
+    n = scene.n_entities
+    out = np.asarray(in_field(poses[observer], poses[:, :2], scene.params), dtype=bool)
+    out[observer] = False
+    targets = np.flatnonzero(out)
+    if targets.size == 0 or n < 3:
+        return out
+    eye = poses[observer, :2]
+    ab = poses[targets, :2] - eye  # (T, 2) the lines of sight
+    ac = poses[:, :2] - eye  # (E, 2) the eye to each body
+    ab2 = np.einsum("ti,ti->t", ab, ab)
+    t = np.clip(ab @ ac.T / np.maximum(ab2, 1e-18)[:, None], 0.0, 1.0)  # (T, E)
+    miss = np.hypot(t * ab[:, :1] - ac[None, :, 0], t * ab[:, 1:] - ac[None, :, 1]) - scene.core_radii[None, :]
+    near = np.abs(miss) <= OCCLUSION_MARGIN_M * (1.0 + np.sqrt(ab2))[:, None]
+    blockers = np.ones((targets.size, n), dtype=bool)
+    blockers[:, observer] = False
+    blockers[np.arange(targets.size), targets] = False
+    hidden = ((miss < 0.0) & ~near & blockers).any(axis=1)
+    for row, col in zip(*np.nonzero(near & blockers & ~hidden[:, None])):  # too close to call: the plain test
+        e = targets[row]
+        hidden[row] = hidden[row] or _segment_hits_disc(eye, poses[e, :2], poses[col, :2],
+                                                        scene.bodies[col].core_radius_m)
+    out[targets[hidden]] = False
+    return out
+
+
+def visible_reference(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
+    """``visible`` entity by entity and body by body: the plain rule, the oracle of ``visible``."""
     poses = np.asarray(poses, dtype=float)
     n = scene.n_entities
     out = np.zeros(n, dtype=bool)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .moves import MoveSet, resolve_moves
+from .moves import MoveSet, apply_moves, resolve_moves
 from .perspective import Scene
 
 
@@ -92,6 +92,12 @@ class World:
         self.iterations = iterations
         self.agents = tuple(scene.names[: scene.n_agents])
         self.tick = 0
+        # per move and per agent, the arrays resolve_move hands to the move rules
+        self._move_arrays = [(self.moves.forward_m[m : m + 1], self.moves.turn_rad[m : m + 1])
+                             for m in range(len(self.moves))]
+        self._translates = [bool(f != 0) for f in self.moves.forward_m]
+        self._others = [np.flatnonzero(np.arange(scene.n_entities) != a) for a in range(scene.n_agents)]
+        self._other_radii = [scene.radii[o] for o in self._others]
 
     def reset(self) -> TickStart:
         """Every body back to its initial pose; tick 0 opens (its events fire)."""
@@ -153,13 +159,30 @@ class World:
         return out
 
     def resolve_move(self, agent: int, move: int) -> MoveOutcome:
-        """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is."""
+        """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is.
+
+        A move without translation is never blocked (``moves.blocked`` stops
+        only a move that closes in on a body), so it is ``apply_moves`` alone,
+        as ``resolve_moves`` would give it (``resolve_move_reference``).
+        """
+        fwd, turn = self._move_arrays[move]
+        if self._translates[move]:
+            return self._resolved(agent, move, resolve_moves(self.poses[agent], fwd, turn, self.scene.radii[agent],
+                                                             self.poses[self._others[agent], :2],
+                                                             self._other_radii[agent])[0])
+        return MoveOutcome(move, apply_moves(self.poses[agent], fwd, turn)[0], False)
+
+    def resolve_move_reference(self, agent: int, move: int) -> MoveOutcome:
+        """``resolve_move`` by ``resolve_moves`` for every move: the oracle of its shortcut."""
         sc = self.scene
         others = [i for i in range(sc.n_entities) if i != agent]
         cand = resolve_moves(
             self.poses[agent], self.moves.forward_m[move : move + 1], self.moves.turn_rad[move : move + 1],
             sc.radii[agent], self.poses[others, :2], sc.radii[others],
         )[0]
+        return self._resolved(agent, move, cand)
+
+    def _resolved(self, agent: int, move: int, cand: np.ndarray) -> MoveOutcome:
         # resolve_moves keeps the exact old position of a blocked translation
         was_blocked = bool(self.moves.forward_m[move] != 0 and np.array_equal(cand[:2], self.poses[agent, :2]))
         return MoveOutcome(move, cand.copy(), was_blocked)

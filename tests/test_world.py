@@ -42,6 +42,23 @@ def test_a_step_moves_agents_in_index_order_and_blocks_a_move_into_a_body():
         world.step({"agent1": "fly"})
 
 
+def test_every_move_resolves_as_the_move_rules_resolve_it():
+    """resolve_move's shortcut (no translation: never blocked) against resolve_moves for every move."""
+    setup, initial = situation("crowd", "tom0")
+    world = World(setup.scene, initial)
+    rng = np.random.default_rng(3)
+    outcomes = set()
+    for _ in range(200):
+        world.poses = np.column_stack([rng.uniform(-0.25, 0.25, (len(initial), 2)),
+                                       rng.choice([-0.0, 0.0, -np.pi, 1.0], len(initial))])
+        for agent in range(setup.scene.n_agents):
+            for move in range(len(world.moves)):
+                got, want = world.resolve_move(agent, move), world.resolve_move_reference(agent, move)
+                assert got.blocked == want.blocked and got.pose.tobytes() == want.pose.tobytes()
+                outcomes.add((world.moves.names[move], got.blocked))
+    assert ("forward", True) in outcomes and ("forward", False) in outcomes and ("left", False) in outcomes
+
+
 def test_events_open_their_tick_and_none_fires_once_the_run_is_over():
     setup, initial = situation("situation1", "dp1")
     events = (SceneEvent(0, "hold", (0,), duration=2), SceneEvent(1, "turn", (2,), angle_rad=0.5),
