@@ -10,7 +10,7 @@ reported at all.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -106,6 +106,9 @@ class Tracks:
     seen: np.ndarray  # (E,) bool
     ids: np.ndarray  # (E,) int, -1 when not tracked
     next_id: int = 0
+    # the last ``visible`` of ``sightings``: (scene, observer, poses as bytes, visible); poses equal bit
+    # for bit see the same (agents that stayed and a world without events)
+    last_view: tuple | None = field(default=None, compare=False, repr=False)
 
     @classmethod
     def new(cls, n_entities: int) -> "Tracks":
@@ -156,8 +159,17 @@ def sightings(scene: Scene, poses: np.ndarray, observer: int, tracks: Tracks,
     Situation 4: 'the two cubes were made indistinguishable by the agents
     except based on their locations'.  The id is kept while the entity stays in
     view and renewed when it is re-acquired (docs/model.md, row 'look-alikes').
+    Poses equal bit for bit to the observer's last ones reuse its last
+    ``visible`` (``Tracks.last_view``).
     """
-    now = visible(scene, poses, observer)
+    poses = np.asarray(poses, dtype=float)
+    raw = poses.tobytes()
+    last = tracks.last_view
+    if last is not None and last[0] is scene and last[1] == observer and last[2] == raw:
+        now = last[3].copy()
+    else:
+        now = visible(scene, poses, observer)
+        tracks.last_view = (scene, observer, raw, now.copy())
     out = []
     for e in np.flatnonzero(now):
         pose = np.array(poses[e], dtype=float)

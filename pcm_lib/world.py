@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .moves import MoveSet, apply_moves, resolve_moves
+from .moves import MoveSet, apply_moves, blocked, resolve_moves
 from .perspective import Scene
 
 
@@ -96,6 +96,7 @@ class World:
         self._move_arrays = [(self.moves.forward_m[m : m + 1], self.moves.turn_rad[m : m + 1])
                              for m in range(len(self.moves))]
         self._translates = [bool(f != 0) for f in self.moves.forward_m]
+        self._still = [bool(f == 0 and t == 0) for f, t in zip(self.moves.forward_m, self.moves.turn_rad)]
         self._others = [np.flatnonzero(np.arange(scene.n_entities) != a) for a in range(scene.n_agents)]
         self._other_radii = [scene.radii[o] for o in self._others]
 
@@ -161,16 +162,23 @@ class World:
     def resolve_move(self, agent: int, move: int) -> MoveOutcome:
         """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is.
 
-        A move without translation is never blocked (``moves.blocked`` stops
-        only a move that closes in on a body), so it is ``apply_moves`` alone,
-        as ``resolve_moves`` would give it (``resolve_move_reference``).
+        ``resolve_moves`` for one pose and one move, as ``apply_moves`` then
+        ``blocked`` (``resolve_move_reference`` is the plain call).  A move
+        without translation is never blocked (``blocked`` stops only a move
+        that closes in on a body); one without a turn either adds zeros, which
+        leave a finite pose with no zero coordinate as it is.
         """
         fwd, turn = self._move_arrays[move]
-        if self._translates[move]:
-            return self._resolved(agent, move, resolve_moves(self.poses[agent], fwd, turn, self.scene.radii[agent],
-                                                             self.poses[self._others[agent], :2],
-                                                             self._other_radii[agent])[0])
-        return MoveOutcome(move, apply_moves(self.poses[agent], fwd, turn)[0], False)
+        pose = self.poses[agent]
+        if self._still[move] and pose.all() and np.isfinite(pose).all():
+            return MoveOutcome(move, pose.copy(), False)
+        cand = apply_moves(pose, fwd, turn)[0]
+        if not self._translates[move]:
+            return MoveOutcome(move, cand, False)
+        if blocked(pose[:2], cand[:2], self.scene.radii[agent], self.poses[self._others[agent], :2],
+                   self._other_radii[agent]):
+            cand[:2] = pose[:2]
+        return self._resolved(agent, move, cand)
 
     def resolve_move_reference(self, agent: int, move: int) -> MoveOutcome:
         """``resolve_move`` by ``resolve_moves`` for every move: the oracle of its shortcut."""

@@ -42,3 +42,27 @@ def test_a_line_of_sight_grazing_a_core_is_decided_as_the_plain_rule_decides():
         np.testing.assert_array_equal(visible(scene, poses, 0), ref)
         seen.add(bool(ref[2]))
     assert seen == {True, False}  # both sides of the rim were met
+
+
+def test_sightings_of_repeated_poses_reuse_the_last_view_and_equal_fresh_ones():
+    """A run of poses that often repeat: sightings with the tracks' last view equal those computed afresh."""
+    from pcm_lib.visibility import Tracks, sightings
+
+    scene = _scene(2, 3)
+    kinds = (None, None, "cube", "cube", None)
+    rng = np.random.default_rng(5)
+    kept, fresh = Tracks.new(scene.n_entities), Tracks.new(scene.n_entities)
+    poses = np.zeros((scene.n_entities, 3))
+    reused = 0
+    for _ in range(200):
+        if rng.random() < 0.4:
+            poses = np.column_stack([rng.uniform(-0.4, 0.4, (scene.n_entities, 2)),
+                                     rng.uniform(-np.pi, np.pi, scene.n_entities)])
+        observer = int(rng.integers(2)) if rng.random() < 0.1 else 0
+        reused += kept.last_view is not None and kept.last_view[2] == poses.tobytes() and kept.last_view[1] == observer
+        fresh.last_view = None
+        got, want = (sightings(scene, poses, observer, t, kinds) for t in (kept, fresh))
+        assert [(s.entity, s.kind, s.track, s.pose.tobytes()) for s in got] == \
+               [(s.entity, s.kind, s.track, s.pose.tobytes()) for s in want]
+        assert (kept.seen == fresh.seen).all() and (kept.ids == fresh.ids).all() and kept.next_id == fresh.next_id
+    assert reused > 50

@@ -51,6 +51,7 @@ def test_every_move_resolves_as_the_move_rules_resolve_it():
     for _ in range(200):
         world.poses = np.column_stack([rng.uniform(-0.25, 0.25, (len(initial), 2)),
                                        rng.choice([-0.0, 0.0, -np.pi, 1.0], len(initial))])
+        world.poses[rng.random(world.poses.shape) < 0.1] = rng.choice([-0.0, 0.0])  # signed zeros anywhere
         for agent in range(setup.scene.n_agents):
             for move in range(len(world.moves)):
                 got, want = world.resolve_move(agent, move), world.resolve_move_reference(agent, move)
