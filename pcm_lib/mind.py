@@ -16,7 +16,7 @@ from .emotion import emotions
 from .inference import certainty, update_attributed, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import FieldMemo, FieldView, Scene, field_free_energy, field_values
+from .perspective import FieldMemo, FieldView, Scene, field_free_energy, field_values, values_free_energy
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
@@ -146,13 +146,19 @@ class Mind:
         last = self._last_appraisal
         if last is not None and last[1] == key:
             return last[3]
+        mu = None
         if last is not None and last[0] == where:
             view, batch = last[2]
-            fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
+            if used == [s]:  # C_s's batch is the own field: its mu serves both
+                values = field_values(sc, view, self.prefs[s])
+                fe_b, mu = values_free_energy(sc, batch, values), values[0]
+            else:
+                fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
             fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         else:
             fe, view, batch = self._current_cost_and_field(prob, own)
-        mu = field_values(sc, view, self.prefs[s])[0]
+        if mu is None:
+            mu = field_values(sc, view, self.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
         out = (fe, view, mu, e_pos, e_neg)

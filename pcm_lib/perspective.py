@@ -32,6 +32,7 @@ class Scene:
     n_agents: int
     params: ModelParams
     v_tot: float = field(init=False)
+    kl_const: float = field(init=False)  # log(Z_P s_P) of every KL (appraisal.ideal_log_normaliser)
     radii: np.ndarray = field(init=False)
     core_radii: np.ndarray = field(init=False)  # (E,) the discs that hide what is behind them
     centroids: np.ndarray = field(init=False)  # (E, 3) body-frame centroids
@@ -55,6 +56,7 @@ class Scene:
             raise ValueError("a scene needs at least two entities")
         object.__setattr__(self, "geometry_memo", {})
         object.__setattr__(self, "v_tot", float(reference_volume(self.params)))
+        object.__setattr__(self, "kl_const", ideal_log_normaliser(self.params.mu0, self.params.sigma0))
         object.__setattr__(self, "radii", np.array([b.footprint_radius_m for b in self.bodies]))
         object.__setattr__(self, "core_radii", np.array([b.core_radius_m for b in self.bodies]))
         object.__setattr__(self, "centroids", np.array([b.centroid for b in self.bodies]))
@@ -347,7 +349,7 @@ def pose_table(scene: Scene, frame: np.ndarray, entities: np.ndarray) -> PoseTab
     np.subtract(x + cos_t * px, sin_t * py, out=mesh[0])  # as geometry.place
     np.add(y + sin_t * px, cos_t * py, out=mesh[1])
     np.divide(pz - p.eye_height_m, p.unit_m, out=mesh[2])  # as world_to_local
-    return PoseTable(scene, frame, mesh, np.asarray(entities), ideal_log_normaliser(p.mu0, p.sigma0))
+    return PoseTable(scene, frame, mesh, np.asarray(entities), scene.kl_const)
 
 
 def pose_kl(table: PoseTable, viewers: np.ndarray, at: np.ndarray, prefs: np.ndarray,
@@ -482,8 +484,32 @@ def field_free_energy(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.nd
 
     alpha_e = 1 / (|E| - 1); this is that term for each row's field.
     """
+    return values_free_energy(scene, view, field_values(scene, view, prefs))
+
+
+def values_free_energy(scene: Scene, view: FieldView, mu: np.ndarray) -> np.ndarray:
+    """``field_free_energy`` of perceived values ``mu`` (N, E) already taken (``field_values``).
+
+    Parameters
+    ----------
+    scene : Scene
+        Gives |E|, P (``Scene.kl_const``) and the variance floor.
+    view : FieldView
+        The fields, (N, E) each: their sigma and viewers.
+    mu : ndarray, shape (N, E)
+        The perceived values of the fields, from the preferences of their viewers.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        sum_{e != viewer} alpha_e D_KL(Q(.|mu_e, sigma_e) || P), in nats.
+
+    Notes
+    -----
+    Section 4.4.2 'Action selection steps' and Appendix B.7.3: a subject's
+    own field gives both its mu (emotions, Appendix B.6) and its term of C_s.
+    """
     p = scene.params
-    mu = field_values(scene, view, prefs)
-    kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor)
+    kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor, scene.kl_const)
     own = view.viewers[:, None] == np.arange(scene.n_entities)[None, :]
     return np.where(own, 0.0, kl).sum(axis=1) / (scene.n_entities - 1)
