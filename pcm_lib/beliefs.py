@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .geometry import bearing, floor_distance
+from .geometry import wrap_angle
 from .params import ModelParams
 
 
@@ -106,11 +106,15 @@ def in_field(viewer_pose: np.ndarray, target_xy: np.ndarray, params: ModelParams
     Notes
     -----
     What an agent can witness for Algorithm 3's correctPredictions (docs/model.md,
-    rows 'what an agent witnesses' and 'field of view').
+    rows 'what an agent witnesses' and 'field of view').  The bearing and the
+    distance are ``geometry.bearing`` and ``geometry.floor_distance`` from one
+    difference of positions.
     """
-    b = np.abs(bearing(viewer_pose, target_xy))
-    d = floor_distance(viewer_pose, target_xy) / params.unit_m
-    return (b <= params.half_fov_h) & (d <= params.far_units)
+    viewer_pose = np.asarray(viewer_pose, dtype=float)
+    d = np.asarray(target_xy, dtype=float)[..., :2] - viewer_pose[..., :2]
+    dx, dy = d[..., 0], d[..., 1]
+    b = np.abs(wrap_angle(np.arctan2(dy, dx) - viewer_pose[..., 2]))
+    return (b <= params.half_fov_h) & (np.hypot(dx, dy) / params.unit_m <= params.far_units)
 
 
 def associate(believed: np.ndarray, seen: np.ndarray) -> np.ndarray:

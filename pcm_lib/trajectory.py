@@ -145,7 +145,7 @@ class Trajectory:
             raise ValueError(f"add: a tick of {len(rec.poses)} entities and {len(rec.decisions)} agents, in a trajectory "
                              f"of {len(self._entities)} and {len(self._agents)} (give it the run's setup)")
         tk = self._tick(rec.tick)
-        tk.poses = {n: tuple(float(v) for v in p) for n, p in zip(self._entities, rec.poses)}
+        tk.poses = dict(zip(self._entities, map(tuple, np.asarray(rec.poses, dtype=float).tolist())))
         tk.events = tuple(rec.events)
         tk.held = tuple(self.agents[i] for i in sorted(rec.held))
         for a, d in zip(self.agents, rec.decisions):

@@ -66,3 +66,18 @@ def test_sightings_of_repeated_poses_reuse_the_last_view_and_equal_fresh_ones():
                [(s.entity, s.kind, s.track, s.pose.tobytes()) for s in want]
         assert (kept.seen == fresh.seen).all() and (kept.ids == fresh.ids).all() and kept.next_id == fresh.next_id
     assert reused > 50
+
+
+def test_in_field_is_the_bearing_and_distance_test_of_geometry():
+    from pcm_lib.beliefs import in_field
+    from pcm_lib.geometry import bearing, floor_distance
+
+    p = ModelParams(far_units=5.0)
+    rng = np.random.default_rng(9)
+    viewers = np.column_stack([rng.uniform(-1, 1, (500, 2)), rng.uniform(-4, 4, 500)])
+    targets = rng.uniform(-1, 1, (500, 7, 2))
+    want = ((np.abs(bearing(viewers[:, None], targets)) <= p.half_fov_h)
+            & (floor_distance(viewers[:, None], targets) / p.unit_m <= p.far_units))
+    got = in_field(viewers[:, None], targets, p)
+    np.testing.assert_array_equal(got, want)
+    assert want.any() and not want.all()
