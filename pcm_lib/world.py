@@ -175,10 +175,11 @@ class World:
         cand = apply_moves(pose, fwd, turn)[0]
         if not self._translates[move]:
             return MoveOutcome(move, cand, False)
-        if blocked(pose[:2], cand[:2], self.scene.radii[agent], self.poses[self._others[agent], :2],
-                   self._other_radii[agent]):
+        stop = bool(blocked(pose[:2], cand[:2], self.scene.radii[agent], self.poses[self._others[agent], :2],
+                            self._other_radii[agent]))
+        if stop:
             cand[:2] = pose[:2]
-        return self._resolved(agent, move, cand)
+        return MoveOutcome(move, cand, stop or bool((cand[:2] == pose[:2]).all()))
 
     def resolve_move_reference(self, agent: int, move: int) -> MoveOutcome:
         """``resolve_move`` by ``resolve_moves`` for every move: the oracle of its shortcut."""
