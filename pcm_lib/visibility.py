@@ -82,7 +82,28 @@ def visible(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
 
 
 def visible_reference(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
-    """``visible`` entity by entity and body by body: the plain rule, the oracle of ``visible``."""
+    """``visible`` entity by entity and body by body: the plain rule, the oracle of ``visible``.
+
+    Parameters
+    ----------
+    scene : Scene
+        The bodies (their footprint cores) and the model parameters.
+    poses : ndarray, shape (n_entities, 3)
+        True floor poses (x, y, theta) of every entity, in metres and radians.
+    observer : int
+        The index of the observing agent.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_entities,)
+        What ``visible`` returns.
+
+    Notes
+    -----
+    What an agent witnesses, for Algorithm 3's correctPredictions
+    (docs/model.md, row 'what an agent witnesses'), one line of sight and one
+    body at a time.
+    """
     poses = np.asarray(poses, dtype=float)
     n = scene.n_entities
     out = np.zeros(n, dtype=bool)
