@@ -87,11 +87,11 @@ def visible_reference(scene: Scene, poses: np.ndarray, observer: int) -> np.ndar
     Parameters
     ----------
     scene : Scene
-        The bodies (their footprint cores) and the model parameters.
+        As for ``visible``.
     poses : ndarray, shape (n_entities, 3)
-        True floor poses (x, y, theta) of every entity, in metres and radians.
+        The true poses, as for ``visible``.
     observer : int
-        The index of the observing agent.
+        The observer, as for ``visible``.
 
     Returns
     -------
