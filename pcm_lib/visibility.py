@@ -10,12 +10,16 @@ reported at all.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .beliefs import Sighting, in_field
 from .perspective import Scene
+
+#: How near (metres, per metre of sight line) a line of sight may pass a core's rim for ``visible``
+#: to leave the call to the plain test: far above the rounding of either way of computing it.
+OCCLUSION_MARGIN_M = 1e-9
 
 
 def _segment_hits_disc(a: np.ndarray, b: np.ndarray, centre: np.ndarray, radius: float) -> bool:
@@ -46,7 +50,59 @@ def visible(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
     Notes
     -----
     What an agent witnesses, for Algorithm 3's correctPredictions: an open
-    choice (docs/model.md, row 'what an agent witnesses').
+    choice (docs/model.md, row 'what an agent witnesses').  Every line of
+    sight against every body in one batch; a line passing a core's rim closer
+    than ``OCCLUSION_MARGIN_M`` is decided by the plain test
+    (``visible_reference``), so both give the same answer.
+    """
+    poses = np.asarray(poses, dtype=float)
+    n = scene.n_entities
+    out = np.asarray(in_field(poses[observer], poses[:, :2], scene.params), dtype=bool)
+    out[observer] = False
+    targets = np.flatnonzero(out)
+    if targets.size == 0 or n < 3:
+        return out
+    eye = poses[observer, :2]
+    ab = poses[targets, :2] - eye  # (T, 2) the lines of sight
+    ac = poses[:, :2] - eye  # (E, 2) the eye to each body
+    ab2 = np.einsum("ti,ti->t", ab, ab)
+    t = np.clip(ab @ ac.T / np.maximum(ab2, 1e-18)[:, None], 0.0, 1.0)  # (T, E)
+    miss = np.hypot(t * ab[:, :1] - ac[None, :, 0], t * ab[:, 1:] - ac[None, :, 1]) - scene.core_radii[None, :]
+    near = np.abs(miss) <= OCCLUSION_MARGIN_M * (1.0 + np.sqrt(ab2))[:, None]
+    blockers = np.ones((targets.size, n), dtype=bool)
+    blockers[:, observer] = False
+    blockers[np.arange(targets.size), targets] = False
+    hidden = ((miss < 0.0) & ~near & blockers).any(axis=1)
+    for row, col in zip(*np.nonzero(near & blockers & ~hidden[:, None])):  # too close to call: the plain test
+        e = targets[row]
+        hidden[row] = hidden[row] or _segment_hits_disc(eye, poses[e, :2], poses[col, :2],
+                                                        scene.bodies[col].core_radius_m)
+    out[targets[hidden]] = False
+    return out
+
+
+def visible_reference(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
+    """``visible`` entity by entity and body by body: the plain rule, the oracle of ``visible``.
+
+    Parameters
+    ----------
+    scene : Scene
+        As for ``visible``.
+    poses : ndarray, shape (n_entities, 3)
+        The true poses, as for ``visible``.
+    observer : int
+        The observer, as for ``visible``.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_entities,)
+        What ``visible`` returns.
+
+    Notes
+    -----
+    What an agent witnesses, for Algorithm 3's correctPredictions
+    (docs/model.md, row 'what an agent witnesses'), one line of sight and one
+    body at a time.
     """
     poses = np.asarray(poses, dtype=float)
     n = scene.n_entities
@@ -71,6 +127,9 @@ class Tracks:
     seen: np.ndarray  # (E,) bool
     ids: np.ndarray  # (E,) int, -1 when not tracked
     next_id: int = 0
+    # the last ``visible`` of ``sightings``: (scene, observer, poses as bytes, visible); poses equal bit
+    # for bit see the same (agents that stayed and a world without events)
+    last_view: tuple | None = field(default=None, compare=False, repr=False)
 
     @classmethod
     def new(cls, n_entities: int) -> "Tracks":
@@ -121,8 +180,17 @@ def sightings(scene: Scene, poses: np.ndarray, observer: int, tracks: Tracks,
     Situation 4: 'the two cubes were made indistinguishable by the agents
     except based on their locations'.  The id is kept while the entity stays in
     view and renewed when it is re-acquired (docs/model.md, row 'look-alikes').
+    Poses equal bit for bit to the observer's last ones reuse its last
+    ``visible`` (``Tracks.last_view``).
     """
-    now = visible(scene, poses, observer)
+    poses = np.asarray(poses, dtype=float)
+    raw = poses.tobytes()
+    last = tracks.last_view
+    if last is not None and last[0] is scene and last[1] == observer and last[2] == raw:
+        now = last[3].copy()
+    else:
+        now = visible(scene, poses, observer)
+        tracks.last_view = (scene, observer, raw, now.copy())
     out = []
     for e in np.flatnonzero(now):
         pose = np.array(poses[e], dtype=float)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .moves import MoveSet, resolve_moves
+from .moves import MoveSet, apply_moves, blocked, resolve_moves
 from .perspective import Scene
 
 
@@ -92,6 +92,13 @@ class World:
         self.iterations = iterations
         self.agents = tuple(scene.names[: scene.n_agents])
         self.tick = 0
+        # per move and per agent, the arrays resolve_move hands to the move rules
+        self._move_arrays = [(self.moves.forward_m[m : m + 1], self.moves.turn_rad[m : m + 1])
+                             for m in range(len(self.moves))]
+        self._translates = [bool(f != 0) for f in self.moves.forward_m]
+        self._still = [bool(f == 0 and t == 0) for f, t in zip(self.moves.forward_m, self.moves.turn_rad)]
+        self._others = [np.flatnonzero(np.arange(scene.n_entities) != a) for a in range(scene.n_agents)]
+        self._other_radii = [scene.radii[o] for o in self._others]
 
     def reset(self) -> TickStart:
         """Every body back to its initial pose; tick 0 opens (its events fire)."""
@@ -153,13 +160,38 @@ class World:
         return out
 
     def resolve_move(self, agent: int, move: int) -> MoveOutcome:
-        """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is."""
+        """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is.
+
+        ``resolve_moves`` for one pose and one move, as ``apply_moves`` then
+        ``blocked`` (``resolve_move_reference`` is the plain call).  A move
+        without translation is never blocked (``blocked`` stops only a move
+        that closes in on a body); one without a turn either adds zeros, which
+        leave a finite pose with no zero coordinate as it is.
+        """
+        fwd, turn = self._move_arrays[move]
+        pose = self.poses[agent]
+        if self._still[move] and pose.all() and np.isfinite(pose).all():
+            return MoveOutcome(move, pose.copy(), False)
+        cand = apply_moves(pose, fwd, turn)[0]
+        if not self._translates[move]:
+            return MoveOutcome(move, cand, False)
+        stop = bool(blocked(pose[:2], cand[:2], self.scene.radii[agent], self.poses[self._others[agent], :2],
+                            self._other_radii[agent]))
+        if stop:
+            cand[:2] = pose[:2]
+        return MoveOutcome(move, cand, stop or bool((cand[:2] == pose[:2]).all()))
+
+    def resolve_move_reference(self, agent: int, move: int) -> MoveOutcome:
+        """``resolve_move`` by ``resolve_moves`` for every move: the oracle of its shortcut."""
         sc = self.scene
         others = [i for i in range(sc.n_entities) if i != agent]
         cand = resolve_moves(
             self.poses[agent], self.moves.forward_m[move : move + 1], self.moves.turn_rad[move : move + 1],
             sc.radii[agent], self.poses[others, :2], sc.radii[others],
         )[0]
+        return self._resolved(agent, move, cand)
+
+    def _resolved(self, agent: int, move: int, cand: np.ndarray) -> MoveOutcome:
         # resolve_moves keeps the exact old position of a blocked translation
         was_blocked = bool(self.moves.forward_m[move] != 0 and np.array_equal(cand[:2], self.poses[agent, :2]))
         return MoveOutcome(move, cand.copy(), was_blocked)
