@@ -168,6 +168,8 @@ class MindRival(BaseModel):
     moves: list[str] = Field(description="(dp,) its imagined moves, the first being the next best first move")
     fe: Finite = Field(description="its FE: first_move_fe of its first move")
     terms: list[list[Finite]] = Field(description="(A, E) its cost's terms summed over its steps (sum: fe)")
+    blocked: list[bool] = Field(default_factory=list, description="(dp,) True where the subject's imagined move "
+                                "was blocked in imagination (not 'stay', and its pose stayed as it was)")
 
 
 class MindMsg(Message):

@@ -257,7 +257,8 @@ def imagination(mind: Mind, decision: Decision) -> dict:
                margin=float(others.min() - plan.fe) if rival is not None else None)
     if rival is not None:
         out["rival"] = {"moves": [moves[j] for j in rival.moves], "fe": float(rival.fe),
-                        "terms": terms[prob.dp:].sum(axis=0).tolist()}
+                        "terms": terms[prob.dp:].sum(axis=0).tolist(),
+                        "blocked": blocked_in_imagination(prob, rival, mind.moves.index("stay"))}
     out["path"] = [{
         "move": moves[path.moves[k]],
         "predicted": {names[o]: moves[path.predicted[k, o]] for o in prob.others if path.predicted[k, o] >= 0},
@@ -265,6 +266,13 @@ def imagination(mind: Mind, decision: Decision) -> dict:
         "cost": float(path.costs[k]), "fe": float(path.costs[k] / prob.dp), "terms": terms[k].tolist(),
     } for k in range(prob.dp)]
     return out
+
+
+def blocked_in_imagination(prob: PlanningProblem, path, stay: int) -> list[bool]:
+    """Per imagined step of ``path``: the subject moved (not ``stay``) and its pose stayed as it was."""
+    s = prob.subject
+    before = np.concatenate([prob.poses[None, s], path.agents[:-1, s]])
+    return [bool(path.moves[k] != stay and (path.agents[k, s] == before[k]).all()) for k in range(len(path.moves))]
 
 
 def mind_state(mind: Mind) -> dict:

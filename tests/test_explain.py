@@ -168,7 +168,7 @@ def test_the_recorded_best_path_replayed_through_the_model_gives_the_recorded_fe
     sc = setup.scene
     moves = MoveSet.from_params(sc.params)
     names = list(sc.names)
-    replayed = 0
+    replayed = blocked = 0
     for (agent, t), m in sorted(minds.items()):
         if not m.planned:
             continue
@@ -183,6 +183,10 @@ def test_the_recorded_best_path_replayed_through_the_model_gives_the_recorded_fe
         assert path.fe == pytest.approx(m.fe, abs=1e-9), (agent, t)
         rival = replay_path(prob, np.array([moves.index(x) for x in m.rival.moves]))
         assert rival.fe == pytest.approx(m.rival.fe, abs=1e-9), (agent, t)
+        walked = np.concatenate([own[None, s], rival.agents[:, s]])  # the replay's own poses, start first
+        assert m.rival.blocked == [x != "stay" and bool(np.allclose(walked[k + 1], walked[k], atol=1e-12))
+                                   for k, x in enumerate(m.rival.moves)], (agent, t)
+        blocked += any(m.rival.blocked)
         for k, step in enumerate(m.path):
             assert step.cost == pytest.approx(path.costs[k], abs=1e-9)
             np.testing.assert_allclose([step.poses[n] for n in names[: sc.n_agents]], path.agents[k], atol=1e-12)
@@ -190,6 +194,7 @@ def test_the_recorded_best_path_replayed_through_the_model_gives_the_recorded_fe
                                       for o in range(sc.n_agents) if path.predicted[k, o] >= 0}
         replayed += 1
     assert replayed == 2 * (setup.iterations - 5)
+    assert blocked > 0  # the runner-up path meets a body in imagination at some tick of this run
 
 
 def test_in_false_belief_the_attributed_world_keeps_the_cubes_old_places(fb_run):

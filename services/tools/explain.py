@@ -171,7 +171,8 @@ def _against(msg: MindMsg, top: int) -> list[str]:
             diff[(b, ent)] = diff.get((b, ent), 0.0) - row[ent]
     ranked = sorted(((k, v) for k, v in diff.items() if v != 0.0), key=lambda kv: -abs(kv[1]))
     labels = [(term_label(msg, b, ent), v) for (b, ent), v in ranked]
-    out = [f"against {' -> '.join(rival.moves)} (the best path under {rival.moves[0]}, FE {rival.fe:.6f}), "
+    marked = [m + (" (blocked)" if k < len(rival.blocked) and rival.blocked[k] else "") for k, m in enumerate(rival.moves)]
+    out = [f"against {' -> '.join(marked)} (the best path under {rival.moves[0]}, FE {rival.fe:.6f}), "
            f"the chosen path's terms differ by:"]
     width = max((len(label) for label, _ in labels), default=0)
     for label, v in labels[:top]:
