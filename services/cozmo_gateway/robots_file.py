@@ -14,10 +14,11 @@ A bad field is named with the robot it belongs to.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ..runtime.toml_file import read_toml
 
 DEFAULT_ARENA = Path(__file__).with_name("arena.toml")
 
@@ -43,12 +44,7 @@ class RobotDef(BaseModel):
 def load_robots(path: str | Path) -> dict[str, RobotDef]:
     """Robots by name; ``body`` values are unique."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise RobotsFileError(f"{path}: no such robots file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RobotsFileError(f"{path}: not TOML: {exc}") from None
+    data = read_toml(path, RobotsFileError, "robots file")
     extra = set(data) - {"robots"}
     if extra:
         raise RobotsFileError(f"{path}: unknown table(s) {sorted(extra)}; expected [robots.NAME]")

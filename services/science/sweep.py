@@ -34,7 +34,6 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -44,6 +43,8 @@ import numpy as np
 from pcm_lib.params import ModelParams
 from pcm_lib.scenario import BUILTIN, ScenarioError, build, load_scenario
 from pcm_lib.stats import END_WINDOW
+
+from ..runtime.toml_file import read_toml
 
 DESIGNS = ("grid", "morris", "sobol")
 _PYPLOT = threading.Lock()
@@ -206,13 +207,7 @@ def _check_in_situations(spec: SweepSpec) -> None:
 
 def load_spec(path: str | Path) -> SweepSpec:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: not TOML ({exc})") from None
-    return parse_spec(data, path.parent)
+    return parse_spec(read_toml(path, SpecError), path.parent)
 
 
 def design_points(spec: SweepSpec) -> list[dict]:
