@@ -42,7 +42,8 @@ from pcm_lib.mind import imagination  # noqa: E402
 from pcm_lib.scenario import build, draw_layout, load_scenario  # noqa: E402
 from services.runtime.base import Service  # noqa: E402
 from services.runtime.bus import ZenohBus, zenoh_config  # noqa: E402
-from services.runtime.launcher import free_port, open_router  # noqa: E402
+from services.runtime.bus import open_router  # noqa: E402
+from services.runtime.procs import free_port  # noqa: E402
 from services.runtime.recorder import McapLog  # noqa: E402
 from services.world.service import WorldService  # noqa: E402
 

@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 from mcap.reader import make_reader  # noqa: E402
 
 from pcm_lib.scenario import builtin_path  # noqa: E402
-from services.runtime.launcher import run_inproc  # noqa: E402
+from services.runtime.inproc import run_inproc  # noqa: E402
 from services.runtime.node import RunSpec  # noqa: E402
 from services import recorder  # noqa: E402
 from services.runtime.recorder import McapLog, read_messages  # noqa: E402

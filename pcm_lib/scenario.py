@@ -52,20 +52,16 @@ class EntityDef(_Strict):
     body: Literal["cozmo", "cube"] | None = None
     mesh: str | None = Field(None, description="path to a closed mesh file, instead of a built-in body")
     lookalike: str | None = Field(None, description="entities of one look-alike class can be confused")
-    robot: str | None = Field(None, description="physical: embodied by this robot of the run's robots file")
 
     @model_validator(mode="after")
     def _one_body(self) -> "EntityDef":
         if (self.body is None) == (self.mesh is None):
             raise ValueError("give exactly one of 'body' or 'mesh'")
-        if self.robot is not None and self.kind != "agent":
-            raise ValueError("robot: only agents can be physical robots")
         return self
 
 
 class AgentDef(_Strict):
     name: str
-    kind: Literal["pcm", "human"] = Field("pcm", description="'human': a person takes this agent's place")
     prefs: list[list[float]] = Field(description="p_{s,a,e}: one row per agent, one column per entity")
     ip: list[list[float]] | None = Field(None, description="I^p_{s,a,.} rows up to a factor; default: self only")
     im: list[list[float]] | None = Field(None, description="I^m_{s,a,.} rows up to a factor; default: self only")
@@ -269,16 +265,24 @@ def _format_error(source: str, err: ValidationError) -> str:
     return f"{source}: invalid scenario: " + "; ".join(problems)
 
 
-def load_scenario(ref: str | Path) -> ScenarioDef:
-    """A built-in name (``situation1``..) or a TOML path; errors name field and problem."""
+def read_scenario(ref: str | Path) -> tuple[dict, str]:
+    """The tables of a built-in scenario (``situation1``..) or a TOML file, and where they come from,
+    not yet validated (``parse_scenario``)."""
     path = builtin_path(str(ref)) if str(ref) in BUILTIN else Path(ref)
     if not path.exists():
         raise ScenarioError(f"{ref}: no such scenario (built-ins: {', '.join(BUILTIN)}) or file")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text()), str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return parse_scenario(data, str(path))
+
+
+def load_scenario(ref: str | Path) -> ScenarioDef:
+    """A built-in name (``situation1``..) or a TOML path; errors name field and problem.
+
+    The model alone: a key this schema does not have is refused like any unknown field.
+    """
+    return parse_scenario(*read_scenario(ref))
 
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioDef:
@@ -309,8 +313,6 @@ class Setup(BaseModel):
     iterations: int
     hold_iterations: int
     targets: tuple[int, ...]
-    humans: tuple[str, ...] = ()
-    robots: tuple[tuple[str, str], ...] = ()  # (entity, robot name): the physical bodies the scenario names
 
 
 def _body(e: EntityDef, cache: dict) -> Body:
@@ -340,7 +342,6 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
     cache: dict = {}
     scene = Scene(names, tuple(_body(e, cache) for e in sc.entities), len(agents), params)
     specs = []
-    humans = []
     by_name = {a.name: a for a in sc.agents}
     n_a = len(agents)
     eye = np.eye(n_a).tolist()
@@ -351,8 +352,6 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
             raise ScenarioError(_format_error(f"{sc.name}: conditions.{condition}.agents.{name}", exc)) from None
         specs.append(AgentSpec(name, np.array(a.prefs), np.array(a.ip or eye), np.array(a.im or eye),
                                a.dp, a.pred, a.scb))
-        if a.kind == "human":
-            humans.append(name)
     events = tuple(
         SceneEvent(ev.at, ev.action, tuple(names.index(x) for x in ev.entities), math.radians(ev.angle_deg),
                    ev.duration)
@@ -364,7 +363,6 @@ def build(sc: ScenarioDef, condition: str, overrides: dict | None = None) -> Set
         scenario=sc.name, condition=condition, scene=scene, specs=tuple(specs),
         kinds=tuple(e.lookalike for e in sc.entities), events=events, iterations=sc.iterations,
         hold_iterations=sc.hold_iterations, targets=tuple(names.index(t) for t in sc.targets),
-        humans=tuple(humans), robots=tuple((e.name, e.robot) for e in sc.entities if e.robot),
     )
 
 

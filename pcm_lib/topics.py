@@ -84,7 +84,11 @@ def alive(run: str, service: str) -> str:
 
 
 def gateway(body: str) -> str:
-    """The service name of a body's gateway: its status, liveliness token and sender."""
+    """The one sender the contract admits on a body's robot pose and outcomes (``gateway-<body>``),
+    and the name it speaks under (status, liveliness token).
+
+    Only the name: which bodies of a run have one is the run's deployment, not known here.
+    """
     return f"gateway-{check_id(body)}"
 
 

@@ -16,8 +16,10 @@ from pcm_lib.messages import MoveMsg, ValenceMsg, WorldState
 from pcm_lib.scenario import builtin_path, build, draw_layout, load_scenario
 from pcm_lib.simulation import run as run_direct
 from services.agent.service import AgentService
-from services.runtime.bus import Hub, InProcBus, zenoh_config
-from services.runtime.launcher import Launcher, free_port, open_router, run_inproc
+from services.runtime.bus import Hub, InProcBus, open_router, zenoh_config
+from services.runtime.inproc import run_inproc
+from services.runtime.launcher import Launcher
+from services.runtime.procs import free_port
 from services.runtime.node import RunSpec, layout_rng
 from services.runtime.recorder import read_messages
 
@@ -256,7 +258,7 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path):
         task = asyncio.ensure_future(launcher.run())
         mcap = s.out / "run.mcap"
         await _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 64 * 1024, 60)
-        launcher.procs["recorder"].process.send_signal(signal.SIGKILL)
+        launcher.supervisor.procs["recorder"].process.send_signal(signal.SIGKILL)
         return await task
 
     assert asyncio.run(go()) == 1  # no restart allowed: the run fails at once; its recording stays

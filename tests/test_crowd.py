@@ -18,7 +18,10 @@ from pcm_lib.scenario import build, builtin_path, draw_layout, load_scenario
 from services.science.analysis import rebuild
 from services.science.experiment import columns, metric_rows, run_experiment
 from services.tools.inspection import inspect_table
-from services.runtime.launcher import Launcher, TickTable, free_port, open_router
+from services.runtime.bus import open_router
+from services.runtime.launcher import Launcher
+from services.runtime.procs import free_port
+from services.runtime.tick_table import TickTable
 from services.runtime.recorder import read_messages
 from test_bus import assert_same_trajectory, direct_trajectory, short_scenario, spec
 

@@ -23,7 +23,9 @@ import pytest
 from pcm_lib.scenario import build, load_scenario
 from pcm_lib.visibility import Tracks, sightings
 from services.cli import main as pcm_main
-from services.runtime.launcher import Launcher, free_port, open_router
+from services.runtime.bus import open_router
+from services.runtime.launcher import Launcher
+from services.runtime.procs import free_port
 from services.runtime.node import RunSpec
 from services.runtime.recorder import read_messages, recording_files
 
@@ -68,7 +70,7 @@ def run_with_fault(spec: RunSpec, fault, at_tick: int, **launcher_kw) -> tuple[i
 
 def kill(name: str, sig: int = signal.SIGKILL):
     async def fault(launcher: Launcher) -> None:
-        launcher.procs[name].process.send_signal(sig)
+        launcher.supervisor.procs[name].process.send_signal(sig)
     return fault
 
 
@@ -161,7 +163,7 @@ def test_stopped_agent_rejoins_and_the_ticks_it_missed_are_listed(tmp_path, scen
     s = spec_for(tmp_path, short_scenario(tmp_path, "situation1", 24), "stop-agent", deadline_s=1.5)
 
     async def fault(launcher: Launcher) -> None:
-        victim = launcher.procs["agent:agent1"].process
+        victim = launcher.supervisor.procs["agent:agent1"].process
         victim.send_signal(signal.SIGSTOP)
         await asyncio.sleep(15)
         victim.send_signal(signal.SIGCONT)
@@ -190,7 +192,7 @@ def test_a_process_that_crashes_on_restart_fails_the_run_at_once(tmp_path, scena
     s = spec_for(tmp_path, scenario, "crash-on-start")
 
     async def fault(launcher: Launcher) -> None:
-        victim = launcher.procs["agent:agent1"].process
+        victim = launcher.supervisor.procs["agent:agent1"].process
         victim.send_signal(signal.SIGSTOP)  # so it cannot write its checkpoint again
         # kill() returns before the victim has stopped: a thread inside a syscall (the rename that
         # installs a fresh checkpoint) finishes it first, and could put a good checkpoint back over ours

@@ -18,7 +18,8 @@ from pcm_lib.scenario import builtin_path
 from services.science.experiment import metric_rows
 from services.tools.foxglove import published_schemas, valence_colour
 from services.tools.inspection import load_ticks
-from services.runtime.launcher import Launcher, run_inproc
+from services.runtime.inproc import run_inproc
+from services.runtime.launcher import Launcher
 from services.runtime.node import RunSpec
 
 LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"

@@ -28,7 +28,7 @@ from PIL import Image  # noqa: E402
 
 from pcm_lib import topics  # noqa: E402
 from pcm_lib.messages import Heartbeat, RobotCommand, RobotOutcome, RobotPose, ValenceMsg, WorldState  # noqa: E402
-from services.runtime.bus import zenoh_config  # noqa: E402
+from services.runtime.bus import open_router, zenoh_config  # noqa: E402
 from services.cozmo_gateway.gateway import Gateway  # noqa: E402
 from services.cozmo_gateway.geometry import CameraModel, Pose2D  # noqa: E402
 from services.cozmo_gateway.localisation import Localiser  # noqa: E402
@@ -39,7 +39,7 @@ from services.cozmo_gateway.robots_file import DEFAULT_ARENA, RobotsFileError, l
 from services.cozmo_gateway.sim import minigray  # noqa: E402
 from services.cozmo_gateway.sim.camera import SimCamera  # noqa: E402
 from services.cozmo_gateway.sim.fake_robot import FakeCozmo  # noqa: E402
-from services.runtime.launcher import free_port, open_router  # noqa: E402
+from services.runtime.procs import free_port  # noqa: E402
 from services.runtime.recorder import read_messages  # noqa: E402
 
 from test_bus import direct_trajectory, short_scenario  # noqa: E402

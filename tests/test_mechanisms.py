@@ -25,7 +25,7 @@ SEED = 20261215
 
 def _setup(situation: str, condition: str, trial: int, iterations: int | None = None):
     spec = RunSpec(situation, condition, trial_seed(SEED, trial), "t", Path("."))
-    setup, initial = resolve(spec)
+    setup, initial, _ = resolve(spec)
     if iterations is not None:
         setup = setup.model_copy(update={"iterations": iterations})
     return setup, initial, spec.seed

@@ -14,7 +14,7 @@ import pytest
 import pcm_lib
 from pcm_lib.scenario import builtin_path
 from services.science.experiment import metric_rows, run_experiment
-from services.runtime.launcher import run_inproc
+from services.runtime.inproc import run_inproc
 from services.runtime.node import RunSpec
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "notebook.md"

@@ -23,8 +23,10 @@ from mcap.reader import make_reader
 from pcm_lib import topics
 from pcm_lib.messages import Status
 from services.agent.service import write_atomic
-from services.runtime.bus import ZenohBus, zenoh_config
-from services.runtime.launcher import Launcher, free_port, open_router, run_inproc
+from services.runtime.bus import ZenohBus, open_router, zenoh_config
+from services.runtime.inproc import run_inproc
+from services.runtime.launcher import Launcher
+from services.runtime.procs import free_port
 from services.runtime.node import RunSpec
 from services.runtime.recorder import CHUNK_BYTES, McapLog, read_messages, recording_files, recording_info
 
@@ -257,7 +259,7 @@ def test_a_run_whose_recorder_is_restarted_lists_both_files_and_inspect_reads_th
         task = asyncio.ensure_future(launcher.run())
         ckpt = spec.out / "checkpoints" / "agent1.json"
         await wait_for(lambda: ckpt.exists() and json.loads(ckpt.read_text())["mind"]["tick"] >= 5, 120)
-        launcher.procs["recorder"].process.send_signal(signal.SIGKILL)  # the launcher restarts it
+        launcher.supervisor.procs["recorder"].process.send_signal(signal.SIGKILL)  # the launcher restarts it
         return await task
 
     asyncio.run(go())
@@ -331,7 +333,7 @@ def test_a_disk_that_fills_mid_run_fails_the_run_and_keeps_the_recording_to_the_
             task = asyncio.ensure_future(launcher.run())
             mcap = spec.out / "run.mcap"
             await wait_for(lambda: mcap.exists() and mcap.stat().st_size > 2 * CHUNK_BYTES, 120)
-            rec = launcher.procs["recorder"].process
+            rec = launcher.supervisor.procs["recorder"].process
             rec.send_signal(signal.SIGSTOP)  # the disk stays full until the recorder meets it: nothing frees room
             fill(disk / "filler")
             ckpt = spec.out / "checkpoints" / "agent1.json"

@@ -23,7 +23,7 @@ import zenoh
 from pcm_lib import limits, topics
 from pcm_lib.messages import MoveMsg, Observation, Status, ValenceMsg, WorldState
 from services.runtime.bus import BusError, Hub, InProcBus, ZenohBus, zenoh_config
-from services.runtime.launcher import free_port
+from services.runtime.procs import free_port
 from services.runtime.node import RunSpec, resolve
 from services.perception.service import PerceptionService
 from services.runtime.security import (RunCredentials, read_credentials, router_acl, router_config, run_router_config,
@@ -393,7 +393,7 @@ def test_credentials_files_must_be_private_and_never_on_the_command_line(tmp_pat
 
 def inproc_perception(iterations_from: str = "situation1"):
     spec = RunSpec(iterations_from, "dp1", 0, "r", Path("."))
-    setup, initial = resolve(spec)
+    setup, initial, _ = resolve(spec)
     loop = asyncio.new_event_loop()
     asyncio.set_event_loop(loop)
     hub = Hub()
@@ -441,7 +441,7 @@ def test_consumers_take_the_sender_from_the_key():
     from services.world.service import WorldService
 
     spec = RunSpec("situation1", "dp1", 0, "r", Path("."))
-    setup, initial = resolve(spec)
+    setup, initial, _ = resolve(spec)
     loop = asyncio.new_event_loop()
     hub = Hub()
     heard = []

@@ -16,8 +16,8 @@ import zenoh
 from pcm_lib import topics
 from pcm_lib.messages import Diagnostics, WorldState
 from pcm_lib.params import ModelParams
-from services.runtime.bus import zenoh_config
-from services.runtime.launcher import free_port, open_router
+from services.runtime.bus import open_router, zenoh_config
+from services.runtime.procs import free_port
 
 ROOT = Path(__file__).parent.parent
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -258,7 +258,7 @@ def test_a_scripted_human_is_indistinguishable_from_an_agent_making_the_same_mov
     valences.  The world, perception and the other agent see exactly the same messages."""
     import asyncio
 
-    from services.runtime.launcher import run_inproc
+    from services.runtime.inproc import run_inproc
     from services.runtime.node import RunSpec
 
     def capture():
@@ -598,7 +598,7 @@ def test_the_tick_table_prints_what_a_person_expressed_in_whatever_order_it_arri
     """A person's move may arrive before its valence (two subscriptions): the line waits for both;
     a person that sent nothing in time is "timed out", with '-' for the valence it never expressed."""
     from pcm_lib.messages import MoveMsg, ValenceMsg
-    from services.runtime.launcher import TickTable
+    from services.runtime.tick_table import TickTable
 
     table = TickTable(["agent1", "agent2"], humans=("agent1",))
     run = "tt"
@@ -644,7 +644,7 @@ def record_inproc(tmp_path, scenario, condition, seed=0):
     """A recorded run (run.mcap and summary.json) of the services on the in-process bus; its directory."""
     import asyncio
 
-    from services.runtime.launcher import run_inproc
+    from services.runtime.inproc import run_inproc
     from services.runtime.node import RunSpec
 
     out = tmp_path / f"{scenario}-{condition}"

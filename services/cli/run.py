@@ -11,19 +11,21 @@ import sys
 import time
 from pathlib import Path
 
-from pcm_lib.scenario import ScenarioError, load_scenario
+from pcm_lib.scenario import ScenarioError
 from pcm_lib.simulation import run as run_direct
 
 from ..agent.human import HttpPortError
 from ..runtime.bus import BusError, connection_args
-from ..runtime.node import SERVICES, RunSpec, check_run_id, gateway_robot, parse_params, resolve, serve_on
+from ..runtime.deployment import Deployment, load_deployed
+from ..runtime.node import (SERVICES, RunSpec, check_run_id, gateway_robot, parse_params, physical_robots, resolve,
+                            serve_on)
 from ..runtime.security import CredentialsError, client_credentials, service_user
 from .common import NATURAL, PORT, SECONDS, check_out
 
 
 def run_spec(args: argparse.Namespace, run_id: str) -> RunSpec:
     """The RunSpec named by a command's options (scenario, condition, seed, out, clock, ...)."""
-    sc = load_scenario(args.scenario)
+    sc = load_deployed(args.scenario)[0]
     condition = args.condition or next(iter(sc.conditions))
     if condition not in sc.conditions:
         raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
@@ -33,7 +35,7 @@ def run_spec(args: argparse.Namespace, run_id: str) -> RunSpec:
                    getattr(args, "robots", None))
 
 
-def _check_pages(args: argparse.Namespace, setup) -> None:
+def _check_pages(args: argparse.Namespace, deployment: Deployment) -> None:
     """A whole run's pages: --view-port needs the launched run; a busy port is refused before anything starts."""
     from ..runtime.launcher import check_http_port
 
@@ -41,26 +43,35 @@ def _check_pages(args: argparse.Namespace, setup) -> None:
     if view_port is not None and args.transport != "zenoh":
         raise ValueError(f"--view-port serves the live view of a launched run; it needs --transport zenoh, "
                          f"not {args.transport}")
-    humans = set(args.human or ()) | set(setup.humans)
-    if len(humans) == 1 and args.transport == "zenoh":
+    if len(deployment.humans) == 1 and args.transport == "zenoh":
         check_http_port(args.http_port)
     if view_port:
         check_http_port(view_port, "--view-port")
 
 
+def _check_robots(args: argparse.Namespace, spec: RunSpec, setup, deployment: Deployment) -> None:
+    """A whole run's robots: those its scenario file names are in its robots file, and only the zenoh
+    transport runs their gateways (a ScenarioError or ValueError before anything starts)."""
+    if physical_robots(spec, setup, deployment) and args.transport != "zenoh":
+        raise ValueError(f"robots need their gateway processes: run physical bodies with --transport zenoh, "
+                         f"not {args.transport}")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..runtime.launcher import Launcher, new_run_id, run_inproc
+    from ..runtime.inproc import run_inproc
+    from ..runtime.launcher import Launcher, new_run_id
 
     logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         spec = run_spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
-        setup, initial = resolve(spec)
+        setup, initial, deployment = resolve(spec)
         if args.service is None:
-            _check_pages(args, setup)
+            _check_pages(args, deployment)
+            _check_robots(args, spec, setup, deployment)
         if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
         if args.service == "gateway":
-            gateway_robot(spec, setup, args.agent)
+            gateway_robot(spec, setup, deployment, args.agent)
         if args.service or args.connect:
             own = "launcher" if not args.service else (
                 service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
@@ -122,7 +133,8 @@ def _run_direct(setup, initial, spec: RunSpec) -> int:
     """The pure pcm_lib loop (no services, no bus): the oracle of the other transports."""
     from pcm_lib.trajectory import Trajectory
 
-    from ..runtime.launcher import TickTable, run_summary, tick_incidents, write_outputs
+    from ..runtime.summary import run_summary, tick_incidents, write_outputs
+    from ..runtime.tick_table import TickTable
 
     started = time.time()
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]),

@@ -36,7 +36,7 @@ def _replay_setup_named(args: argparse.Namespace, recorded, rec: Path):
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from ..ui.view import ViewError, ViewService, live_bus, recording_path, replay_setup
+    from ..ui.view import ViewError, ViewService, live_bus, recorded_humans, recording_path, replay_setup
 
     async def go() -> None:
         if args.replay:
@@ -44,15 +44,16 @@ def cmd_view(args: argparse.Namespace) -> int:
             setup = replay_setup(rec)
             if args.scenario:
                 setup = _replay_setup_named(args, setup, rec)
-            await ViewService(None, "replay", setup, rec).run(args.http_port)
+            await ViewService(None, "replay", setup, rec, humans=recorded_humans(rec)).run(args.http_port)
             return
         if not args.connect:
             raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
         args.seed = 0 if args.seed is None else args.seed
-        setup = resolve(run_spec(args, args.run_id or "*"))[0] if args.scenario else None
+        setup, _, deployment = resolve(run_spec(args, args.run_id or "*")) if args.scenario else (None, None, None)
+        humans = deployment.humans if deployment is not None else ()
         client = client_credentials(args.user, args.credentials, "view")
         with live_bus(args.connect, client["user"], client["password"], asyncio.get_running_loop()) as bus:
-            await ViewService(bus, args.run_id or "*", setup).run(args.http_port)
+            await ViewService(bus, args.run_id or "*", setup, humans=humans).run(args.http_port)
 
     try:
         asyncio.run(go())

@@ -2,7 +2,8 @@
 
 Every process rebuilds the run's setup from the scenario, the condition and
 the seed (the initial layout is part of the experiment's design, known to
-every participant as its prior), then joins the bus and plays its part.
+every participant as its prior), and the run's deployment (who plays which
+agent, which body is a robot: ``deployment``), then joins the bus and plays its part.
 
 ``serve(service)`` is the one lifecycle of a service process (base.Service):
 it awaits ``service.run()`` and returns its exit code; SIGTERM or SIGINT
@@ -25,13 +26,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout, load_scenario
+from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout
 from pcm_lib.trajectory import layout_rng
 
 from ..agent.human import HumanService
 from ..agent.service import AgentService
 from .base import STOPPED, Service
 from .bus import Bus, ZenohBus, zenoh_config
+from .deployment import Deployment, load_deployed
 from ..tools.foxglove import foxglove_tap
 from ..perception.service import PerceptionService
 from .recorder import RecorderService
@@ -58,7 +60,7 @@ class RunSpec:
     deadline_s: float = 10.0
     period_s: float = 0.5
     params: tuple[tuple[str, object], ...] = ()  # ModelParams overrides, e.g. (("turn_deg", 45),)
-    humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario's kind = "human"
+    humans: tuple[str, ...] = ()  # agents played by a person, besides the scenario file's kind = "human"
     http_port: int = 0  # a human's page (0: any free port)
     robots: str | None = None  # robots.toml: the physical bodies and how to reach them
 
@@ -74,23 +76,19 @@ def check_run_id(run_id: str) -> str:
                             "(no wildcard, '/', '?', '#', '$' or space)") from None
 
 
-def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray]:
-    sc = load_scenario(spec.scenario)
+def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray, Deployment]:
+    """The run's setup, its initial poses and its deployment (the scenario file's and ``--human``)."""
+    sc, deployment = load_deployed(spec.scenario, spec.condition)
     setup = build(sc, spec.condition, dict(spec.params))
-    agents = setup.scene.names[: setup.scene.n_agents]
-    for h in spec.humans:
-        if h not in agents:
-            raise ScenarioError(f"--human {h!r}: not an agent of {sc.name} ({', '.join(agents)})")
-    if spec.humans:
-        setup = setup.model_copy(update={"humans": tuple(sorted(set(setup.humans) | set(spec.humans)))})
-    return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed))
+    deployment = deployment.with_humans(spec.humans, setup.scene.names[: setup.scene.n_agents], sc.name)
+    return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed)), deployment
 
 
-def physical_robots(spec: RunSpec, setup: Setup) -> dict[str, "RobotDef"]:
-    """The run's robots by the body they embody: the robots file's, and those the scenario names."""
+def physical_robots(spec: RunSpec, setup: Setup, deployment: Deployment) -> dict[str, "RobotDef"]:
+    """The run's robots by the body they embody: the robots file's, and those the deployment names."""
     from ..cozmo_gateway.robots_file import RobotsFileError, load_robots
 
-    named = dict(setup.robots)
+    named = deployment.robots
     if spec.robots is None:
         if named:
             raise ScenarioError(f"{setup.scenario}: {', '.join(named)} are physical (robot = ...): give --robots FILE")
@@ -157,9 +155,9 @@ def checkpoint_path(spec: RunSpec, service: str) -> Path:
     return path
 
 
-def gateway_robot(spec: RunSpec, setup: Setup, body: str | None) -> "RobotDef":
+def gateway_robot(spec: RunSpec, setup: Setup, deployment: Deployment, body: str | None) -> "RobotDef":
     """The robot of ``body`` (``--agent`` of ``--service gateway``), else a ScenarioError naming the bodies."""
-    robots = physical_robots(spec, setup)
+    robots = physical_robots(spec, setup, deployment)
     if body not in robots:
         raise ScenarioError(f"--service gateway needs --agent BODY, one of the robots' bodies: "
                             f"{', '.join(robots) or 'none'}")
@@ -170,9 +168,9 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None,
                  robot_address: str | None = None) -> Service:
     """The service ``kind`` of the run ``spec`` on ``bus`` (``robot_address``: a gateway's robot, HOST:PORT
     instead of the robots file's)."""
-    setup, initial = resolve(spec)
+    setup, initial, deployment = resolve(spec)
     if kind == "world":
-        robots = physical_robots(spec, setup)  # the robots file, read once
+        robots = physical_robots(spec, setup, deployment)  # the robots file, read once
         return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s,
                             physical=tuple(b for b in setup.scene.names if b in robots),
                             services=("perception", "recorder"))
@@ -196,7 +194,7 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None,
     if kind == "gateway":
         from ..cozmo_gateway.main import gateway_service  # pycozmo: the 'cozmo' extra
 
-        robot = gateway_robot(spec, setup, agent)
+        robot = gateway_robot(spec, setup, deployment, agent)
         return gateway_service(bus, spec.run_id, robot, robot_address or robot.address)
     raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
 

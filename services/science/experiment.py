@@ -116,7 +116,7 @@ def direct_rows(spec: RunSpec) -> list[dict]:
     the same metrics for the same seed (tests/test_speed_fixture.py).
     """
     sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
-    if spec.humans or spec.robots or setup.humans or setup.robots:  # the run's or the scenario's
+    if spec.humans or spec.robots:  # a scenario file's own people or robots: load_scenario refuses those keys
         raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
     initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
     return Trajectory.of_records(setup, spec.seed, initial, simulate(setup, initial, spec.seed)).json_rows()
@@ -135,7 +135,7 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
         rc = asyncio.run(Launcher(spec, quiet=True).run())
         rows = json.loads((spec.out / "trajectory.json").read_text())
     else:
-        from ..runtime.launcher import run_inproc
+        from ..runtime.inproc import run_inproc
 
         rc, rows = asyncio.run(run_inproc(spec, quiet=True, record=False))
     if transport != "direct" and rc != 0:
@@ -226,7 +226,7 @@ def probe_trial(scenario: str, situation: str, condition: str, seed: int, trial:
     """One trial of the pure loop with the subject's decisions probed: one row per iteration (1-based)."""
     spec = RunSpec(scenario, condition, trial_seed(seed, trial), f"m{seed}t{trial}{condition}"[:64],
                    Path(tempfile.gettempdir()) / "pcm-mechanisms", params=params)
-    setup, initial = resolve(spec)
+    setup, initial, _ = resolve(spec)
     _, probes = probe_run(setup, initial, spec.seed)
     rows = []
     for p in probes:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pcm_lib.trajectory import Trajectory
 
-from ..runtime.launcher import TickTable
+from ..runtime.tick_table import TickTable
 from ..runtime.recorder import read_messages
 
 

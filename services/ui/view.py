@@ -165,10 +165,11 @@ def mind_summary(m: MindMsg) -> dict:
                       "poses": {n: list(p) for n, p in s.poses.items()}} for s in m.path]}
 
 
-def scene_info(setup: Setup | None) -> dict:
+def scene_info(setup: Setup | None, humans: tuple[str, ...] = ()) -> dict:
     """What the page needs of the scenario: footprints (length, width) of every body, the field of
     view, the agents and their own preferences as the scenario starts them, the scripted events
-    (tick, action, entities), and the projective chart's bounds and floor lines."""
+    (tick, action, entities), and the projective chart's bounds and floor lines; ``humans``: the agents
+    people play in this run (its deployment)."""
     if setup is None:
         return {"bodies": {}, "fov_h_deg": 90.0, "agents": [], "prefs": {}, "q_n": 0.5, "events": [],
                 "iterations": None, "humans": [], "kinds": {}}
@@ -184,7 +185,7 @@ def scene_info(setup: Setup | None) -> dict:
               for ev in setup.events if not (ev.action == "hold" and ev.at == 0)]  # the first ticks' hold is no news
     return {"bodies": bodies, "fov_h_deg": sc.params.fov_h_deg, "agents": agents,
             "view_range_m": min(1.0, sc.params.far_units * sc.params.unit_m), "prefs": prefs,
-            "q_n": sc.params.q_n, "events": events, "iterations": setup.iterations, "humans": list(setup.humans),
+            "q_n": sc.params.q_n, "events": events, "iterations": setup.iterations, "humans": list(humans),
             "kinds": {n: ("agent" if i < sc.n_agents else "object") for i, n in enumerate(sc.names)},
             **chart_facts(sc.params)}
 
@@ -255,13 +256,15 @@ class ViewService:
     '*', the first whose world state it sees; it says which (``chosen_by``: how
     the named run was chosen), and that it is waiting until that run's first
     state arrives.  Other runs on the same router are ignored.  ``minds``: the
-    agents that are not played by a person, when known (see ``Timeline``).
+    agents that are not played by a person, when known (see ``Timeline``); ``humans``: the agents
+    people play, for the page to say so.
     """
 
     SUFFIXES = ("world/state", "agent/*/move", "agent/*/valence", "agent/*/diagnostics", "agent/*/mind")
 
     def __init__(self, bus: Bus | None, run_id: str, setup: Setup | None, replay: Path | None = None,
-                 chosen_by: str = "named by --run-id", minds: list[str] | None = None):
+                 chosen_by: str = "named by --run-id", minds: list[str] | None = None,
+                 humans: tuple[str, ...] = ()):
         self.bus = bus
         self.run_id = run_id
         self.setup = setup
@@ -272,7 +275,7 @@ class ViewService:
         self.timeline = Timeline(agents, minds)
         if replay is not None:
             load_recording(replay, self.timeline)
-        self.info = scene_info(setup)
+        self.info = scene_info(setup, humans)
         self.replay = replay
         self.web = WebFront("view.html", None, self.snapshot)
         self.web.app.router.add_get("/field", self._field)
@@ -379,5 +382,13 @@ def replay_setup(recording: Path):
         return None
 
 
-__all__ = ["ViewService", "ViewError", "Timeline", "replay_setup", "recording_path", "load_recording", "live_bus",
+def recorded_humans(recording: Path) -> tuple[str, ...]:
+    """The agents people played in a recorded run (its summary.json's pages), else none."""
+    try:
+        return tuple(json.loads((recording.parent / "summary.json").read_text()).get("human_pages") or ())
+    except (OSError, ValueError, AttributeError):
+        return ()
+
+
+__all__ = ["ViewService", "ViewError", "Timeline", "replay_setup", "recorded_humans", "recording_path", "load_recording", "live_bus",
            "field_of", "scene_info"]

@@ -1,0 +1,96 @@
+"""A run's deployment (who plays an agent, which body is a robot) is read from the scenario file's own
+keys by the services, apart from the model: pcm_lib's scenario refuses those keys."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pcm_lib.scenario import ScenarioError, builtin_path, load_scenario
+from services.runtime.deployment import Deployment, load_deployed
+from services.runtime.node import RunSpec, physical_robots, resolve
+
+ROOT = Path(__file__).resolve().parents[1]
+SITUATION1 = builtin_path("situation1").read_text()
+ROBOT_ENTITY = ('{ name = "agent1", kind = "agent", body = "cozmo" }',
+                '{ name = "agent1", kind = "agent", body = "cozmo", robot = "cozmo1" }')
+HUMAN_AGENT = ('name = "agent2"\nprefs', 'name = "agent2"\nkind = "human"\nprefs')
+
+
+def scenario_file(tmp_path: Path, *replacements: tuple[str, str], name: str = "deployed.toml") -> Path:
+    text = SITUATION1
+    for old, new in replacements:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_the_deployment_is_read_from_the_scenario_files_keys_and_the_model_is_the_same(tmp_path):
+    sc, deployment = load_deployed(scenario_file(tmp_path, ROBOT_ENTITY, HUMAN_AGENT))
+    assert deployment == Deployment(humans=("agent2",), robots={"agent1": "cozmo1"})
+    assert sc == load_scenario("situation1")  # the model of the file without those keys
+    assert load_deployed("situation1")[1] == Deployment()
+
+
+def test_pcm_lib_alone_refuses_the_deployment_keys(tmp_path):
+    with pytest.raises(ScenarioError, match=r"entities\.0\.robot: Extra inputs are not permitted"):
+        load_scenario(scenario_file(tmp_path, ROBOT_ENTITY))
+    with pytest.raises(ScenarioError, match=r"agents\.1\.kind: Extra inputs are not permitted"):
+        load_scenario(scenario_file(tmp_path, HUMAN_AGENT))
+
+
+@pytest.mark.parametrize("replacement, message", [
+    (('{ name = "cube1", kind = "object", body = "cube" }',
+      '{ name = "cube1", kind = "object", body = "cube", robot = "cozmo1" }'),
+     "entities.2.robot: only agents can be physical robots"),
+    (('{ name = "agent1", kind = "agent", body = "cozmo" }', '{ name = "agent1", kind = "agent", body = "cozmo", robot = 3 }'),
+     "entities.0.robot: Input should be a valid string"),
+    (('name = "agent2"\nprefs', 'name = "agent2"\nkind = "robot"\nprefs'),
+     "agents.1.kind: Input should be 'pcm' or 'human'"),
+    (("[conditions.dp2.agents.agent1]\ndp = 2", '[conditions.dp2.agents.agent1]\ndp = 2\nkind = "person"'),
+     "conditions.dp2.agents.agent1.kind: Input should be 'pcm' or 'human'"),
+])
+def test_a_bad_deployment_key_names_its_field(tmp_path, replacement, message):
+    path = scenario_file(tmp_path, replacement)
+    with pytest.raises(ScenarioError) as err:
+        load_deployed(path)
+    assert str(err.value) == f"{path}: invalid scenario: {message}"
+
+
+def test_a_condition_may_say_a_person_plays_an_agent(tmp_path):
+    path = scenario_file(tmp_path, ("[conditions.dp3.agents.agent1]\ndp = 3",
+                                    '[conditions.dp3.agents.agent1]\ndp = 3\nkind = "human"'))
+    assert load_deployed(path, "dp3")[1].humans == ("agent1",)
+    assert load_deployed(path, "dp1")[1].humans == ()
+    assert load_deployed(path)[1].humans == ()  # the first condition's
+
+
+def test_the_runs_spec_adds_people_and_checks_its_robots_against_the_file(tmp_path):
+    path = scenario_file(tmp_path, ROBOT_ENTITY, HUMAN_AGENT)
+    spec = RunSpec(str(path), "dp1", 0, "r", tmp_path / "out", humans=("agent1",))
+    setup, _, deployment = resolve(spec)
+    assert deployment.humans == ("agent1", "agent2") and deployment.robots == {"agent1": "cozmo1"}
+    with pytest.raises(ScenarioError, match=r"--human 'agent9': not an agent of situation1"):
+        resolve(RunSpec(str(path), "dp1", 0, "r", tmp_path / "out", humans=("agent9",)))
+    with pytest.raises(ScenarioError, match=r"agent1 are physical \(robot = \.\.\.\): give --robots FILE"):
+        physical_robots(spec, setup, deployment)
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[robots.cozmo1]\nbody = "agent2"\nfake = true\n')
+    with pytest.raises(ScenarioError, match=r"robots\.cozmo1\.body is 'agent2', the scenario says 'agent1'"):
+        physical_robots(RunSpec(str(path), "dp1", 0, "r", tmp_path / "out", robots=str(robots)), setup, deployment)
+    robots.write_text('[robots.cozmo1]\nbody = "agent1"\nfake = true\n')
+    found = physical_robots(RunSpec(str(path), "dp1", 0, "r", tmp_path / "out", robots=str(robots)), setup, deployment)
+    assert list(found) == ["agent1"] and found["agent1"].name == "cozmo1"
+
+
+def test_pcm_run_reads_a_robot_named_by_the_scenario_file(tmp_path):
+    """Refused before anything starts: the file names a robot and the run has no robots file."""
+    path = scenario_file(tmp_path, ROBOT_ENTITY)
+    r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(path), "--out", str(tmp_path / "run")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip() == "error: situation1: agent1 are physical (robot = ...): give --robots FILE"
+    assert not (tmp_path / "run" / "summary.json").exists()
