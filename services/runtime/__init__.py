@@ -1,1 +1,1 @@
-"""The run's machinery: the bus, the service base and its one lifecycle, child processes and ports, the process that serves one service, the launcher that supervises a run, the recorder and the run's credentials."""
+"""The run's machinery: the bus, the service base and its one lifecycle, child processes and ports, the process that serves one service, the run's deployment (who plays which agent, which body is a robot), the launcher that supervises a run (and its supervisor, tick table and summary), the in-process run, the recorder and the run's credentials."""
