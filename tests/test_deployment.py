@@ -94,3 +94,15 @@ def test_pcm_run_reads_a_robot_named_by_the_scenario_file(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip() == "error: situation1: agent1 are physical (robot = ...): give --robots FILE"
     assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_an_experiment_refuses_a_file_that_deploys_people_or_robots_naming_them(tmp_path):
+    path = scenario_file(tmp_path, ROBOT_ENTITY, HUMAN_AGENT)
+    out = subprocess.run([sys.executable, "-m", "services.cli", "experiment", str(path), "--trials", "1",
+                          "--out", str(tmp_path / "exp")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 2, out.stderr
+    line = out.stderr.strip()
+    assert "\n" not in line and "agent2 played by a person" in line and "agent1 embodied by robot 'cozmo1'" in line
+    assert not (tmp_path / "exp").exists()
+    from services.runtime.deployment import load_simulated
+    assert load_simulated("situation1") == load_scenario("situation1")

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from pcm_lib.scenario import load_scenario
+from ..runtime.deployment import load_simulated
 
 from ..runtime.node import parse_params
 from .common import COUNT, NATURAL, check_out
@@ -21,7 +21,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from ..science.experiment import MECHANISM_TRIALS, run_experiment
 
     try:
-        load_scenario(args.scenario)
+        load_simulated(args.scenario)
         params = parse_params(args.param)
         check_out(Path(args.out))
     except ValueError as exc:

@@ -97,3 +97,19 @@ def load_deployed(ref: str | Path, condition: str | None = None) -> tuple[Scenar
     data, source = read_scenario(ref)
     model, deployment = split_deployment(data, source, condition)
     return parse_scenario(model, source), deployment
+
+
+def load_simulated(ref: str | Path) -> ScenarioDef:
+    """The model of a scenario that every trial simulates whole, for experiments and sweeps.
+
+    A trial runs every agent as its PCM mind and every body in simulation, so a
+    file that deploys people or robots is refused, naming them, rather than run
+    as something it does not say.
+    """
+    model, deployment = load_deployed(ref)
+    if deployment.humans or deployment.robots:
+        said = [f"{h} played by a person" for h in deployment.humans]
+        said += [f"{b} embodied by robot {r!r}" for b, r in deployment.robots.items()]
+        raise ScenarioError(f"{ref}: {', '.join(said)}: only `pcm run` deploys people and robots; an experiment "
+                            "simulates every agent by its PCM mind (use a copy of the file without kind/robot)")
+    return model

@@ -18,7 +18,9 @@ from pcm_lib.beliefs import in_field
 from pcm_lib.mechanisms import DESCRIPTIONS, MECHANISMS
 from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
-from pcm_lib.scenario import BUILTIN, build, condition_order, load_scenario
+from pcm_lib.scenario import BUILTIN, build, condition_order
+
+from ..runtime.deployment import load_simulated
 from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se, pairwise_contrast, t_ratio
 
 GO = 3
@@ -32,7 +34,7 @@ def load_metrics(path: Path) -> dict[str, dict]:
 
 
 def _scenario_for(situation: str, scenario: str | None = None):
-    return load_scenario(scenario or (situation if situation in BUILTIN else situation))
+    return load_simulated(scenario or (situation if situation in BUILTIN else situation))
 
 
 def effects(sit_data: dict, order: list[str], targets: list[str]) -> list[dict]:

@@ -29,12 +29,13 @@ import numpy as np
 from tqdm import tqdm
 
 from pcm_lib.mechanisms import MECHANISMS, probe_run
-from pcm_lib.scenario import build, condition_order, draw_layout, load_scenario
+from pcm_lib.scenario import build, condition_order, draw_layout
 
 from pcm_lib.simulation import behaviour_metrics
 from pcm_lib.simulation import run as simulate
 from pcm_lib.trajectory import Trajectory
 
+from ..runtime.deployment import load_simulated
 from ..runtime.node import RunSpec, layout_rng, resolve
 
 SUBJECT = "agent1"
@@ -98,7 +99,7 @@ def _setup(scenario: str, mtime: int | None, condition: str, params: tuple) -> t
     ``mtime`` (of a scenario file) makes an edited file a new entry.  A setup is
     immutable but for the scene's memo of pure results, so trials share it.
     """
-    sc = load_scenario(scenario)
+    sc = load_simulated(scenario)
     return sc, build(sc, condition, dict(params))
 
 
@@ -116,8 +117,6 @@ def direct_rows(spec: RunSpec) -> list[dict]:
     the same metrics for the same seed (tests/test_speed_fixture.py).
     """
     sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
-    if spec.humans or spec.robots:  # a scenario file's own people or robots: load_scenario refuses those keys
-        raise ValueError(f"{setup.scenario}: people and robots take part through the bus: use --transport inproc")
     initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
     return Trajectory.of_records(setup, spec.seed, initial, simulate(setup, initial, spec.seed)).json_rows()
 
@@ -173,7 +172,7 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     The first ``mechanism_trials`` trials of each condition (all when None, none
     when 0) are also probed (``run_mechanisms``) into ``out/mechanisms.csv``.
     """
-    sc = load_scenario(scenario)
+    sc = load_simulated(scenario)
     targets = list(sc.targets)
     agents = tuple(agent_names(sc))
     out.mkdir(parents=True, exist_ok=True)
@@ -244,7 +243,7 @@ def run_mechanisms(scenario: str, out: Path, trials: int, seed: int = 0, jobs: i
 
     Nothing is probed (None) in a scenario with a single agent.
     """
-    sc = load_scenario(scenario)
+    sc = load_simulated(scenario)
     setup = build(sc, condition_order(sc)[0], dict(params))
     if setup.scene.n_agents < 2:
         return None  # the probe follows the subject and the other agent

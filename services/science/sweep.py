@@ -41,9 +41,10 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib.params import ModelParams
-from pcm_lib.scenario import BUILTIN, ScenarioError, build, load_scenario
+from pcm_lib.scenario import BUILTIN, ScenarioError, build
 from pcm_lib.stats import END_WINDOW
 
+from ..runtime.deployment import load_simulated
 from ..runtime.toml_file import read_toml
 
 DESIGNS = ("grid", "morris", "sobol")
@@ -118,7 +119,7 @@ def parse_spec(data: dict, base: Path = Path(".")) -> SweepSpec:
     for s in sits:
         ref = s if s in BUILTIN else str((base / s).resolve())
         try:
-            load_scenario(ref)
+            load_simulated(ref)
         except ScenarioError as exc:
             raise SpecError(f"situations: {exc}") from None
         situations.append(ref)
@@ -195,7 +196,7 @@ def _check_in_situations(spec: SweepSpec) -> None:
     """Every extreme value against every situation and condition (their own parameters included)."""
     extremes = {k: ([v[0], v[-1]] if spec.design == "grid" else v) for k, v in spec.params.items()}
     for ref in spec.situations:
-        sc = load_scenario(ref)
+        sc = load_simulated(ref)
         for cond in sc.conditions:
             for k, values in extremes.items():
                 for v in values:
@@ -687,7 +688,7 @@ def _heatmaps(out: Path, spec: dict, record: dict, held) -> list[Path]:
 
 
 def _paper_effect_count(spec: dict) -> int:
-    return sum(len(load_scenario(ref).paper_effects) for ref in spec["situations"])
+    return sum(len(load_simulated(ref).paper_effects) for ref in spec["situations"])
 
 
 # --- the command -----------------------------------------------------------------------------
