@@ -16,13 +16,10 @@ When a service (re)joins during the run, the world publishes the current
 state again: a restarted perception, agent or recorder gets the tick it joined
 in (perception answers a repeated state with the same observations).
 
-Physical bodies (robots behind a gateway): their pose is the gateway's
-measured one, taken at the start and before every tick; their move is sent to
-the gateway as a closed-loop motion and the tick ends when it is done or has
-failed.  The model's own collision check comes first: a move the model blocks
-(say, into a simulated cube) is sent without its translation.  Simulated
-moves are applied first, then the robots move together.  While the run lasts
-the world sends a heartbeat; silence stops the robots (``robots.RobotBodies``).
+Physical bodies (robots behind a gateway) are moved by ``physical.PhysicalAgents``:
+their pose is measured, their move is sent to their gateway and the tick ends
+when it is done or has failed; while the run lasts the world sends a heartbeat,
+whose silence stops the robots.
 """
 
 from __future__ import annotations
@@ -34,13 +31,12 @@ import numpy as np
 
 from pcm_lib import topics
 from pcm_lib.messages import MoveMsg, Status, WorldState
-from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 from pcm_lib.world import TickStart, World
 
 from ..runtime.base import Service, wait_until
 from ..runtime.bus import Bus
-from .robots import RobotBodies
+from .physical import PhysicalAgents
 
 
 class WorldService(Service):
@@ -55,7 +51,7 @@ class WorldService(Service):
             raise ValueError(f"unknown clock {clock!r}")
         self.setup = setup
         self.world = World(setup.scene, initial, setup.events, setup.iterations)
-        self.moves = MoveSet.from_params(setup.scene.params)
+        self.moves = self.world.moves
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
         self.clock, self.deadline_s, self.period_s, self.start_timeout_s = clock, deadline_s, period_s, start_timeout_s
         self.live: set[str] = set()
@@ -69,52 +65,21 @@ class WorldService(Service):
         self.late = 0
         self._arrived = asyncio.Event()
         self.history: list[dict] = []
-        for b in physical:
-            if b not in self.agents:
-                raise ValueError(f"physical body {b!r} is not an agent of the scene ({', '.join(self.agents)})")
-        self.physical = tuple(physical)
-        self.services = tuple(services) + tuple(topics.gateway(b) for b in self.physical)
-        self.move_timeout_s = move_timeout_s
-        self.start_sigma_m = start_sigma_m  # a robot's pose must be this certain before the run starts
-        self.bodies = RobotBodies(self, self.physical, self._arrived, heartbeat_s, stop_after_s)
+        self.robots = PhysicalAgents(self, self.world, self.agents, tuple(physical), self._arrived, heartbeat_s,
+                                     stop_after_s, move_timeout_s, start_sigma_m)
+        self.services = tuple(services) + tuple(topics.gateway(b) for b in self.robots.names)
 
-    # -- physical bodies ----------------------------------------------------------------------
-    def _take_robot_poses(self) -> None:
-        for b in self.physical:
-            pose = self.bodies.measured(b)
-            if pose is not None:
-                self.world.poses[self.agents.index(b)] = pose
+    # -- the wire ---------------------------------------------------------------------------------
+    def watch(self) -> None:
+        self.on(topics.all_moves(self.run_id), MoveMsg, self._on_move)
+        self.on(f"{topics.root(self.run_id)}/status/*", Status, self._on_status)
+        self.robots.watch()
+        self.bus.watch_alive(topics.all_alive(self.run_id), self._on_alive)
+        self.announce()
 
-    async def _move_robots(self, moves: dict[str, str]) -> tuple[list[str], list[str]]:
-        """Send the physical agents' moves, wait for their outcomes: (acted, blocked)."""
-        acted, blocked, waiting = [], [], []
-        for b in self.physical:
-            if b not in moves:
-                continue
-            acted.append(b)
-            i, m = self.agents.index(b), self.moves.index(moves[b])
-            fwd, turn = float(self.moves.forward_m[m]), float(self.moves.turn_rad[m])
-            model = self.world.resolve_move(i, m)
-            if model.blocked:
-                blocked.append(b)  # the model stops it: turn only
-                fwd = 0.0
-            if fwd == 0.0 and turn == 0.0:
-                continue
-            self.bodies.command(b, self.tick - 1, fwd, turn, tuple(map(float, model.pose)))
-            waiting.append(b)
-        outcome = self.bodies.outcome
-        if waiting and not await self._wait_for(lambda: all(outcome(b) for b in waiting), self.move_timeout_s):
-            self.log.warning("no outcome from %s", sorted(b for b in waiting if not outcome(b)))
-        for b in waiting:
-            out = outcome(b)
-            if out is not None:
-                self.world.poses[self.agents.index(b)] = out.pose
-                if out.status == "failed" and b not in blocked:
-                    blocked.append(b)
-            else:
-                blocked.append(b)
-        self._take_robot_poses()
-        return acted, blocked
+    def _publish_state(self, state: WorldState) -> None:
+        self.state = state
+        self.publish(topics.world_state(self.run_id), state)
 
     def _on_alive(self, key: str, alive: bool) -> None:
         # count tokens: a restarted process may announce before its dead predecessor's token is gone
@@ -150,6 +115,14 @@ class WorldService(Service):
             (self.waiting_person.add if msg.state == "waiting" else self.waiting_person.discard)(msg.service)
             self._arrived.set()
 
+    # -- the waiting ------------------------------------------------------------------------------
+    async def _wait_for(self, predicate, timeout: float) -> bool:
+        return await wait_until(predicate, self._arrived, timeout)
+
+    def _tick_complete(self) -> bool:
+        """Lockstep: every agent of the run has moved and every awaited service is live."""
+        return all(a in self.pending for a in self.agents) and all(s in self.live for s in self.services)
+
     async def _lockstep_wait(self) -> None:
         """The tick complete (``_tick_complete``), up to the deadline; the deadline starts once no live agent
         waits for its person."""
@@ -160,35 +133,37 @@ class WorldService(Service):
                 await self._arrived.wait()
             await self._wait_for(self._tick_complete, self.deadline_s)
 
-    async def _wait_for(self, predicate, timeout: float) -> bool:
-        return await wait_until(predicate, self._arrived, timeout)
+    async def _wait_tick(self, t: int) -> tuple[dict[str, str], list[str], list[str]]:
+        """The moves of tick ``t`` the clock lets in: (moves, services down, agents missing)."""
+        if self.clock == "lockstep":
+            await self._lockstep_wait()
+        else:
+            await asyncio.sleep(self.period_s)
+        moves = dict(self.pending)
+        down = [s for s in self.services if s not in self.live]
+        missing = [a for a in self.agents if a not in moves]
+        if missing or down:
+            self.log.warning("tick %d ended without %s", t, ", ".join(
+                [f"the move of {a}" for a in missing] + [f"{s} (down)" for s in down]))
+        return moves, down, missing
 
+    # -- the run ----------------------------------------------------------------------------------
     async def run(self) -> int:
         """Play every iteration (``ticks_done`` counts those completed); exit code 0."""
         self.watch()
         needed = set(self.agents) | set(self.services)
         if not await self._wait_for(lambda: needed <= self.live, self.start_timeout_s):
             self.log.warning("starting without %s", sorted(needed - self.live))
-        if self.physical:
-            self.bodies.start(lambda: self.tick)
-            localised = lambda b: self.bodies.localised(b, self.start_sigma_m)  # noqa: E731
-            if not await self._wait_for(lambda: all(localised(b) for b in self.physical), self.start_timeout_s):
-                self.bodies.stop(self.tick, "robots not localised")
-                lost = [b for b in self.physical if not localised(b)]
-                self.status("failed", -1, f"robots not localised: {lost}")
-                raise RuntimeError(f"no localised pose from the robot of {', '.join(lost)}: "
-                                   "is its gateway up, and does its camera see the markers?")
-            self._take_robot_poses()
+        lost = await self.robots.start(lambda: self.tick, self.start_timeout_s)
+        if lost:
+            self.status("failed", -1, f"robots not localised: {lost}")
+            raise RuntimeError(f"no localised pose from the robot of {', '.join(lost)}: "
+                               "is its gateway up, and does its camera see the markers?")
         try:
             await self._play()
         finally:
-            if self.physical:
-                self.bodies.stop(self.tick, "run finished")
+            self.robots.stop(self.tick, "run finished")
         return 0
-
-    def _tick_complete(self) -> bool:
-        """Lockstep: every agent of the run has moved and every awaited service is live."""
-        return all(a in self.pending for a in self.agents) and all(s in self.live for s in self.services)
 
     def _state(self, now: TickStart, acted: list[str], blocked: list[str], down: list[str]) -> WorldState:
         """The ground truth of the tick ``now`` opened (the final one, ``done``, once the run is over)."""
@@ -206,45 +181,18 @@ class WorldService(Service):
         now = self.world.reset()
         while not now.over:
             t = self.tick = now.tick
-            self._take_robot_poses()
-            for ev in (ev for ev in self.world.events if ev.at == t and ev.action in ("swap", "reset", "turn")):
-                moved = [self.setup.scene.names[i] for i in ev.entities if self.setup.scene.names[i] in self.physical]
-                if moved:
-                    self.log.warning("scripted %s of %s at tick %d: a robot does not perform it", ev.action, moved, t)
+            self.robots.take_poses()
+            self.robots.warn_scripted(t)
             state = self._state(now, acted, blocked, down)
             self.pending = {}
-            self.state = state
-            self.publish(topics.world_state(self.run_id), state)
+            self._publish_state(state)
             start = time.monotonic()
-            if self.clock == "lockstep":
-                await self._lockstep_wait()
-            else:
-                await asyncio.sleep(self.period_s)
-            moves = dict(self.pending)
-            down = [s for s in self.services if s not in self.live]
-            missing = [a for a in self.agents if a not in moves]
-            if missing or down:
-                self.log.warning("tick %d ended without %s", t, ", ".join(
-                    [f"the move of {a}" for a in missing] + [f"{s} (down)" for s in down]))
+            moves, down, missing = await self._wait_tick(t)
             self.tick = t + 1  # anything arriving now is late
-            step = self.world.step({a: m for a, m in moves.items() if a not in self.physical})
-            now, acted, blocked = step.next, list(step.acted), list(step.blocked)
-            if self.physical:
-                r_acted, r_blocked = await self._move_robots(moves)
-                acted = [a for a in self.agents if a in acted or a in r_acted]
-                blocked = [a for a in self.agents if a in blocked or a in r_blocked]
+            now, acted, blocked = await self.robots.step(moves, t)
             self.history.append({"tick": t, "moves": moves, "live": sorted(self.live), "missing": missing,
                                  "down": down, "wait_s": time.monotonic() - start})
             self.ticks_done = t + 1
-        final = self._state(now, acted, blocked, down)
-        self.state = final
-        self.publish(topics.world_state(self.run_id), final)
+        self._publish_state(self._state(now, acted, blocked, down))
         self.status("done", self.ticks_done, f"late moves: {self.late}; states published again: {self.republished}")
         return self.ticks_done
-
-    def watch(self) -> None:
-        self.on(topics.all_moves(self.run_id), MoveMsg, self._on_move)
-        self.on(f"{topics.root(self.run_id)}/status/*", Status, self._on_status)
-        self.bodies.watch()
-        self.bus.watch_alive(topics.all_alive(self.run_id), self._on_alive)
-        self.announce()
