@@ -571,7 +571,7 @@ def test_live_view_follows_the_first_run_it_sees_says_so_and_replays_a_run_direc
 
 def test_move_outcome_names_what_a_move_did_from_the_poses_alone():
     from pcm_lib.moves import MoveSet
-    from services.agent.human import move_outcome
+    from services.agent.person_page import move_outcome
 
     p = ModelParams()
     moves = MoveSet.from_params(p)
