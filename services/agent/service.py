@@ -60,7 +60,6 @@ class AgentService(AgentPort):
             self.valences_said = {int(t): p.encode() for t, p in saved.get("valences_said", {}).items()}
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
         self._news = asyncio.Event()
-        self.decisions = 0
 
     def hear(self, agent: str, tick: int, valence: float) -> None:
         self.heard[agent][tick] = valence
@@ -124,7 +123,6 @@ class AgentService(AgentPort):
                                    "is written again)", t, self.checkpoint, exc.strerror or exc)
         for key, payload in self.said:
             self.bus.publish(key, payload)
-        self.decisions += 1
 
     def say_again(self) -> None:
         """What the last decision said, again: the last two valences first, then the move, diagnostics and mind."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -68,9 +68,6 @@ class CalibrationBoard:
         w, h = self.size_m
         return (f"ChArUco {self.squares_x}x{self.squares_y}, squares {self.square_m * 1000:.1f} mm, "
                 f"markers {self.marker_m * 1000:.1f} mm, {self.dictionary} ({w * 1000:.0f} x {h * 1000:.0f} mm)")
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "CalibrationBoard":

@@ -28,7 +28,6 @@ class EngineLink:
     def __init__(self, host: str = "127.0.0.1", port: int = 0):
         self.addr = (host, port)
         self.sock: socket.socket | None = None
-        self.frames_sent = 0
         self.reset()
 
     def reset(self, engine: tuple[str, int] | None = None) -> None:
@@ -122,6 +121,5 @@ class EngineLink:
             return
         try:
             self.sock.sendto(raw, self.engine)
-            self.frames_sent += 1
         except OSError:
             pass

@@ -41,7 +41,6 @@ class Recorded:
     lights: list[tuple[float, tuple[int, ...]]] = field(default_factory=list)  # (t, centre light colours)
     connects: int = 0
     state_sent: int = 0
-    images_sent: int = 0
 
     def stopped_since(self) -> float | None:
         """When the wheels were last set to zero and stayed there; None while they turn."""
@@ -127,7 +126,6 @@ class RobotProtocol:
         self.session.image_id = (self.session.image_id + 1) % 2**32
         for chunk in image_chunks(minigray.encode(frame), self.session.image_id, self.session.stamp_ms(now)):
             self.link.send_oob([chunk])
-        self.record.images_sent += 1
 
 
 def robot_state(session: Session, now: float, odo: Pose2D, head: float, lifted: bool,
