@@ -135,31 +135,7 @@ class Replay:
             for (t0, at0, _), (t1, at1, poses1) in zip(self.states, self.states[1:]):
                 if self.step:
                     await asyncio.to_thread(input, f"tick {t0}: Enter to play it ")
-                started = time.monotonic()
-                sent = []
-                for body in self.robots:
-                    fwd, turn = move_between(bodies.poses[body].pose, poses1[body])
-                    if abs(fwd) < self.min_forward_m and abs(turn) < self.min_turn_rad:
-                        continue
-                    sent.append(body)
-                    bodies.command(body, t0, max(-0.5, min(0.5, fwd)), turn, poses1[body])
-                if not await self._until(lambda: all(bodies.outcome(b) for b in sent), 20.0):
-                    echo(f"# tick {t0}: no outcome from {[b for b in sent if not bodies.outcome(b)]}")
-                await asyncio.sleep(0.15)  # a fresh pose after the move
-                row = {"tick": t1, "seconds": None}
-                for body in self.robots:
-                    meas = bodies.poses[body].pose
-                    out = bodies.outcome(body) if body in sent else None
-                    err = math.hypot(meas[0] - poses1[body][0], meas[1] - poses1[body][1])
-                    row[body] = {"recorded": poses1[body], "measured": meas, "error_m": err,
-                                 "status": out.status if out else ("stay" if body not in sent else "lost"),
-                                 "reason": out.reason if out else ""}
-                wait = (at1 - at0) / self.speed - (time.monotonic() - started)
-                if wait > 0:
-                    await asyncio.sleep(wait)
-                if self.pause_s:
-                    await asyncio.sleep(self.pause_s)
-                row["seconds"] = time.monotonic() - started
+                row = await self._play_tick(bodies, t0, t1, poses1, (at1 - at0) / self.speed, echo)
                 self.rows.append(row)
                 echo(f"{t1:>6} " + "  ".join(f"{b}: {row[b]['status']:<6} error {1000 * row[b]['error_m']:6.1f} mm"
                                              for b in self.robots) + f"  ({row['seconds']:.2f} s)")
@@ -171,6 +147,36 @@ class Replay:
             await asyncio.sleep(0.1)
             await self._stop_processes()
 
+    async def _play_tick(self, bodies: RobotBodies, t0: int, t1: int, poses1: dict[str, tuple[float, float, float]],
+                         duration_s: float, echo) -> dict:
+        """Tick ``t0``: each robot moved from its measured pose to its recorded pose of ``t1``, then the rest of
+        ``duration_s`` and the pause; its row of replay.json."""
+        started = time.monotonic()
+        sent = []
+        for body in self.robots:
+            fwd, turn = move_between(bodies.poses[body].pose, poses1[body])
+            if abs(fwd) < self.min_forward_m and abs(turn) < self.min_turn_rad:
+                continue
+            sent.append(body)
+            bodies.command(body, t0, max(-0.5, min(0.5, fwd)), turn, poses1[body])
+        if not await self._until(lambda: all(bodies.outcome(b) for b in sent), 20.0):
+            echo(f"# tick {t0}: no outcome from {[b for b in sent if not bodies.outcome(b)]}")
+        await asyncio.sleep(0.15)  # a fresh pose after the move
+        row = {"tick": t1, "seconds": None}
+        for body in self.robots:
+            meas = bodies.poses[body].pose
+            out = bodies.outcome(body) if body in sent else None
+            err = math.hypot(meas[0] - poses1[body][0], meas[1] - poses1[body][1])
+            row[body] = {"recorded": poses1[body], "measured": meas, "error_m": err,
+                         "status": out.status if out else ("stay" if body not in sent else "lost"),
+                         "reason": out.reason if out else ""}
+        wait = duration_s - (time.monotonic() - started)
+        if wait > 0:
+            await asyncio.sleep(wait)
+        if self.pause_s:
+            await asyncio.sleep(self.pause_s)
+        row["seconds"] = time.monotonic() - started
+        return row
 
 def main(args) -> int:
     """``pcm replay`` (services/cli/tools.py declares its options)."""

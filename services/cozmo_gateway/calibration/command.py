@@ -132,24 +132,27 @@ def run(args: argparse.Namespace) -> int:
             Path(args.save_frames).mkdir(parents=True, exist_ok=True)
             for name, f in zip(names, frames):
                 cv2.imwrite(str(Path(args.save_frames) / f"{name}.png"), f)
-        try:
-            calibrate_from_frames(frames, board, args.out, names=names, min_views=args.min_views)
-        except CalibrationError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
-        return 0
+        return calibrate_command(frames, names, board, args)
     if args.images:
         try:
             frames, names = load_frames(args.images)
         except CalibrationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        try:
-            calibrate_from_frames(frames, board, args.out, names=names, min_views=args.min_views)
-        except CalibrationError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
-        except OSError as exc:
-            print(f"error: {args.out}: {exc}", file=sys.stderr)
-            return 2
+        return calibrate_command(frames, names, board, args)
+    return 0
+
+
+def calibrate_command(frames: list[np.ndarray], names: list[str], board: CalibrationBoard,
+                      args: argparse.Namespace) -> int:
+    """Calibrate from the frames and write ``--out``: 0 done, 1 the frames gave no calibration, 2 ``--out``
+    cannot be written."""
+    try:
+        calibrate_from_frames(frames, board, args.out, names=names, min_views=args.min_views)
+    except CalibrationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"error: {args.out}: {exc}", file=sys.stderr)
+        return 2
     return 0
