@@ -1,4 +1,4 @@
-"""The physical bodies of a run, seen from what drives them (the world service, ``pcm replay``).
+"""The physical bodies of a run, seen from what drives them (the world's ``physical.PhysicalAgents``, ``pcm replay``).
 
 ``RobotBodies`` keeps each body's latest measured pose (``RobotPose`` from its
 gateway), numbers the moves it sends (``RobotCommand``; one counter for every
