@@ -377,6 +377,19 @@ def test_command_refuses_what_it_cannot_use(tmp_path, views, capsys):
     assert "marker_m" in capsys.readouterr().err and not (tmp_path / "b.png").exists()
 
 
+def test_an_out_that_cannot_be_written_is_one_line_and_exit_2_whatever_the_frames_came_from(tmp_path, views, capsys):
+    """The frames of a robot's camera (``--robot``) and of a folder (``--images``) end in the same step."""
+    from services.cozmo_gateway.calibration.command import calibrate_command
+
+    (tmp_path / "a-file").write_text("")
+    out = tmp_path / "a-file" / "camera.toml"
+    args = parse(["calibrate", "--images", str(tmp_path), "--out", str(out)])
+    names = [f"robot-{i:02d}" for i in range(len(views[0]))]
+    assert calibrate_command(views[0], names, BOARD, args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {out}:") and not out.exists()
+
+
 # what it is for ---------------------------------------------------------------------------
 
 
