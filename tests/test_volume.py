@@ -17,6 +17,7 @@ The viewer frame (up, right, front) in units is re-implemented here
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -155,6 +156,10 @@ def field_planes(params: ModelParams):
     ]
 
 
+class OracleOpen(AssertionError):
+    """The oracle could not close the clipped mesh."""
+
+
 def sliced_oracle(verts_units: np.ndarray, faces: np.ndarray, params: ModelParams) -> float:
     """Exact v_p by trimesh: slice+cap by the five planes, map the vertices by phi, take .volume.
 
@@ -162,19 +167,28 @@ def sliced_oracle(verts_units: np.ndarray, faces: np.ndarray, params: ModelParam
     because trimesh's cap step needs networkx (not installed) whenever the cut
     is not exactly one polygon: an empty cut, or a non-convex body cut in two.
     Convex bodies never hit that; for the L prism, such cuts raise
-    ModuleNotFoundError and the caller skips the placement.
+    ModuleNotFoundError and the caller skips the placement.  Capping a cut of an
+    already capped mesh can leave it open, depending on the last bits of the
+    vertices (so on the CPU's floating point kernels); the field is the same
+    intersection in any order of its planes, so the next order is tried until
+    trimesh closes the mesh (none: ``OracleOpen``).
     """
-    mesh = trimesh.Trimesh(verts_units, faces, process=False)
-    for normal, origin in field_planes(params):
-        d = (mesh.vertices - origin) @ normal
-        if (d <= 0.0).all():
-            return 0.0
-        if (d >= 0.0).all():
-            continue
-        mesh = slice_mesh_plane(mesh, normal, origin, cap=True)
-        if mesh is None or len(mesh.faces) == 0:
-            return 0.0
-    assert mesh.is_watertight
+    planes = field_planes(params)
+    for order in itertools.permutations(range(len(planes))):
+        mesh = trimesh.Trimesh(verts_units, faces, process=False)
+        for normal, origin in (planes[k] for k in order):
+            d = (mesh.vertices - origin) @ normal
+            if (d <= 0.0).all():
+                return 0.0
+            if (d >= 0.0).all():
+                continue
+            mesh = slice_mesh_plane(mesh, normal, origin, cap=True)
+            if mesh is None or len(mesh.faces) == 0:
+                return 0.0
+        if mesh.is_watertight:
+            break
+    else:
+        raise OracleOpen("trimesh left every order's cut open")
     return float(trimesh.Trimesh(projective_chart(mesh.vertices, params.c), mesh.faces, process=False).volume)
 
 
