@@ -506,8 +506,11 @@ def test_an_oversized_payload_is_counted_without_being_copied_into_python():
         until(lambda: moves, send=move(0))  # the subscription has reached the router
         big = b"x" * (10 * 1024 * 1024)
         tracemalloc.start()
-        sender.put(topics.move("r", "agent1"), big)
-        sender.put(topics.move("r", "agent1"), move(1))
+        # BLOCK: under the default congestion control (drop) a loaded router may drop the 10 MB
+        # sample before the service ever sees it, and there would be nothing to count
+        block = zenoh.CongestionControl.BLOCK
+        sender.put(topics.move("r", "agent1"), big, congestion_control=block)
+        sender.put(topics.move("r", "agent1"), move(1), congestion_control=block)
         until(lambda: 1 in moves)  # in order after the big one, from the same publisher
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
