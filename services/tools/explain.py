@@ -31,11 +31,6 @@ class ExplainError(ValueError):
     """A recording, agent or tick that cannot be explained (one line, exit 2)."""
 
 
-def load_mind(path: Path, agent: str, tick: int) -> MindMsg:
-    """The agent's ``pcm.Mind`` message of ``tick`` in the recording at ``path`` (a run.mcap or its directory)."""
-    return load_decision(path, agent, tick)[0]
-
-
 def load_decision(path: Path, agent: str, tick: int) -> tuple[MindMsg, float | None]:
     """The agent's ``pcm.Mind`` message of ``tick``, and the FE of its present field at that tick (its
     ``pcm.Diagnostics`` ``fe``: what ``pcm run``, ``pcm inspect`` and the view show; None if not recorded)."""

@@ -40,7 +40,6 @@ from .web import WebFront
 
 log = logging.getLogger("pcm.view")
 
-TELEPORTS = ("swap", "reset")  # events that move a body's position without a move of its own
 
 
 class Timeline:
