@@ -13,8 +13,9 @@ from pcm_lib.mind import AgentSpec, Mind
 from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
 from pcm_lib.perspective import Scene
-from pcm_lib.planning import PlanningProblem, plan_fast, plan_reference
+from pcm_lib.planning import PlanningProblem, plan_fast, plan_reference, replay_path
 from pcm_lib.planning import fast as fast_module
+from pcm_lib.planning.problem import tree_path
 from pcm_lib.visibility import Tracks, sightings
 from pcm_lib.world import World
 
@@ -131,6 +132,7 @@ def test_fast_planner_matches_reference_on_mixed_bodies_and_move_sets():
         (PARAMS, MoveSet(("stay", "forward", "left", "right", "veer"), np.array([0.0, 0.06, 0.0, 0.0, 0.05]),
                          np.radians([0.0, 0.0, 40.0, -40.0, 20.0]))),
     ]
+    variants += [(GROWING, None), (GROWING.model_copy(update={"allow_backward": True}), variants[-1][1])]
     for k, (params, moves) in enumerate(variants):
         for seed in range(3):
             rng = np.random.default_rng(50 + 10 * k + seed)
@@ -145,6 +147,85 @@ def test_fast_planner_matches_reference_on_mixed_bodies_and_move_sets():
             ref = plan_reference(prob, np.random.default_rng(seed))
             np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
             assert fast.move == ref.move
+
+
+# imagination at the world's speed at the first step, one world step faster at each deeper one
+GROWING = ModelParams(far_units=100.0, imagined_step_scale=1.0, imagined_step_growth=1.0)
+
+
+def with_params(prob, params, **change):
+    """The same decision in a scene with other parameters (and other fields of the problem changed)."""
+    sc = prob.scene
+    fields = dict(subject=prob.subject, poses=prob.poses, attributed=prob.attributed, prefs=prob.prefs, im=prob.im,
+                  dp=prob.dp, pred=prob.pred, scb=prob.scb, moves=prob.moves) | change
+    return PlanningProblem(Scene(sc.names, sc.bodies, sc.n_agents, params), **fields)
+
+
+@pytest.mark.parametrize("n_agents,dp,pred,seed", [(a, dp, pred, seed) for a in (2, 3) for dp in (2, 3)
+                                                   for pred in (False, True) for seed in range(3)
+                                                   if not (a == 3 and dp == 3 and seed > 0)])
+def test_fast_planner_matches_reference_when_the_imagined_step_grows_with_depth(n_agents, dp, pred, seed):
+    """Growth on: the fast planner's per-level poses (no shared subtrees) against the node-by-node oracle."""
+    rng = np.random.default_rng(3000 + 1000 * n_agents + 100 * dp + 10 * pred + seed)
+    base = random_problem(rng, n_agents, dp, pred, half_width=0.35)  # close: imagined collisions happen
+    for params in (GROWING, GROWING.model_copy(update={"imagined_step_scale": 2.0, "imagined_step_growth": 0.5})):
+        prob = with_params(base, params)
+        fast, ref = plan_fast(prob, np.random.default_rng(seed)), plan_reference(prob, np.random.default_rng(seed))
+        np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
+        assert fast.move == ref.move
+
+
+def test_imagined_poses_at_each_depth_are_where_the_growing_step_puts_them():
+    """At depth k a forward step is step * (scale + growth (k - 1)); turns keep the world's angle.
+
+    Two agents in open space, Pred on.  Along the subject's all-forward path (in
+    both planners' trees and walked one state at a time), its position advances
+    by 0.06, 0.12, 0.18 m (scale 1, growth 1); the other's predicted move at each
+    depth moves it by 0 (a stay or a turn) or by that depth's step.
+    """
+    scene = Scene(("agent1", "agent2", "cube1", "cube2"), (ROBOT, ROBOT, CUBE, CUBE), 2, GROWING)
+    poses = np.array([[0.0, 0.0, 0.3], [-0.6, 0.5, -0.5], [0.2, -0.8, 0.0], [-0.7, -0.6, 0.0]])
+    prob = PlanningProblem(scene, 0, poses, np.repeat(poses[None], 2, axis=0), np.full((2, 4), 0.5) + [0, 0, 0.4, 0],
+                           np.array([[0.9, 0.1], [0.1, 0.9]]), 3, True, False, MoveSet.from_params(GROWING))
+    m, fwd, left = len(prob.moves), prob.moves.index("forward"), prob.moves.index("left")
+    steps = 0.06 * np.array([1.0, 2.0, 3.0])
+    heading = np.array([np.cos(0.3), np.sin(0.3)])
+    ahead = steps.cumsum()[:, None] * heading
+    leaf = fwd * (m * m + m + 1)
+    walked = replay_path(prob, np.array([fwd] * 3))
+    for plan in (plan_fast(prob, np.random.default_rng(0)), plan_reference(prob, np.random.default_rng(0))):
+        path = tree_path(plan.tree, m, leaf)
+        np.testing.assert_allclose(path.agents[:, 0, :2], ahead, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(path.agents, walked.agents, rtol=0, atol=1e-12)
+        other = np.diff(np.concatenate([poses[None, 1, :2], path.agents[:, 1, :2]]), axis=0)
+        moved = np.linalg.norm(other, axis=1)
+        assert all(np.isclose(d, 0, atol=1e-12) or np.isclose(d, steps[k], atol=1e-12) for k, d in enumerate(moved))
+        turned = tree_path(plan.tree, m, fwd * m * m + left * m + fwd)  # forward, left, forward
+        np.testing.assert_allclose(turned.agents[1, 0], [*ahead[0], 0.3 + np.radians(40.0)], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(turned.agents[2, 0, :2], ahead[0] + steps[2] * np.array(
+            [np.cos(0.3 + np.radians(40.0)), np.sin(0.3 + np.radians(40.0))]), rtol=0, atol=1e-12)
+
+
+def test_a_longer_deeper_step_is_still_blocked_in_imagination():
+    """A cube 0.25 m ahead: the first step (0.06 m) is free, the second (0.12 m, to 0.18 m) would enter it.
+
+    The subject keeps its position at depth 2 (Algorithm 3's blocked move), where
+    the same step without growth (to 0.12 m) is free, and without imagined
+    collisions it goes through to 0.18 m.
+    """
+    scene = Scene(("agent", "cube"), (ROBOT, CUBE), 1, GROWING)
+    poses = np.array([[0.0, 0.0, 0.0], [0.25, 0.0, 0.0]])
+    prob = PlanningProblem(scene, 0, poses, poses[None], np.array([[0.5, 0.9]]), np.eye(1), 2, False, False,
+                           MoveSet.from_params(GROWING))
+    fwd = prob.moves.index("forward")
+    leaf = fwd * len(prob.moves) + fwd
+    for params, x in ((GROWING, [0.06, 0.06]), (GROWING.model_copy(update={"imagined_step_growth": 0.0}), [0.06, 0.12]),
+                      (GROWING.model_copy(update={"imagined_collisions": False}), [0.06, 0.18])):
+        p = with_params(prob, params)
+        fast, ref = plan_fast(p, np.random.default_rng(0)), plan_reference(p, np.random.default_rng(0))
+        np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
+        for plan in (fast, ref):
+            np.testing.assert_allclose(tree_path(plan.tree, len(p.moves), leaf).agents[:, 0, 0], x, rtol=0, atol=1e-12)
 
 
 def test_prediction_changes_the_plan_somewhere():

@@ -44,7 +44,11 @@ class _Poses:
     m is blocked by an object of the mover's world (agents are tested per state);
     ``next``: each move's result with only the objects in the way; ``near[i]``:
     the agents that can block agent i at all (every other pair's test is skipped).
-    A move that leaves a pose unchanged maps to the same id: its subtree is shared.
+    A move that leaves a pose unchanged maps to the same id (its subtree is
+    shared) while every depth steps alike; when the imagined step grows with
+    depth (``problem.imagined_step_lengths``) every move makes a pose of the
+    next level, so that a pose's level is the depth it was reached at and the
+    move from it is the next depth's.
 
     Ids: an agent that does not move has one; a mover has a block, its pose at
     the root then level by level the new poses (local index l's children at
@@ -56,10 +60,11 @@ class _Poses:
     def __init__(self, prob: PlanningProblem, movers: list[int]):
         sc, moves = prob.scene, prob.moves
         a, m, dp = sc.n_agents, len(moves), prob.dp
-        fwd, turn = prob.forward_m.tolist(), moves.turn_rad.tolist()
+        fwd, turn = prob.forward_m[0].tolist(), moves.turn_rad.tolist()
         self.prob = prob
+        by_depth = bool((prob.forward_m != prob.forward_m[0]).any())
         # each move's free and blocked result as a column of [parent, the parent's new poses]
-        moved = [j for j in range(m) if fwd[j] != 0.0 or turn[j] != 0.0]
+        moved = [j for j in range(m) if fwd[j] != 0.0 or turn[j] != 0.0 or by_depth]
         free_col = [moved.index(j) + 1 if j in moved else 0 for j in range(m)]
         held_col, extra = [], []
         for j in range(m):
@@ -70,7 +75,9 @@ class _Poses:
                 extra.append(j)
                 held_col.append(len(moved) + len(extra))
         n = len(moved) + len(extra)
-        step_f = np.array([fwd[j] for j in moved] + [0.0] * len(extra))  # a blocked step keeps x, y (x + 0 cos)
+        # each level's steps; a blocked step keeps x, y (x + 0 cos)
+        level_f = np.array([[row[j] for j in moved] + [0.0] * len(extra) for row in prob.forward_m.tolist()])
+        step_f = level_f[0]
         step_t = np.array([turn[j] for j in moved + extra])
         still = [i for i in range(a) if i not in movers]
         size = sum(n**k for k in range(dp + 1))  # a mover's block
@@ -88,14 +95,14 @@ class _Poses:
         np.cos(frame[2], out=frame[3])  # the roots' (the rest is overwritten level by level)
         np.sin(frame[2], out=frame[4])
         lo, width = 0, 1
-        for _ in range(dp):
+        for level in range(dp):
             x, y, th = block[0, :, lo : lo + width, None], block[1, :, lo : lo + width, None], block[2, :, lo : lo + width, None]
             new = block[:, :, lo + width : lo + width * (1 + n)].reshape(5, len(movers), width, n)
             np.add(th, step_t, out=new[2])
             np.cos(new[2], out=new[3])
             np.sin(new[2], out=new[4])
-            np.add(x, np.multiply(step_f, new[3]), out=new[0])
-            np.add(y, np.multiply(step_f, new[4]), out=new[1])
+            np.add(x, np.multiply(level_f[level], new[3]), out=new[0])
+            np.add(y, np.multiply(level_f[level], new[4]), out=new[1])
             lo, width = lo + width, width * n
         local = np.arange(size)[:, None]
         cols = np.array([free_col, held_col])[:, None]  # column c >= 1 of pose l (expanded): its new pose c - 1

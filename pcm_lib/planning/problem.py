@@ -20,7 +20,40 @@ import numpy as np
 
 from ..appraisal import perceived_value, view_kl
 from ..moves import MoveSet, resolve_moves
+from ..params import ModelParams
 from ..perspective import FieldView, Scene, _pose_geometry, field_free_energy, pose_table, view_fields
+
+
+def imagined_step_lengths(forward_m: np.ndarray, dp: int, params: ModelParams) -> np.ndarray:
+    """The forward distance of each move at each imagined depth, (dp, M).
+
+    Parameters
+    ----------
+    forward_m : ndarray, shape (M,)
+        Each move's forward distance in the world, in metres.
+    dp : int
+        The depth of the tree.
+    params : ModelParams
+        Gives ``imagined_step_scale`` (s) and ``imagined_step_growth`` (g).
+
+    Returns
+    -------
+    ndarray, shape (dp, M)
+        Row k - 1: forward_m * (s + g (k - 1)), the moves imagined at depth k.
+
+    Notes
+    -----
+    Appendix, 'Note on performance' (b): '"Blurring" while planning ... movement
+    actions could be faster while predicting (speed(agent) < speed_pred(agent))
+    and accelerate with tree depth.'  The speed grows linearly with depth, the
+    simplest form of 'accelerate' (the paper gives no law and no figure).  Turns
+    are not scaled: the paper's repertoire sets 'moving in a given direction'
+    apart from 'orienting in a given direction', and its 'speed' is a speed of
+    movement.  With g = 0 every depth moves at s times the world's step
+    (docs/model.md, rows 'speed in imagination' and 'acceleration with depth').
+    """
+    factor = params.imagined_step_scale + params.imagined_step_growth * np.arange(dp)
+    return np.asarray(forward_m, dtype=float)[None] * factor[:, None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,7 +70,7 @@ class PlanningProblem:
     pred: bool
     scb: bool
     moves: MoveSet
-    forward_m: np.ndarray = field(init=False)  # imagined step lengths
+    forward_m: np.ndarray = field(init=False)  # (dp, M) imagined step lengths at each depth
     objects: np.ndarray = field(init=False)  # (A, O, 3) objects of each agent's world
 
     def __post_init__(self) -> None:
@@ -52,7 +85,7 @@ class PlanningProblem:
         attributed = np.array(self.attributed, dtype=float)
         attributed[self.subject] = self.poses
         object.__setattr__(self, "attributed", attributed)
-        object.__setattr__(self, "forward_m", self.moves.forward_m * sc.params.imagined_step_scale)
+        object.__setattr__(self, "forward_m", imagined_step_lengths(self.moves.forward_m, self.dp, sc.params))
         object.__setattr__(self, "objects", attributed[:, a:])
 
     @property
@@ -157,15 +190,16 @@ def other_cost(prob: PlanningProblem, agent: int, agents: np.ndarray) -> np.ndar
     return evaluate(prob, [other_request(prob, agent, agents)])[0]
 
 
-def candidate_poses(prob: PlanningProblem, mover: int, world: np.ndarray) -> np.ndarray:
-    """The mover's pose after each imagined move, (N, M, 3), in the given world (N, E, 3)."""
+def candidate_poses(prob: PlanningProblem, mover: int, world: np.ndarray, depth: int) -> np.ndarray:
+    """The mover's pose after each move imagined at ``depth`` (1: the first), (N, M, 3), in the given world (N, E, 3)."""
     sc = prob.scene
     others = [i for i in range(sc.n_entities) if i != mover]
     if sc.params.imagined_collisions:
         obstacles, radii = world[:, others, :2], sc.radii[others]
     else:
         obstacles, radii = world[:, :0, :2], sc.radii[:0]
-    return resolve_moves(world[:, mover], prob.forward_m, prob.moves.turn_rad, sc.radii[mover], obstacles, radii)
+    return resolve_moves(world[:, mover], prob.forward_m[depth - 1], prob.moves.turn_rad, sc.radii[mover], obstacles,
+                         radii)
 
 
 def first_min(values: np.ndarray, tol: float) -> np.ndarray:
@@ -277,12 +311,12 @@ def replay_path(prob: PlanningProblem, moves: np.ndarray) -> ImaginedPath:
         if prob.pred:
             before = state.copy()
             for o in prob.others:
-                cand = candidate_poses(prob, o, world_of(prob, o, before[None]))[0]
+                cand = candidate_poses(prob, o, world_of(prob, o, before[None]), k + 1)[0]
                 trials = np.repeat(before[None], n_moves, axis=0)
                 trials[:, o] = cand
                 predicted[k, o] = int(first_min(other_cost(prob, o, trials), tol))
                 state[o] = cand[predicted[k, o]]
-        state[s] = candidate_poses(prob, s, world_of(prob, s, state[None]))[0, move]
+        state[s] = candidate_poses(prob, s, world_of(prob, s, state[None]), k + 1)[0, move]
         agents.append(state.copy())
         costs.append(float(subject_cost(prob, state[None])[0]))
         fe = fe + costs[-1] / prob.dp

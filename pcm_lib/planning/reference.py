@@ -14,23 +14,23 @@ from .problem import (Plan, PlanningProblem, Tree, candidate_poses, first_min, m
                       world_of)
 
 
-def _moved(prob: PlanningProblem, agents: np.ndarray, mover: int, move: int) -> np.ndarray:
+def _moved(prob: PlanningProblem, agents: np.ndarray, mover: int, move: int, depth: int) -> np.ndarray:
     state = agents.copy()
-    state[mover] = candidate_poses(prob, mover, world_of(prob, mover, agents[None]))[0, move]
+    state[mover] = candidate_poses(prob, mover, world_of(prob, mover, agents[None]), depth)[0, move]
     return state
 
 
-def _predict(prob: PlanningProblem, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The state after the others' predicted moves, and each agent's predicted move (A,) (-1: the subject)."""
+def _predict(prob: PlanningProblem, agents: np.ndarray, depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """The state after the others' predicted moves at ``depth``, and each agent's predicted move (A,) (-1: the subject)."""
     out = agents.copy()
     picked = np.full(len(agents), -1)
     for a in prob.others:
         costs = []
         for m in range(len(prob.moves)):
-            trial = _moved(prob, agents, a, m)
+            trial = _moved(prob, agents, a, m, depth)
             costs.append(float(other_cost(prob, a, trial[None])[0]))
         best = int(first_min(np.array(costs), prob.scene.params.tie_tolerance))
-        out[a] = _moved(prob, agents, a, best)[a]
+        out[a] = _moved(prob, agents, a, best, depth)[a]
         picked[a] = best
     return out, picked
 
@@ -45,10 +45,10 @@ def plan_reference(prob: PlanningProblem, rng: np.random.Generator) -> Plan:
     def explore(agents: np.ndarray, depth: int, fe: float) -> None:
         picked = np.full(a, -1)
         if prob.pred:
-            agents, picked = _predict(prob, agents)
+            agents, picked = _predict(prob, agents, depth)
         predicted[depth - 1].append(picked)
         for m in range(len(prob.moves)):
-            child = _moved(prob, agents, s, m)
+            child = _moved(prob, agents, s, m, depth)
             cost = float(subject_cost(prob, child[None])[0])
             states[depth - 1].append(child)
             costs[depth - 1].append(cost)
