@@ -181,7 +181,8 @@ def test_imagined_poses_at_each_depth_are_where_the_growing_step_puts_them():
     Two agents in open space, Pred on.  Along the subject's all-forward path (in
     both planners' trees and walked one state at a time), its position advances
     by 0.06, 0.12, 0.18 m (scale 1, growth 1); the other's predicted move at each
-    depth moves it by 0 (a stay or a turn) or by that depth's step.
+    depth moves it by 0 (a stay or a turn) or by that depth's step (here: a turn,
+    then 0.12 and 0.18 m).
     """
     scene = Scene(("agent1", "agent2", "cube1", "cube2"), (ROBOT, ROBOT, CUBE, CUBE), 2, GROWING)
     poses = np.array([[0.0, 0.0, 0.3], [-0.6, 0.5, -0.5], [0.2, -0.8, 0.0], [-0.7, -0.6, 0.0]])
@@ -200,6 +201,7 @@ def test_imagined_poses_at_each_depth_are_where_the_growing_step_puts_them():
         other = np.diff(np.concatenate([poses[None, 1, :2], path.agents[:, 1, :2]]), axis=0)
         moved = np.linalg.norm(other, axis=1)
         assert all(np.isclose(d, 0, atol=1e-12) or np.isclose(d, steps[k], atol=1e-12) for k, d in enumerate(moved))
+        np.testing.assert_allclose(moved, [0.0, steps[1], steps[2]], rtol=0, atol=1e-12)  # it turns, then steps twice
         turned = tree_path(plan.tree, m, fwd * m * m + left * m + fwd)  # forward, left, forward
         np.testing.assert_allclose(turned.agents[1, 0], [*ahead[0], 0.3 + np.radians(40.0)], rtol=0, atol=1e-12)
         np.testing.assert_allclose(turned.agents[2, 0, :2], ahead[0] + steps[2] * np.array(
