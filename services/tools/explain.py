@@ -133,7 +133,8 @@ def explain(msg: MindMsg, top: int = TOP_TERMS, present_fe: float | None = None)
                      f"{th:+.2f} rad)  C_s {step.cost:.6f}" + (f"  predicted: {pred}" if pred else ""))
         before = step.poses[me]
     if blocked:
-        lines.append("  (blocked: in imagination, where a step is imagined_step_scale times the world's (docs/model.md);"
+        lines.append("  (blocked: in imagination, where a step is imagined_step_scale + imagined_step_growth (k - 1) times"
+                     " the world's at depth k (docs/model.md);"
                      " the same move may go through in the world)")
     terms = path_terms(msg)
     total = sum(v for _, v in terms)
