@@ -150,7 +150,7 @@ class Mind:
         if last is not None and last[0] == where:
             view, batch = last[2]
             if used == [s]:  # C_s's batch is the own field: its mu serves both
-                values = field_values(sc, view, self.prefs[s])
+                values = field_values(sc, view, prob.prefs[s])
                 fe_b, mu = values_free_energy(sc, batch, values), values[0]
             else:
                 fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
@@ -158,7 +158,7 @@ class Mind:
         else:
             fe, view, batch = self._current_cost_and_field(prob, own)
         if mu is None:
-            mu = field_values(sc, view, self.prefs[s])[0]
+            mu = field_values(sc, view, prob.prefs[s])[0]
         others = np.arange(sc.n_entities) != s
         e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
         out = (fe, view, mu, e_pos, e_neg)

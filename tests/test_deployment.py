@@ -52,6 +52,12 @@ def test_pcm_lib_alone_refuses_the_deployment_keys(tmp_path):
      "agents.1.kind: Input should be 'pcm' or 'human'"),
     (("[conditions.dp2.agents.agent1]\ndp = 2", '[conditions.dp2.agents.agent1]\ndp = 2\nkind = "person"'),
      "conditions.dp2.agents.agent1.kind: Input should be 'pcm' or 'human'"),
+    # a malformed table around a deployment key: the model's own validation names what is wrong
+    (('name = "agent2"\nprefs', 'kind = "human"\nprefs'), "agents.1.name: Field required"),
+    (('{ name = "agent1", kind = "agent", body = "cozmo" }', '{ name = "agent1", body = "cozmo", robot = "c" }'),
+     "entities.0.kind: Field required"),
+    (('{ name = "agent1", kind = "agent", body = "cozmo" }', '{ kind = "agent", body = "cozmo", robot = "c" }'),
+     "entities.0.name: Field required"),
 ])
 def test_a_bad_deployment_key_names_its_field(tmp_path, replacement, message):
     path = scenario_file(tmp_path, replacement)
@@ -106,3 +112,24 @@ def test_an_experiment_refuses_a_file_that_deploys_people_or_robots_naming_them(
     assert not (tmp_path / "exp").exists()
     from services.runtime.deployment import load_simulated
     assert load_simulated("situation1") == load_scenario("situation1")
+
+
+@pytest.mark.parametrize("transport", ["direct", "inproc"])
+def test_robots_need_the_zenoh_transport_and_people_are_played_by_their_minds_off_it(tmp_path, transport):
+    """Off zenoh no gateway runs: a robot is refused in one line before anything starts; a person the
+    file names is played by its PCM mind, and the run says so."""
+    robot = scenario_file(tmp_path, ROBOT_ENTITY, name="robot.toml")
+    r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(robot), "--transport", transport,
+                        "--out", str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 2 and r.stderr.strip() == (
+        f"error: agent1 (robot = 'cozmo1'): robots need their gateway processes: run physical bodies with "
+        f"--transport zenoh, not {transport}")
+    assert not (tmp_path / "r").exists()
+    if transport == "direct":  # a whole run, kept to the fast transport
+        person = scenario_file(tmp_path, HUMAN_AGENT, name="person.toml")
+        r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(person), "--transport", transport,
+                            "--out", str(tmp_path / "p")], capture_output=True, text=True, cwd=ROOT,
+                           timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert ('# agent2 (kind = "human") is played by its PCM mind: a person plays only over --transport zenoh'
+                in r.stderr.splitlines())

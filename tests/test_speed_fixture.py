@@ -29,7 +29,10 @@ CROSS_PLATFORM_RTOL = 1e-9
 
 def _platform() -> dict:
     from numpy import __version__
-    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
     return {"numpy": __version__, "simd": [t for t in __cpu_dispatch__ if __cpu_features__.get(t)]}
 
 

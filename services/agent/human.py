@@ -29,10 +29,8 @@ from pcm_lib.moves import MoveSet
 from pcm_lib.scenario import Setup
 
 from ..runtime.bus import Bus
-from .person_page import HttpPortError, PersonPage, http_port_error
+from .person_page import PersonPage, http_port_error
 from .port import AgentPort
-
-__all__ = ["HttpPortError", "HumanService", "http_port_error"]  # the page's port errors, as the launcher reads them
 
 
 class HumanService(AgentPort):

@@ -14,9 +14,9 @@ from pathlib import Path
 from pcm_lib.scenario import ScenarioError
 from pcm_lib.simulation import run as run_direct
 
-from ..agent.human import HttpPortError
+from ..agent.person_page import HttpPortError
 from ..runtime.bus import BusError, connection_args
-from ..runtime.deployment import Deployment, load_deployed
+from ..runtime.deployment import Deployment, check_transport, load_deployed
 from ..runtime.node import (SERVICES, RunSpec, check_run_id, gateway_robot, parse_params, physical_robots, resolve,
                             serve_on)
 from ..runtime.security import CredentialsError, client_credentials, service_user
@@ -49,12 +49,13 @@ def _check_pages(args: argparse.Namespace, deployment: Deployment) -> None:
         check_http_port(view_port, "--view-port")
 
 
-def _check_robots(args: argparse.Namespace, spec: RunSpec, setup, deployment: Deployment) -> None:
-    """A whole run's robots: those its scenario file names are in its robots file, and only the zenoh
-    transport runs their gateways (a ScenarioError or ValueError before anything starts)."""
-    if physical_robots(spec, setup, deployment) and args.transport != "zenoh":
-        raise ValueError(f"robots need their gateway processes: run physical bodies with --transport zenoh, "
-                         f"not {args.transport}")
+def _check_robots(args: argparse.Namespace, spec: RunSpec, setup, deployment: Deployment) -> list[str]:
+    """A whole run's deployment: only the zenoh transport runs robots' gateways, and the robots its
+    scenario file names are in its robots file (a ScenarioError or ValueError before anything
+    starts); the notices ``check_transport`` gives for people played by their minds."""
+    notices = check_transport(deployment, spec.robots, args.transport)
+    physical_robots(spec, setup, deployment)
+    return notices
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -67,7 +68,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         setup, initial, deployment = resolve(spec)
         if args.service is None:
             _check_pages(args, deployment)
-            _check_robots(args, spec, setup, deployment)
+            for line in _check_robots(args, spec, setup, deployment):
+                print(line, file=sys.stderr)
         if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
         if args.service == "gateway":

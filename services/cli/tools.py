@@ -63,7 +63,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # the page's port
-        from ..agent.human import http_port_error
+        from ..agent.person_page import http_port_error
 
         print(f"error: {http_port_error(args.http_port, exc)}", file=sys.stderr)
         return 2

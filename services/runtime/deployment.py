@@ -71,13 +71,16 @@ def split_deployment(data: dict, source: str = "<scenario>",
     for i, e in enumerate(_list(data, "entities")):
         robot = _take(e, "robot", _ROBOT, f"entities.{i}.robot", source)
         if robot is not None:
-            if e.get("kind") != "agent":
+            if e.get("kind") not in (None, "agent"):  # a missing kind is parse_scenario's to name
                 raise ScenarioError(f"{source}: invalid scenario: entities.{i}.robot: "
                                     "only agents can be physical robots")
-            robots[e.get("name")] = robot
+            if isinstance(e.get("name"), str):  # a missing or bad name is parse_scenario's to name
+                robots[e["name"]] = robot
     kinds = {}
     for i, a in enumerate(_list(data, "agents")):
-        kinds[a.get("name") if isinstance(a, dict) else None] = _take(a, "kind", _KIND, f"agents.{i}.kind", source)
+        kind = _take(a, "kind", _KIND, f"agents.{i}.kind", source)
+        if isinstance(a, dict) and isinstance(a.get("name"), str):
+            kinds[a["name"]] = kind
     conditions = data.get("conditions")
     conditions = conditions if isinstance(conditions, dict) else {}
     chosen = condition if condition is not None else next(iter(conditions), None)
@@ -97,6 +100,20 @@ def load_deployed(ref: str | Path, condition: str | None = None) -> tuple[Scenar
     data, source = read_scenario(ref)
     model, deployment = split_deployment(data, source, condition)
     return parse_scenario(model, source), deployment
+
+
+def check_transport(deployment: Deployment, robots_file: object, transport: str) -> list[str]:
+    """A deployment on ``transport``: robots (the scenario's or a robots file's) need the zenoh
+    transport, which alone runs their gateways (a ValueError otherwise); the notices to print
+    when people the scenario names are played by their PCM minds instead (no page off zenoh)."""
+    if transport != "zenoh" and (deployment.robots or robots_file is not None):
+        bodies = ", ".join(f"{b} (robot = {r!r})" for b, r in deployment.robots.items()) or "the robots file's bodies"
+        raise ValueError(f"{bodies}: robots need their gateway processes: run physical bodies with "
+                         f"--transport zenoh, not {transport}")
+    if transport == "zenoh":
+        return []
+    return [f"# {h} (kind = \"human\") is played by its PCM mind: a person plays only over --transport zenoh"
+            for h in deployment.humans]
 
 
 def load_simulated(ref: str | Path) -> ScenarioDef:

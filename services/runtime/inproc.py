@@ -12,7 +12,8 @@ from ..perception.service import PerceptionService
 from ..tools.foxglove import foxglove_tap
 from ..world.service import WorldService
 from .bus import Hub, InProcBus
-from .node import RunSpec, physical_robots, resolve
+from .deployment import check_transport
+from .node import RunSpec, resolve
 from .recorder import McapLog, recording_files
 from .summary import run_summary, tick_incidents, write_outputs
 from .tick_table import TickTable
@@ -38,8 +39,7 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     ``taps`` see every message published.
     """
     setup, initial, deployment = resolve(spec)
-    if physical_robots(spec, setup, deployment):
-        raise ValueError("robots need their gateway processes: run physical bodies with the zenoh transport")
+    check_transport(deployment, spec.robots, "inproc")
     loop = asyncio.get_running_loop()
     hub = Hub()
     mcap = new_recording(spec, setup) if record else None

@@ -37,7 +37,7 @@ from pcm_lib import topics
 from pcm_lib.messages import MessageError, Status, WorldState
 from pcm_lib.trajectory import Trajectory
 
-from ..agent.human import HttpPortError, http_port_error
+from ..agent.person_page import HttpPortError, http_port_error
 from .bus import ZenohBus, open_router, zenoh_config
 from .node import RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port

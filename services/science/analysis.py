@@ -19,9 +19,9 @@ from pcm_lib.mechanisms import DESCRIPTIONS, MECHANISMS
 from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
 from pcm_lib.scenario import BUILTIN, build, condition_order
+from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se, pairwise_contrast, t_ratio
 
 from ..runtime.deployment import load_simulated
-from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se, pairwise_contrast, t_ratio
 
 GO = 3
 METRICS = ("fe", "valence", "aa_move", "aa_look", "ja")

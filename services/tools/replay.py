@@ -178,6 +178,7 @@ class Replay:
         row["seconds"] = time.monotonic() - started
         return row
 
+
 def main(args) -> int:
     """``pcm replay`` (services/cli/tools.py declares its options)."""
     from ..runtime.security import client_credentials
