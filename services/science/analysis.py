@@ -111,7 +111,157 @@ def _name(metric: str, target: str | None) -> str:
     return metric + (f" {target}" if target else "")
 
 
+def _effect_cells(stats: dict, c: dict) -> tuple[str, str]:
+    """An effect's name and its end means (ours), for the report's tables."""
+    e = next(e for e in stats["effects"] if e["metric"] == c["metric"] and e["target"] == c["target"])
+    return _name(c["metric"], c["target"]), ", ".join(f"{k} {v:.4g}" for k, v in e["end_means"].items())
+
+
+def _paper_table(stats: dict) -> list[str]:
+    """The effects the paper reports, ours beside them."""
+    lines: list[str] = []
+    lines += ["| effect | paper t (df), p | ours t (df), p | ours / paper \\|t\\| | end means (ours) | agree |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for c in stats["paper_comparison"]:
+        name, means = _effect_cells(stats, c)
+        lines.append(f"| {name} | {c['paper']['t']:+.2f} ({c['paper']['df']}), {c['paper']['p']:.3g} | "
+                     f"{c['ours']['t']:+.2f} ({c['ours']['df']}), {c['ours']['p']:.3g} | "
+                     f"{c.get('ratio', float('nan')):.2f} | {means} | {'yes' if c['agree'] else '**no**'} |")
+    n_ok = sum(c["agree"] for c in stats["paper_comparison"])
+    lines += ["", f"{n_ok} of {len(stats['paper_comparison'])} reported effects agree.", ""]
+    return lines
+
+
+def _predicted_table(stats: dict, predicted: list[dict]) -> list[str]:
+    """The effects the scenario file says the model predicts (not the paper's)."""
+    lines: list[str] = []
+    lines += ["Effects the model predicts (declared in the scenario file; **not from the paper**): the sign "
+              "of t, as predicted if p < 0.05.", "",
+              "| effect | predicted sign | ours t (df), p | end means (ours) | as predicted |",
+              "| --- | --- | --- | --- | --- |"]
+    for c in predicted:
+        name, means = _effect_cells(stats, c)
+        lines.append(f"| {name} | {'+' if c['sign'] > 0 else '-'} | {c['ours']['t']:+.2f} ({c['ours']['df']}), "
+                     f"{c['ours']['p']:.3g} | {means} | {'yes' if c['as_predicted'] else '**no**'} |")
+    n_ok = sum(c["as_predicted"] for c in predicted)
+    lines += ["", f"{n_ok} of {len(predicted)} predicted effects came out as predicted.", ""]
+    return lines
+
+
+def _other_trends(stats: dict, predicted: list[dict]) -> list[str]:
+    """The end-state trends no prediction covers (a scenario without the paper's effects)."""
+    lines: list[str] = []
+    shown = {(c["metric"], c["target"]) for c in predicted}
+    rest = [e for e in stats["effects"] if (e["metric"], e["target"]) not in shown]
+    if rest:
+        lines += ["Other end-state trends (no prediction declared):", "",
+                  "| effect | ours t (df), p | end means (ours) |", "| --- | --- | --- |"]
+        for e in rest:
+            name, means = _effect_cells(stats, e)
+            lines.append(f"| {name} | {e['t']:+.2f} ({e['df']}), {e['p']:.3g} | {means} |")
+        lines.append("")
+    return lines
+
+
+def _pairwise_table(stats: dict) -> list[str]:
+    """Adjacent conditions' contrasts."""
+    lines: list[str] = []
+    lines += [f"Adjacent conditions (end states; t and p of the two-sample test, Cohen's d; 'expected' is the "
+              f"sign of the paper's trend for the metric, agreement at p < {PAIR_ALPHA}):", "",
+              "| pair | metric | means | t (df) | p | d | expected | agree |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c in stats["pairwise"]:
+        exp = "" if c["paper_sign"] is None else ("+" if c["paper_sign"] > 0 else "-")
+        ok = "" if c["agree"] is None else ("yes" if c["agree"] else "**no**")
+        lines.append(f"| {c['pair'][0]} -> {c['pair'][1]} | {_name(c['metric'], c['target'])} | "
+                     f"{c['means'][0]:.4g} -> {c['means'][1]:.4g} | {c['t']:+.2f} ({c['df']}) | {c['p']:.3g} | "
+                     f"{c['d']:+.2f} | {exp} | {ok} |")
+    lines.append("")
+    return lines
+
+
+def _mechanism_tables(stats: dict) -> list[str]:
+    """The mechanism probes: decisions changed, valence and certainty, late moves, preferences."""
+    lines: list[str] = []
+    mech = stats["mechanisms"]
+    lines += [f"Mechanisms ({mech[0]['trials']} probed trials per condition): the share of the subject's free "
+              f"decisions whose first move is no longer a best first move when the mechanism alone is "
+              f"removed and the recorded decision re-planned (iterations {EARLY[0]}-{EARLY[1]} / "
+              f"{LATE[0]}-{LATE[1]}; number of decisions).", "",
+              "| condition | mechanism removed | share 4-30 | share 31-70 |", "| --- | --- | --- | --- |"]
+    for m in mech:
+        for r in m["shares"]:
+            cells = []
+            for w in ("early", "late"):
+                x = r[w]
+                cells.append("-" if x["share"] is None else f"{x['share']:.2f} ({x['decisions']})")
+            lines.append(f"| {m['condition']} | {r['description']} | {cells[0]} | {cells[1]} |")
+    lines += ["", "Expressed valence (all iterations; min / median / max) and certainty c_{s,o,e} of the "
+              "subject about the other while the two see each other (median / 95th percentile / max):", "",
+              "| condition | valence " + " | valence ".join(mech[0]["valence"]) + " | mutual sight | "
+              + " | ".join(f"c {n}" for n, q in mech[0]["certainty_mutual"].items() if n != "agent2") + " |",
+              "| --- " * (2 + len(mech[0]["valence"]) + sum(n != "agent2" for n in mech[0]["certainty_mutual"]))
+              + "|"]
+    for m in mech:
+        v = " | ".join(f"{q['min']:+.3f} / {q['median']:+.3f} / {q['max']:+.3f}" for q in m["valence"].values())
+        cs = " | ".join("-" if not q["n"] else f"{q['median']:.3f} / {q['q95']:.3f} / {q['max']:.3f}"
+                        for n, q in m["certainty_mutual"].items() if n != "agent2")
+        lines.append(f"| {m['condition']} | {v} | {m['mutual_share']:.2f} | {cs} |")
+    lines += ["", f"Moves of the subject's free decisions in iterations {LATE[0]}-{LATE[1]} (shares) and the share "
+              "of them the world blocked:", "",
+              "| condition | " + " | ".join(mech[0]["late_moves"]) + " | blocked |",
+              "| --- " * (2 + len(mech[0]["late_moves"])) + "|"]
+    for m in mech:
+        lines.append(f"| {m['condition']} | " + " | ".join(f"{x:.2f}" for x in m["late_moves"].values())
+                     + f" | {m['late_blocked']:.2f} |")
+    lines += ["", "Preferences over the run (mean over probed trials at iterations 1 / 15 / 30 / 50 / 70): "
+              "the subject's own p_{s,s,e} and the one it attributes to the other p_{s,o,e}:", "",
+              "| condition | preference | " + " | ".join(n for n in mech[0]["preferences"]["own_pref"]
+                                                      if not n.startswith("agent")) + " |",
+              "| --- | --- |" + " --- |" * sum(not n.startswith("agent") for n in mech[0]["preferences"]["own_pref"])]
+    for m in mech:
+        for prefix, label in (("own_pref", "own"), ("other_pref", "attributed to the other")):
+            cells = [" / ".join(f"{x:.3f}" for x in q["mean_at"].values())
+                     for n, q in m["preferences"][prefix].items() if not n.startswith("agent")]
+            lines.append(f"| {m['condition']} | {label} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def _stories_table(stats: dict) -> list[str]:
+    """The paper's stories as numbers."""
+    lines: list[str] = []
+    st = stats["stories"]
+    tg = list(st[0]["targets"])
+    lines += ["The paper's stories as numbers (means over trials; 'go' is iteration 3):", "",
+              "| condition | no target in view at the end | last step: subject / other (iteration) "
+              "| path length (m) | iterations in the other's field "
+              "| agents' distance go -> end (m) | "
+              + " | ".join(f"closest to {t} / straight line (m), detours" for t in tg) + " | "
+              + " | ".join(f"other to {t} (its pref) go -> end (m)" for t in tg)
+              + " | FE peak above go (iteration; share of trials with a rise) "
+              "| valence dip below go (iteration; share of trials with a dip) |",
+              "| --- " * (8 + 2 * len(tg)) + "|"]
+    for s_ in st:
+        lines.append(
+            f"| {s_['condition']} | {s_['away_from_all']:.2f} | {s_['last_step_iteration']['agent1']:.1f} / "
+            f"{s_['last_step_iteration']['agent2']:.1f} | {s_['path_length_m']:.3f} | "
+            f"{s_['iterations_in_other_field']:.1f} | {s_['agents_distance_m']['go']:.3f} -> "
+            f"{s_['agents_distance_m']['end']:.3f} | "
+            + " | ".join(f"{x['closest_m']:.3f} / {x['straight_line_m']:.3f}, {x['detour_share']:.2f}"
+                         for x in s_["targets"].values()) + " | "
+            + " | ".join(f"({x['other_pref']:.2g}) {x['go_m']:.3f} -> {x['end_m']:.3f}"
+                         for x in s_["other_targets"].values()) + " | "
+            + f"{s_['fe_transient']['size']:+.4f} ({s_['fe_transient']['iteration']}; "
+              f"{s_['fe_transient']['trials_with_one']:.2f} of trials) | "
+            + f"{s_['valence_transient']['size']:+.4f} ({s_['valence_transient']['iteration']}; "
+              f"{s_['valence_transient']['trials_with_one']:.2f} of trials) |")
+    lines.append("")
+    return lines
+
+
 def report_section(stats: dict, description: str = "") -> str:
+    """A situation's section of report.md from its stats: each table where the stats hold its data."""
     lines = [f"## {stats['situation']}: {description}", "",
              f"{stats['trials']} trials per condition, seed {stats['seed']}; conditions in order "
              f"{', '.join(stats['effects'][0]['conditions'])}; end state = mean over iterations "
@@ -119,124 +269,19 @@ def report_section(stats: dict, description: str = "") -> str:
              + (f" Parameters changed: {', '.join(f'{k} = {v}' for k, v in stats['params'].items())}."
                 if stats.get("params") else ""), ""]
 
-    def ours_of(c: dict) -> tuple[str, str]:
-        e = next(e for e in stats["effects"] if e["metric"] == c["metric"] and e["target"] == c["target"])
-        return _name(c["metric"], c["target"]), ", ".join(f"{k} {v:.4g}" for k, v in e["end_means"].items())
-
-    if stats["paper_comparison"]:
-        lines += ["| effect | paper t (df), p | ours t (df), p | ours / paper \\|t\\| | end means (ours) | agree |",
-                  "| --- | --- | --- | --- | --- | --- |"]
-        for c in stats["paper_comparison"]:
-            name, means = ours_of(c)
-            lines.append(f"| {name} | {c['paper']['t']:+.2f} ({c['paper']['df']}), {c['paper']['p']:.3g} | "
-                         f"{c['ours']['t']:+.2f} ({c['ours']['df']}), {c['ours']['p']:.3g} | "
-                         f"{c.get('ratio', float('nan')):.2f} | {means} | {'yes' if c['agree'] else '**no**'} |")
-        n_ok = sum(c["agree"] for c in stats["paper_comparison"])
-        lines += ["", f"{n_ok} of {len(stats['paper_comparison'])} reported effects agree.", ""]
     predicted = stats.get("model_predictions", [])
+    if stats["paper_comparison"]:
+        lines += _paper_table(stats)
     if predicted:
-        lines += ["Effects the model predicts (declared in the scenario file; **not from the paper**): the sign "
-                  "of t, as predicted if p < 0.05.", "",
-                  "| effect | predicted sign | ours t (df), p | end means (ours) | as predicted |",
-                  "| --- | --- | --- | --- | --- |"]
-        for c in predicted:
-            name, means = ours_of(c)
-            lines.append(f"| {name} | {'+' if c['sign'] > 0 else '-'} | {c['ours']['t']:+.2f} ({c['ours']['df']}), "
-                         f"{c['ours']['p']:.3g} | {means} | {'yes' if c['as_predicted'] else '**no**'} |")
-        n_ok = sum(c["as_predicted"] for c in predicted)
-        lines += ["", f"{n_ok} of {len(predicted)} predicted effects came out as predicted.", ""]
+        lines += _predicted_table(stats, predicted)
     if not stats["paper_comparison"]:
-        shown = {(c["metric"], c["target"]) for c in predicted}
-        rest = [e for e in stats["effects"] if (e["metric"], e["target"]) not in shown]
-        if rest:
-            lines += ["Other end-state trends (no prediction declared):", "",
-                      "| effect | ours t (df), p | end means (ours) |", "| --- | --- | --- |"]
-            for e in rest:
-                name, means = ours_of(e)
-                lines.append(f"| {name} | {e['t']:+.2f} ({e['df']}), {e['p']:.3g} | {means} |")
-            lines.append("")
+        lines += _other_trends(stats, predicted)
     if stats.get("pairwise"):
-        lines += [f"Adjacent conditions (end states; t and p of the two-sample test, Cohen's d; 'expected' is the "
-                  f"sign of the paper's trend for the metric, agreement at p < {PAIR_ALPHA}):", "",
-                  "| pair | metric | means | t (df) | p | d | expected | agree |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for c in stats["pairwise"]:
-            exp = "" if c["paper_sign"] is None else ("+" if c["paper_sign"] > 0 else "-")
-            ok = "" if c["agree"] is None else ("yes" if c["agree"] else "**no**")
-            lines.append(f"| {c['pair'][0]} -> {c['pair'][1]} | {_name(c['metric'], c['target'])} | "
-                         f"{c['means'][0]:.4g} -> {c['means'][1]:.4g} | {c['t']:+.2f} ({c['df']}) | {c['p']:.3g} | "
-                         f"{c['d']:+.2f} | {exp} | {ok} |")
-        lines.append("")
+        lines += _pairwise_table(stats)
     if stats.get("mechanisms"):
-        mech = stats["mechanisms"]
-        lines += [f"Mechanisms ({mech[0]['trials']} probed trials per condition): the share of the subject's free "
-                  f"decisions whose first move is no longer a best first move when the mechanism alone is "
-                  f"removed and the recorded decision re-planned (iterations {EARLY[0]}-{EARLY[1]} / "
-                  f"{LATE[0]}-{LATE[1]}; number of decisions).", "",
-                  "| condition | mechanism removed | share 4-30 | share 31-70 |", "| --- | --- | --- | --- |"]
-        for m in mech:
-            for r in m["shares"]:
-                cells = []
-                for w in ("early", "late"):
-                    x = r[w]
-                    cells.append("-" if x["share"] is None else f"{x['share']:.2f} ({x['decisions']})")
-                lines.append(f"| {m['condition']} | {r['description']} | {cells[0]} | {cells[1]} |")
-        lines += ["", "Expressed valence (all iterations; min / median / max) and certainty c_{s,o,e} of the "
-                  "subject about the other while the two see each other (median / 95th percentile / max):", "",
-                  "| condition | valence " + " | valence ".join(mech[0]["valence"]) + " | mutual sight | "
-                  + " | ".join(f"c {n}" for n, q in mech[0]["certainty_mutual"].items() if n != "agent2") + " |",
-                  "| --- " * (2 + len(mech[0]["valence"]) + sum(n != "agent2" for n in mech[0]["certainty_mutual"]))
-                  + "|"]
-        for m in mech:
-            v = " | ".join(f"{q['min']:+.3f} / {q['median']:+.3f} / {q['max']:+.3f}" for q in m["valence"].values())
-            cs = " | ".join("-" if not q["n"] else f"{q['median']:.3f} / {q['q95']:.3f} / {q['max']:.3f}"
-                            for n, q in m["certainty_mutual"].items() if n != "agent2")
-            lines.append(f"| {m['condition']} | {v} | {m['mutual_share']:.2f} | {cs} |")
-        lines += ["", f"Moves of the subject's free decisions in iterations {LATE[0]}-{LATE[1]} (shares) and the share "
-                  "of them the world blocked:", "",
-                  "| condition | " + " | ".join(mech[0]["late_moves"]) + " | blocked |",
-                  "| --- " * (2 + len(mech[0]["late_moves"])) + "|"]
-        for m in mech:
-            lines.append(f"| {m['condition']} | " + " | ".join(f"{x:.2f}" for x in m["late_moves"].values())
-                         + f" | {m['late_blocked']:.2f} |")
-        lines += ["", "Preferences over the run (mean over probed trials at iterations 1 / 15 / 30 / 50 / 70): "
-                  "the subject's own p_{s,s,e} and the one it attributes to the other p_{s,o,e}:", "",
-                  "| condition | preference | " + " | ".join(n for n in mech[0]["preferences"]["own_pref"]
-                                                          if not n.startswith("agent")) + " |",
-                  "| --- | --- |" + " --- |" * sum(not n.startswith("agent") for n in mech[0]["preferences"]["own_pref"])]
-        for m in mech:
-            for prefix, label in (("own_pref", "own"), ("other_pref", "attributed to the other")):
-                cells = [" / ".join(f"{x:.3f}" for x in q["mean_at"].values())
-                         for n, q in m["preferences"][prefix].items() if not n.startswith("agent")]
-                lines.append(f"| {m['condition']} | {label} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += _mechanism_tables(stats)
     if stats.get("stories"):
-        st = stats["stories"]
-        tg = list(st[0]["targets"])
-        lines += ["The paper's stories as numbers (means over trials; 'go' is iteration 3):", "",
-                  "| condition | no target in view at the end | last step: subject / other (iteration) "
-                  "| path length (m) | iterations in the other's field "
-                  "| agents' distance go -> end (m) | "
-                  + " | ".join(f"closest to {t} / straight line (m), detours" for t in tg) + " | "
-                  + " | ".join(f"other to {t} (its pref) go -> end (m)" for t in tg)
-                  + " | FE peak above go (iteration; share of trials with a rise) "
-                  "| valence dip below go (iteration; share of trials with a dip) |",
-                  "| --- " * (8 + 2 * len(tg)) + "|"]
-        for s_ in st:
-            lines.append(
-                f"| {s_['condition']} | {s_['away_from_all']:.2f} | {s_['last_step_iteration']['agent1']:.1f} / "
-                f"{s_['last_step_iteration']['agent2']:.1f} | {s_['path_length_m']:.3f} | "
-                f"{s_['iterations_in_other_field']:.1f} | {s_['agents_distance_m']['go']:.3f} -> "
-                f"{s_['agents_distance_m']['end']:.3f} | "
-                + " | ".join(f"{x['closest_m']:.3f} / {x['straight_line_m']:.3f}, {x['detour_share']:.2f}"
-                             for x in s_["targets"].values()) + " | "
-                + " | ".join(f"({x['other_pref']:.2g}) {x['go_m']:.3f} -> {x['end_m']:.3f}"
-                             for x in s_["other_targets"].values()) + " | "
-                + f"{s_['fe_transient']['size']:+.4f} ({s_['fe_transient']['iteration']}; "
-                  f"{s_['fe_transient']['trials_with_one']:.2f} of trials) | "
-                + f"{s_['valence_transient']['size']:+.4f} ({s_['valence_transient']['iteration']}; "
-                  f"{s_['valence_transient']['trials_with_one']:.2f} of trials) |")
-        lines.append("")
+        lines += _stories_table(stats)
     lines += [f"![panel b](figures/{stats['situation']}_paths.png)", "",
               f"![panel c](figures/{stats['situation']}_timecourses.png)", ""]
     return "\n".join(lines)
