@@ -189,9 +189,6 @@ class World:
             self.poses[agent], self.moves.forward_m[move : move + 1], self.moves.turn_rad[move : move + 1],
             sc.radii[agent], self.poses[others, :2], sc.radii[others],
         )[0]
-        return self._resolved(agent, move, cand)
-
-    def _resolved(self, agent: int, move: int, cand: np.ndarray) -> MoveOutcome:
         # resolve_moves keeps the exact old position of a blocked translation
         was_blocked = bool(self.moves.forward_m[move] != 0 and np.array_equal(cand[:2], self.poses[agent, :2]))
         return MoveOutcome(move, cand.copy(), was_blocked)
