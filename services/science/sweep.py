@@ -112,17 +112,7 @@ def parse_spec(data: dict, base: Path = Path(".")) -> SweepSpec:
     if len(designs) != 1:
         raise SpecError(f"design: give exactly one of [grid], [morris], [sobol] (found {designs or 'none'})")
     design = designs[0]
-    sits = data.get("situations")
-    if not isinstance(sits, list) or not sits or not all(isinstance(s, str) for s in sits):
-        raise SpecError("situations: a non-empty list of built-in names or scenario files")
-    situations = []
-    for s in sits:
-        ref = s if s in BUILTIN else str((base / s).resolve())
-        try:
-            load_simulated(ref)
-        except ScenarioError as exc:
-            raise SpecError(f"situations: {exc}") from None
-        situations.append(ref)
+    situations = _parse_situations(data.get("situations"), base)
     trials, seed = data.get("trials", 100), data.get("seed", 0)
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 2:
         raise _field_error("trials", trials, "an integer >= 2 (the statistics need two trials per condition)")
@@ -137,59 +127,89 @@ def parse_spec(data: dict, base: Path = Path(".")) -> SweepSpec:
     table = data[design]
     if not isinstance(table, dict):
         raise SpecError(f"{design}: a table")
-    options: dict = {}
     if design == "grid":
-        params = table
-        if not params:
-            raise SpecError("grid: empty (give at least one parameter and its values)")
-        for k, values in params.items():
-            _check_name(k, "grid")
-            if k in fixed:
-                raise SpecError(f"grid.{k}: also in [fixed]")
-            if not isinstance(values, list) or not values:
-                raise _field_error(f"grid.{k}", values, "an empty grid: give a non-empty list of values")
-            if len(set(map(repr, values))) != len(values):
-                raise _field_error(f"grid.{k}", values, "values repeat")
-            for v in values:
-                _check_value(k, v, "grid")
+        params, options = _parse_grid(table, fixed), {}
     else:
-        bounds = table.get("bounds", {})
-        allowed = {"bounds", "trajectories", "levels"} if design == "morris" else {"bounds", "samples"}
-        extra = set(table) - allowed
-        if extra:
-            raise SpecError(f"{design}.{sorted(extra)[0]}: unknown field; fields are {', '.join(sorted(allowed))}")
-        if not isinstance(bounds, dict) or not bounds:
-            raise SpecError(f"{design}.bounds: empty (give each parameter's [low, high])")
-        params = {}
-        for k, b in bounds.items():
-            _check_name(k, f"{design}.bounds")
-            if k in fixed:
-                raise SpecError(f"{design}.bounds.{k}: also in [fixed]")
-            if ModelParams.model_fields[k].annotation is not float:
-                raise SpecError(f"{design}.bounds.{k}: only real-valued parameters have bounds (use a grid)")
-            if (not isinstance(b, list) or len(b) != 2 or not all(isinstance(x, (int, float)) for x in b)
-                    or not b[0] < b[1]):
-                raise _field_error(f"{design}.bounds.{k}", b, "[low, high] with low < high")
-            for v in b:
-                _check_value(k, float(v), f"{design}.bounds")
-            params[k] = [float(b[0]), float(b[1])]
-        if design == "morris":
-            options = {"trajectories": table.get("trajectories", 10), "levels": table.get("levels", 4)}
-            for k, lo in (("trajectories", 2), ("levels", 2)):
-                v = options[k]
-                if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-                    raise _field_error(f"morris.{k}", v, f"an integer >= {lo}")
-        else:
-            n = table.get("samples", 8)
-            if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1):
-                raise _field_error("sobol.samples", n, "a power of two >= 2 (Sobol' sequences)")
-            options = {"samples": n}
-            if len(params) < 2:
-                raise SpecError("sobol.bounds: give at least two parameters")
+        params = _parse_bounds(design, table, fixed)
+        options = _parse_sampler_options(design, table, params)
     spec = SweepSpec(str(data.get("name", "sweep")), tuple(situations), trials, seed, design, params, options,
                      dict(fixed), str(data.get("description", "")))
     _check_in_situations(spec)
     return spec
+
+
+def _parse_situations(sits, base: Path) -> list[str]:
+    """Built-in names as they are, scenario files resolved against the spec's folder and loaded once."""
+    if not isinstance(sits, list) or not sits or not all(isinstance(s, str) for s in sits):
+        raise SpecError("situations: a non-empty list of built-in names or scenario files")
+    situations = []
+    for s in sits:
+        ref = s if s in BUILTIN else str((base / s).resolve())
+        try:
+            load_simulated(ref)
+        except ScenarioError as exc:
+            raise SpecError(f"situations: {exc}") from None
+        situations.append(ref)
+    return situations
+
+
+def _parse_grid(params: dict, fixed: dict) -> dict:
+    """[grid]: each parameter a non-empty list of distinct values ModelParams accepts."""
+    if not params:
+        raise SpecError("grid: empty (give at least one parameter and its values)")
+    for k, values in params.items():
+        _check_name(k, "grid")
+        if k in fixed:
+            raise SpecError(f"grid.{k}: also in [fixed]")
+        if not isinstance(values, list) or not values:
+            raise _field_error(f"grid.{k}", values, "an empty grid: give a non-empty list of values")
+        if len(set(map(repr, values))) != len(values):
+            raise _field_error(f"grid.{k}", values, "values repeat")
+        for v in values:
+            _check_value(k, v, "grid")
+    return params
+
+
+def _parse_bounds(design: str, table: dict, fixed: dict) -> dict:
+    """[morris] / [sobol]: the bounds table, each real-valued parameter's [low, high] as floats."""
+    bounds = table.get("bounds", {})
+    allowed = {"bounds", "trajectories", "levels"} if design == "morris" else {"bounds", "samples"}
+    extra = set(table) - allowed
+    if extra:
+        raise SpecError(f"{design}.{sorted(extra)[0]}: unknown field; fields are {', '.join(sorted(allowed))}")
+    if not isinstance(bounds, dict) or not bounds:
+        raise SpecError(f"{design}.bounds: empty (give each parameter's [low, high])")
+    params = {}
+    for k, b in bounds.items():
+        _check_name(k, f"{design}.bounds")
+        if k in fixed:
+            raise SpecError(f"{design}.bounds.{k}: also in [fixed]")
+        if ModelParams.model_fields[k].annotation is not float:
+            raise SpecError(f"{design}.bounds.{k}: only real-valued parameters have bounds (use a grid)")
+        if (not isinstance(b, list) or len(b) != 2 or not all(isinstance(x, (int, float)) for x in b)
+                or not b[0] < b[1]):
+            raise _field_error(f"{design}.bounds.{k}", b, "[low, high] with low < high")
+        for v in b:
+            _check_value(k, float(v), f"{design}.bounds")
+        params[k] = [float(b[0]), float(b[1])]
+    return params
+
+
+def _parse_sampler_options(design: str, table: dict, params: dict) -> dict:
+    """Morris's trajectories and levels, or Sobol's sample count (a power of two, two parameters at least)."""
+    if design == "morris":
+        options = {"trajectories": table.get("trajectories", 10), "levels": table.get("levels", 4)}
+        for k, lo in (("trajectories", 2), ("levels", 2)):
+            v = options[k]
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise _field_error(f"morris.{k}", v, f"an integer >= {lo}")
+        return options
+    n = table.get("samples", 8)
+    if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1):
+        raise _field_error("sobol.samples", n, "a power of two >= 2 (Sobol' sequences)")
+    if len(params) < 2:
+        raise SpecError("sobol.bounds: give at least two parameters")
+    return {"samples": n}
 
 
 def _check_in_situations(spec: SweepSpec) -> None:
