@@ -170,3 +170,22 @@ def test_mechanism_trials_flag_sets_how_many_trials_are_probed(tmp_path, capsys)
     with pytest.raises(SystemExit):
         main(["experiment", "situation1", "--mechanism-trials", "-1", "--out", str(tmp_path / "bad")])
     assert "--mechanism-trials" in capsys.readouterr().err
+
+
+def test_shares_while_moving_end_at_the_subjects_last_effective_move():
+    """The 'while moving' window runs from iteration 4 to the last move that changed the subject's pose."""
+    from pcm_lib.moves import MoveSet
+    from services.science.analysis import EARLY, _while_moving
+
+    setup, initial, seed = _setup("situation1", "dp2", 0)
+    records, probes = probe_run(setup, initial, seed)
+    names = MoveSet.from_params(setup.scene.params).names
+    tr = {"iteration": np.array([p.tick + 1 for p in probes]), "held": np.array([int(p.held) for p in probes]),
+          "move": np.array([p.move for p in probes]), "blocked": np.array([int(p.blocked) for p in probes])}
+    mask = _while_moving(tr, names)
+    poses = np.array([r.poses[0] for r in records])  # the pose each tick starts from
+    changed = np.flatnonzero(np.any(poses[1:] != poses[:-1], axis=1)) + 1  # iterations whose move changed it
+    last = changed.max() if len(changed) else EARLY[0] - 1
+    assert last >= EARLY[0]  # the subject does move after the hold
+    assert np.array_equal(mask, (tr["held"] == 0) & (tr["iteration"] >= EARLY[0]) & (tr["iteration"] <= last))
+    assert mask.sum() < ((tr["held"] == 0) & (tr["iteration"] >= EARLY[0])).sum()  # it settles before 70

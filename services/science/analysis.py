@@ -187,15 +187,17 @@ def _mechanism_tables(stats: dict) -> list[str]:
     lines += [f"Mechanisms ({mech[0]['trials']} probed trials per condition): the share of the subject's free "
               f"decisions whose first move is no longer a best first move when the mechanism alone is "
               f"removed and the recorded decision re-planned (iterations {EARLY[0]}-{EARLY[1]} / "
-              f"{LATE[0]}-{LATE[1]}; number of decisions).", "",
-              "| condition | mechanism removed | share 4-30 | share 31-70 |", "| --- | --- | --- | --- |"]
+              f"{LATE[0]}-{LATE[1]}, and from {EARLY[0]} to the subject's last move that changed its pose, "
+              f"after which it only stays or pushes against what it reached; number of decisions).", "",
+              "| condition | mechanism removed | share 4-30 | share 31-70 | share while moving |",
+              "| --- | --- | --- | --- | --- |"]
     for m in mech:
         for r in m["shares"]:
             cells = []
-            for w in ("early", "late"):
-                x = r[w]
+            for w in ("early", "late", "moving"):
+                x = r.get(w, {"share": None})
                 cells.append("-" if x["share"] is None else f"{x['share']:.2f} ({x['decisions']})")
-            lines.append(f"| {m['condition']} | {r['description']} | {cells[0]} | {cells[1]} |")
+            lines.append(f"| {m['condition']} | {r['description']} | " + " | ".join(cells) + " |")
     lines += ["", "Expressed valence (all iterations; min / median / max) and certainty c_{s,o,e} of the "
               "subject about the other while the two see each other (median / 95th percentile / max):", "",
               "| condition | valence " + " | valence ".join(mech[0]["valence"]) + " | mutual sight | "
@@ -476,8 +478,22 @@ def _quantiles(x: np.ndarray) -> dict:
             "max": float(q[4]), "mean": float(x.mean())}
 
 
+def _while_moving(tr: dict, move_names: tuple[str, ...]) -> np.ndarray:
+    """The subject's free decisions from iteration EARLY[0] up to its last effective move of the trial.
+
+    An effective move is one that changes the subject's pose: any move but 'stay' that the
+    world did not block (a turn is never blocked).  Afterwards the subject only stays or
+    pushes against what it reached; the shares over this window say how often a mechanism
+    decides while the path is still being chosen.
+    """
+    it, free = tr["iteration"], (tr["held"] == 0) & (tr["iteration"] >= EARLY[0])
+    effective = free & (tr["move"] != move_names.index("stay")) & (tr["blocked"] == 0)
+    last = it[effective].max() if effective.any() else EARLY[0] - 1
+    return free & (it <= last)
+
+
 def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: list[str],
-                      move_names: tuple[str, ...] = ()) -> list[dict]:
+                      move_names: tuple[str, ...]) -> list[dict]:
     """Per condition: the share of the subject's free decisions each mechanism changes (two windows),
     the expressed valences, certainty c_{s,o,e} while the two agents see each other, and the
     preferences over the run."""
@@ -497,6 +513,10 @@ def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: li
                 vals = vals[np.isfinite(vals)]
                 row[label] = {"window": [lo, hi], "decisions": int(len(vals)),
                               "share": float(vals.mean()) if len(vals) else None}
+            vals = np.concatenate([tr[col][_while_moving(tr, move_names)] for tr in trials])
+            vals = vals[np.isfinite(vals)]
+            row["moving"] = {"window": [EARLY[0], "the subject's last effective move"], "decisions": int(len(vals)),
+                             "share": float(vals.mean()) if len(vals) else None}
             if row["early"]["decisions"] or row["late"]["decisions"]:
                 entry["shares"].append(row)
         for a in agents:
