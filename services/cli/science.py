@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -70,12 +71,62 @@ def write_combined_report(out: Path, stats: list[dict], seconds: float | None = 
     total = sum(len(s["paper_comparison"]) for s in stats)
     head = ["# Reproduction of Rudrauf et al. (2021), situations 1-4", "",
             f"{ok} of {total} effects reported by the paper agree in sign with p < 0.001 (paper |t| > 10) "
-            "or p < 0.05 (weaker effects)." + (f" Wall time {seconds:.0f} s." if seconds else ""), ""]
+            "or p < 0.05 (weaker effects)." + (f" Wall time {seconds:.0f} s." if seconds else ""), "",
+            *reading_guide(stats)]
     text = "\n".join(head) + "\n" + "\n".join(
         sec.replace("](figures/", f"]({s['situation']}/figures/") for sec, s in zip(sections, stats))
     (out / "report.md").write_text(text)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
     return stats
+
+
+MECHANISM_TARGET = 0.2  # share of the subject's decisions a manipulated mechanism should change
+
+
+def reading_guide(stats: list[dict]) -> list[str]:
+    """What the agreement count does not say, from the same stats: sizes, contrasts, mechanisms, choices."""
+    from pcm_lib.params import ModelParams
+
+    ratios = [c["ratio"] for s in stats for c in s["paper_comparison"] if c.get("ratio") is not None]
+    pairs = [c for s in stats for c in s.get("pairwise", []) if c["agree"] is not None]
+    lines = ["Read with it:", ""]
+    if ratios:
+        inside = sum(0.5 <= r <= 2.0 for r in ratios)
+        lines.append(f"- Sizes: ours / paper |t| has median {statistics.median(ratios):.2f} (range {min(ratios):.2f}-"
+                     f"{max(ratios):.2f}); {inside} of {len(ratios)} lie within 0.5-2.")
+    if pairs:
+        failing = sorted({f"{s['situation']} {c['pair'][0]} -> {c['pair'][1]}" for s in stats
+                          for c in s.get("pairwise", []) if c["agree"] is False})
+        lines.append(f"- Adjacent conditions: {sum(c['agree'] for c in pairs)} of {len(pairs)} contrasts agree with "
+                     f"the paper's direction at p < 0.01" + (f"; pairs with a contrast that does not: "
+                                                             f"{', '.join(failing)}." if failing else "."))
+    weak, strong = [], []
+    for s in stats:
+        for m in s.get("mechanisms", []):
+            for r in m["shares"]:
+                x = r.get("moving", {}).get("share")
+                if x is not None:
+                    (strong if x >= MECHANISM_TARGET else weak).append(
+                        f"{s['situation']} {m['condition']} {r['mechanism']} {x:.2f}")
+    if weak or strong:
+        lines.append(f"- Mechanisms (share of the subject's decisions while it moves that change when the mechanism "
+                     f"alone is removed): {len(strong)} of {len(weak) + len(strong)} probes reach "
+                     f"{MECHANISM_TARGET:.0%} ({', '.join(strong) or 'none'}); below: {', '.join(weak) or 'none'}.")
+    vmax = [q["max"] for s in stats for m in s.get("mechanisms", []) for q in m["valence"].values() if q.get("n")]
+    cmax = [q["q95"] for s in stats for m in s.get("mechanisms", []) for n, q in m["certainty_mutual"].items()
+            if q.get("n") and not n.startswith("agent")]
+    if vmax and cmax:
+        lines.append(f"- Emotion reading: the largest valence any agent expressed is {max(vmax):.2f}; the 95th "
+                     f"percentile of the certainty c_{{s,o,e}} about an object while the two agents see each other is "
+                     f"at most {max(cmax):.3f}, and the reading of the other's emotion is weighted by it.")
+    calibrated = [f"{k} = {getattr(ModelParams(), k)}" for k, f in ModelParams.model_fields.items()
+                  if "calibrated" in (f.description or "")]
+    overrides = {k: v for s in stats for k, v in (s.get("params") or {}).items()}
+    if calibrated:
+        lines.append(f"- Defaults chosen because they made the paper's signs agree (docs/situations.md, "
+                     f"'Calibration'): {', '.join(calibrated)}" + (f"; this run overrides {overrides}." if overrides
+                                                                   else "."))
+    return lines + [""]
 
 
 def _print_summary(stats: list[dict]) -> None:
