@@ -25,8 +25,8 @@ class ModelParams(BaseModel):
     eye_height_m: float = Field(0.045, ge=0, description="height of a viewer's eye above the floor")
 
     # --- bounded field of view (Appendix 'Perceived value': v_tot) ----------------
-    fov_h_deg: float = Field(90.0, gt=0, lt=180, description="horizontal field of view")
-    fov_v_deg: float = Field(60.0, gt=0, lt=180, description="vertical field of view")
+    fov_h_deg: float = Field(90.0, gt=0, lt=180, description="horizontal field of view (feasibility choice: docs/model.md)")
+    fov_v_deg: float = Field(60.0, gt=0, lt=180, description="vertical field of view (feasibility choice: docs/model.md)")
     far_units: float = Field(23.0, gt=0, description="far bound of the represented field, in units (the arena: docs/model.md)")
     reference_volume_units3: float | None = Field(
         None, gt=0, description="v_tot of mu, in units^3; None: the chart volume of the bounded field"
@@ -34,7 +34,7 @@ class ModelParams(BaseModel):
 
     # --- appraisal (Model > Uncertainty; Appendix 'Attentional focalisation') -----
     q_n: float = Field(0.5, gt=0, lt=1, description="neutral preference (Table 2)")
-    attention_width_units: float = Field(3.0, gt=0, description="sigma of gamma, in chart units")
+    attention_width_units: float = Field(3.0, gt=0, description="sigma of gamma, in chart units (feasibility choice: docs/model.md)")
     kappa: float = Field(20.0, ge=0, description="acuity constant of zeta (Table 2)")
     eccentricity_scale: float = Field(
         1.0 / math.pi, gt=0, description="eps = (floor-plane bearing in radians) * scale"

@@ -38,6 +38,7 @@ def test_guide_reports_sizes_contrasts_mechanisms_and_calibrated_defaults():
     assert "below: sitA c2 dp_minus_one 0.10" in text
     assert "largest valence any agent expressed is 0.12" in text and "at most 0.040" in text  # agents' rows left out
     assert "turn_deg = 40.0" in text and "imagined_step_scale = 2.0" in text and "{'turn_deg': 30.0}" in text
+    assert "fov_h_deg = 90.0" in text.split("feasibility runs")[1] and "turn_deg = " not in text.split("feasibility runs")[1]
 
 
 def test_combined_report_carries_the_guide(tmp_path):

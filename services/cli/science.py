@@ -119,13 +119,15 @@ def reading_guide(stats: list[dict]) -> list[str]:
         lines.append(f"- Emotion reading: the largest valence any agent expressed is {max(vmax):.2f}; the 95th "
                      f"percentile of the certainty c_{{s,o,e}} about an object while the two agents see each other is "
                      f"at most {max(cmax):.3f}, and the reading of the other's emotion is weighted by it.")
-    calibrated = [f"{k} = {getattr(ModelParams(), k)}" for k, f in ModelParams.model_fields.items()
-                  if "calibrated" in (f.description or "")]
+    def marked(word: str) -> list[str]:
+        return [f"{k} = {getattr(ModelParams(), k)}" for k, f in ModelParams.model_fields.items()
+                if word in (f.description or "")]
+
     overrides = {k: v for s in stats for k, v in (s.get("params") or {}).items()}
-    if calibrated:
-        lines.append(f"- Defaults chosen because they made the paper's signs agree (docs/situations.md, "
-                     f"'Calibration'): {', '.join(calibrated)}" + (f"; this run overrides {overrides}." if overrides
-                                                                   else "."))
+    lines.append(f"- Defaults chosen because they made the paper's signs agree (docs/situations.md, 'Calibration'): "
+                 f"{', '.join(marked('calibrated')) or 'none'}; chosen in feasibility runs by whether the dp effect "
+                 f"appeared (docs/model.md): {', '.join(marked('feasibility')) or 'none'}"
+                 + (f"; this run overrides {overrides}." if overrides else "."))
     return lines + [""]
 
 
