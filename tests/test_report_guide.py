@@ -33,9 +33,9 @@ def _stats() -> list[dict]:
 def test_guide_reports_sizes_contrasts_mechanisms_and_calibrated_defaults():
     text = "\n".join(reading_guide(_stats()))
     assert "median 1.00 (range 0.30-3.00); 1 of 3 lie within 0.5-2" in text
-    assert "1 of 2 contrasts agree" in text and "sitA c2 -> c3" in text and "sitA c1 -> c2" not in text
-    assert "1 of 2 probes reach 20%" in text and "sitA c2 pred_off 0.50" in text
-    assert "below: sitA c2 dp_minus_one 0.10" in text
+    assert "1 of 2 contrasts agree" in text and "sitA c2 -> c3 (0 of 1)" in text and "sitA c1 -> c2" not in text
+    assert "1 of 2 probes change at least 20%" in text
+    assert "| dp_minus_one | pred_off |" in text and "| sitA | c2 | 0.10 | **0.50** |" in text
     assert "largest valence any agent expressed is 0.12" in text and "at most 0.040" in text  # agents' rows left out
     assert "turn_deg = 40.0" in text and "imagined_step_scale = 2.0" in text and "{'turn_deg': 30.0}" in text
     assert "fov_h_deg = 90.0" in text.split("feasibility runs")[1] and "turn_deg = " not in text.split("feasibility runs")[1]

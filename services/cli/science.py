@@ -95,23 +95,32 @@ def reading_guide(stats: list[dict]) -> list[str]:
         lines.append(f"- Sizes: ours / paper |t| has median {statistics.median(ratios):.2f} (range {min(ratios):.2f}-"
                      f"{max(ratios):.2f}); {inside} of {len(ratios)} lie within 0.5-2.")
     if pairs:
-        failing = sorted({f"{s['situation']} {c['pair'][0]} -> {c['pair'][1]}" for s in stats
-                          for c in s.get("pairwise", []) if c["agree"] is False})
+        tally: dict[str, list[bool]] = {}
+        for s in stats:
+            for c in s.get("pairwise", []):
+                if c["agree"] is not None:
+                    tally.setdefault(f"{s['situation']} {c['pair'][0]} -> {c['pair'][1]}", []).append(c["agree"])
+        failing = [f"{k} ({sum(v)} of {len(v)})" for k, v in tally.items() if not all(v)]
         lines.append(f"- Adjacent conditions: {sum(c['agree'] for c in pairs)} of {len(pairs)} contrasts agree with "
-                     f"the paper's direction at p < 0.01" + (f"; pairs with a contrast that does not: "
-                                                             f"{', '.join(failing)}." if failing else "."))
-    weak, strong = [], []
-    for s in stats:
-        for m in s.get("mechanisms", []):
-            for r in m["shares"]:
-                x = r.get("moving", {}).get("share")
-                if x is not None:
-                    (strong if x >= MECHANISM_TARGET else weak).append(
-                        f"{s['situation']} {m['condition']} {r['mechanism']} {x:.2f}")
-    if weak or strong:
-        lines.append(f"- Mechanisms (share of the subject's decisions while it moves that change when the mechanism "
-                     f"alone is removed): {len(strong)} of {len(weak) + len(strong)} probes reach "
-                     f"{MECHANISM_TARGET:.0%} ({', '.join(strong) or 'none'}); below: {', '.join(weak) or 'none'}.")
+                     f"the paper's direction at p < 0.01" + (f"; pairs where some do not: {', '.join(failing)}."
+                                                             if failing else "."))
+    probes = [(s["situation"], m["condition"], r["mechanism"], r["moving"]["share"]) for s in stats
+              for m in s.get("mechanisms", []) for r in m["shares"] if r.get("moving", {}).get("share") is not None]
+    if probes:
+        reach = sum(x >= MECHANISM_TARGET for *_, x in probes)
+        names = list(dict.fromkeys(p[2] for p in probes))
+        rows = list(dict.fromkeys((p[0], p[1]) for p in probes))
+        cell = {(p[0], p[1], p[2]): p[3] for p in probes}
+        lines += [f"- Mechanisms: {reach} of {len(probes)} probes change at least {MECHANISM_TARGET:.0%} of the "
+                  f"subject's decisions while it moves when the mechanism alone is removed (share per condition; "
+                  f"bold: at least {MECHANISM_TARGET:.0%}; '-': the decision does not use it):", "",
+                  "  | situation | condition | " + " | ".join(names) + " |",
+                  "  " + "| --- " * (2 + len(names)) + "|"]
+        for sit, cond in rows:
+            xs = [cell.get((sit, cond, n)) for n in names]
+            lines.append(f"  | {sit} | {cond} | " + " | ".join(
+                "-" if x is None else (f"**{x:.2f}**" if x >= MECHANISM_TARGET else f"{x:.2f}") for x in xs) + " |")
+        lines.append("")
     vmax = [q["max"] for s in stats for m in s.get("mechanisms", []) for q in m["valence"].values() if q.get("n")]
     cmax = [q["q95"] for s in stats for m in s.get("mechanisms", []) for n, q in m["certainty_mutual"].items()
             if q.get("n") and not n.startswith("agent")]
