@@ -20,7 +20,9 @@ class ModelParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # --- scale and chart (Model > FoC; Appendix A) --------------------------------
-    unit_m: float = Field(0.044, gt=0, description="length of one model unit in metres (the cube's edge)")
+    unit_m: float = Field(
+        0.044, gt=0, description="length of one model unit in metres (the cube's edge; feasibility choice: docs/model.md)"
+    )
     depth_of_field: float = Field(10.0, gt=0, description="1/c in model units (Table 2)")
     eye_height_m: float = Field(0.045, ge=0, description="height of a viewer's eye above the floor")
 

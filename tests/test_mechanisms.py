@@ -173,7 +173,7 @@ def test_mechanism_trials_flag_sets_how_many_trials_are_probed(tmp_path, capsys)
 
 
 def test_shares_while_moving_end_at_the_subjects_last_effective_move():
-    """The 'while moving' window runs from iteration 4 to the last move that changed the subject's pose."""
+    """On a real run the 'while moving' window runs from iteration 4 to the last move that changed the pose."""
     from pcm_lib.moves import MoveSet
     from services.science.analysis import EARLY, _while_moving
 
@@ -189,3 +189,19 @@ def test_shares_while_moving_end_at_the_subjects_last_effective_move():
     assert last >= EARLY[0]  # the subject does move after the hold
     assert np.array_equal(mask, (tr["held"] == 0) & (tr["iteration"] >= EARLY[0]) & (tr["iteration"] <= last))
     assert mask.sum() < ((tr["held"] == 0) & (tr["iteration"] >= EARLY[0])).sum()  # it settles before 70
+
+
+def test_shares_while_moving_restart_after_a_hold_and_count_a_standing_stretch_whole():
+    from services.science.analysis import _while_moving
+
+    names = ("stay", "forward", "left", "right")
+    S, F, L = 0, 1, 2
+    #            it: 1  2  3  4  5  6  7  8  9 10 11 12 13 14 15 16
+    moves = np.array([S, S, S, F, L, F, S, F, S, S, S, F, S, S, S, S])
+    blocked = np.array([0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0])
+    held = np.array([1, 1, 1, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 1, 0, 0])
+    tr = {"iteration": np.arange(1, 17), "move": moves, "blocked": blocked, "held": held}
+    got = np.flatnonzero(_while_moving(tr, names)) + 1
+    # stretch 4-8: last effective move at 6 (8 is a blocked forward); stretch 11-13: 12; stretch 15-16 never
+    # moves and counts whole; held iterations never count
+    assert got.tolist() == [4, 5, 6, 11, 12, 15, 16]

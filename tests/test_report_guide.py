@@ -3,42 +3,56 @@ mechanisms, emotion reading, and which defaults were calibrated."""
 
 from __future__ import annotations
 
-from services.cli.science import reading_guide, write_combined_report
+from services.cli.science import write_combined_report
+from services.science.analysis import reading_guide
 
 
 def _q(x: float) -> dict:
-    return {"n": 5, "min": -x, "q05": x / 2, "median": x / 2, "q95": x, "max": x}
+    return {"n": 5, "min": -x, "q05": x / 4, "median": x / 2, "q95": x * 0.8, "max": x}
 
 
-def _stats() -> list[dict]:
+def _stats(params_b: dict | None = None) -> list[dict]:
     def cmp(ratio):
         return {"metric": "fe", "target": None, "paper": {"t": 10.0}, "ours": {"t": 10.0 * ratio, "df": 8, "p": 1e-4},
                 "agree": True, "ratio": ratio}
 
-    def pair(a, b, agree):
-        return {"pair": [a, b], "metric": "fe", "target": None, "agree": agree}
+    def pair(a, b, agree, metric="fe"):
+        return {"pair": [a, b], "metric": metric, "target": None, "agree": agree}
 
-    def share(name, x):
-        return {"mechanism": name, "description": name, "moving": {"share": x, "decisions": 10}}
+    def share(name, x, n=100):
+        return {"mechanism": name, "description": name, "moving": {"share": x, "decisions": n}}
 
     return [
         {"situation": "sitA", "params": {}, "paper_comparison": [cmp(0.3), cmp(1.0)],
-         "pairwise": [pair("c1", "c2", True), pair("c2", "c3", False), pair("c2", "c3", None)],
-         "mechanisms": [{"condition": "c2", "shares": [share("dp_minus_one", 0.1), share("pred_off", 0.5)],
-                         "valence": {"agent1": _q(0.12)}, "certainty_mutual": {"agent2": _q(0.9), "cube1": _q(0.04)}}]},
-        {"situation": "sitB", "params": {"turn_deg": 30.0}, "paper_comparison": [cmp(3.0)], "pairwise": []},
+         "pairwise": [pair("c1", "c2", True), pair("c2", "c3", False), pair("c2", "c3", True, "valence"),
+                      pair("c2", "c3", None, "aa_look")],
+         "mechanisms": [{"condition": "c2", "trials": 30,
+                         "shares": [share("dp_minus_one", 0.1, 8), share("pred_off", 0.5), share("scb_off", None, 0)],
+                         "valence": {"agent1": _q(0.12)}, "certainty_mutual": {"agent2": _q(0.9), "cube1": _q(0.05)}}]},
+        {"situation": "sitB", "params": params_b or {}, "paper_comparison": [cmp(3.0)], "pairwise": []},
     ]
 
 
 def test_guide_reports_sizes_contrasts_mechanisms_and_calibrated_defaults():
-    text = "\n".join(reading_guide(_stats()))
+    text = "\n".join(reading_guide(_stats({"turn_deg": 30.0})))
     assert "median 1.00 (range 0.30-3.00); 1 of 3 lie within 0.5-2" in text
-    assert "1 of 2 contrasts agree" in text and "sitA c2 -> c3 (0 of 1)" in text and "sitA c1 -> c2" not in text
-    assert "1 of 2 probes change at least 20%" in text
-    assert "| dp_minus_one | pred_off |" in text and "| sitA | c2 | 0.10 | **0.50** |" in text
-    assert "largest valence any agent expressed is 0.12" in text and "at most 0.040" in text  # agents' rows left out
-    assert "turn_deg = 40.0" in text and "imagined_step_scale = 2.0" in text and "{'turn_deg': 30.0}" in text
-    assert "fov_h_deg = 90.0" in text.split("feasibility runs")[1] and "turn_deg = " not in text.split("feasibility runs")[1]
+    assert "2 of 3 contrasts agree" in text and "sitA c2 -> c3 (1 of 2)" in text and "sitA c1 -> c2" not in text
+    assert "Mechanisms (30 probed trials per condition): 1 of 2 probes change at least 20%" in text
+    assert "| dp_minus_one | pred_off |" in text and "scb_off" not in text  # a probe without decisions is left out
+    assert "| sitA | c2 | 0.10 (8) | **0.50** |" in text  # a thin cell shows its decisions
+    assert "largest valence any agent expressed is 0.12" in text
+    assert "at most 0.040" in text  # the 95th percentile of the objects' certainty, not the agents' nor the max
+    calibrated, feasibility = text.split("feasibility runs")
+    assert "turn_deg = 40.0" in calibrated and "imagined_step_scale = 2.0" in calibrated
+    assert "fov_h_deg = 90.0" in feasibility and "unit_m = 0.044" in feasibility and "turn_deg = " not in feasibility
+    assert "overrides {'sitA': {}, 'sitB': {'turn_deg': 30.0}}" in text  # different per situation: named per situation
+
+
+def test_guide_names_one_override_once():
+    stats = _stats({"turn_deg": 30.0})
+    stats[0]["params"] = {"turn_deg": 30.0}
+    assert "this run overrides {'turn_deg': 30.0}." in "\n".join(reading_guide(stats))
+    assert "overrides" not in "\n".join(reading_guide(_stats()))
 
 
 def test_combined_report_carries_the_guide(tmp_path):
@@ -49,4 +63,4 @@ def test_combined_report_carries_the_guide(tmp_path):
     write_combined_report(tmp_path, stats, 12.0)
     report = (tmp_path / "report.md").read_text()
     assert report.index("3 of 3 effects") < report.index("Read with it:") < report.index("## sitA")
-    assert "1 of 2 contrasts agree" in report
+    assert "2 of 3 contrasts agree" in report

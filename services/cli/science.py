@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -66,6 +65,8 @@ def _probes(args: argparse.Namespace, default: int) -> int:
 
 
 def write_combined_report(out: Path, stats: list[dict], seconds: float | None = None) -> list[dict]:
+    from ..science.analysis import reading_guide
+
     sections = [(out / s["situation"] / "report.md").read_text() for s in stats]
     ok = sum(c["agree"] for s in stats for c in s["paper_comparison"])
     total = sum(len(s["paper_comparison"]) for s in stats)
@@ -78,66 +79,6 @@ def write_combined_report(out: Path, stats: list[dict], seconds: float | None = 
     (out / "report.md").write_text(text)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
     return stats
-
-
-MECHANISM_TARGET = 0.2  # share of the subject's decisions a manipulated mechanism should change
-
-
-def reading_guide(stats: list[dict]) -> list[str]:
-    """What the agreement count does not say, from the same stats: sizes, contrasts, mechanisms, choices."""
-    from pcm_lib.params import ModelParams
-
-    ratios = [c["ratio"] for s in stats for c in s["paper_comparison"] if c.get("ratio") is not None]
-    pairs = [c for s in stats for c in s.get("pairwise", []) if c["agree"] is not None]
-    lines = ["Read with it:", ""]
-    if ratios:
-        inside = sum(0.5 <= r <= 2.0 for r in ratios)
-        lines.append(f"- Sizes: ours / paper |t| has median {statistics.median(ratios):.2f} (range {min(ratios):.2f}-"
-                     f"{max(ratios):.2f}); {inside} of {len(ratios)} lie within 0.5-2.")
-    if pairs:
-        tally: dict[str, list[bool]] = {}
-        for s in stats:
-            for c in s.get("pairwise", []):
-                if c["agree"] is not None:
-                    tally.setdefault(f"{s['situation']} {c['pair'][0]} -> {c['pair'][1]}", []).append(c["agree"])
-        failing = [f"{k} ({sum(v)} of {len(v)})" for k, v in tally.items() if not all(v)]
-        lines.append(f"- Adjacent conditions: {sum(c['agree'] for c in pairs)} of {len(pairs)} contrasts agree with "
-                     f"the paper's direction at p < 0.01" + (f"; pairs where some do not: {', '.join(failing)}."
-                                                             if failing else "."))
-    probes = [(s["situation"], m["condition"], r["mechanism"], r["moving"]["share"]) for s in stats
-              for m in s.get("mechanisms", []) for r in m["shares"] if r.get("moving", {}).get("share") is not None]
-    if probes:
-        reach = sum(x >= MECHANISM_TARGET for *_, x in probes)
-        names = list(dict.fromkeys(p[2] for p in probes))
-        rows = list(dict.fromkeys((p[0], p[1]) for p in probes))
-        cell = {(p[0], p[1], p[2]): p[3] for p in probes}
-        lines += [f"- Mechanisms: {reach} of {len(probes)} probes change at least {MECHANISM_TARGET:.0%} of the "
-                  f"subject's decisions while it moves when the mechanism alone is removed (share per condition; "
-                  f"bold: at least {MECHANISM_TARGET:.0%}; '-': the decision does not use it):", "",
-                  "  | situation | condition | " + " | ".join(names) + " |",
-                  "  " + "| --- " * (2 + len(names)) + "|"]
-        for sit, cond in rows:
-            xs = [cell.get((sit, cond, n)) for n in names]
-            lines.append(f"  | {sit} | {cond} | " + " | ".join(
-                "-" if x is None else (f"**{x:.2f}**" if x >= MECHANISM_TARGET else f"{x:.2f}") for x in xs) + " |")
-        lines.append("")
-    vmax = [q["max"] for s in stats for m in s.get("mechanisms", []) for q in m["valence"].values() if q.get("n")]
-    cmax = [q["q95"] for s in stats for m in s.get("mechanisms", []) for n, q in m["certainty_mutual"].items()
-            if q.get("n") and not n.startswith("agent")]
-    if vmax and cmax:
-        lines.append(f"- Emotion reading: the largest valence any agent expressed is {max(vmax):.2f}; the 95th "
-                     f"percentile of the certainty c_{{s,o,e}} about an object while the two agents see each other is "
-                     f"at most {max(cmax):.3f}, and the reading of the other's emotion is weighted by it.")
-    def marked(word: str) -> list[str]:
-        return [f"{k} = {getattr(ModelParams(), k)}" for k, f in ModelParams.model_fields.items()
-                if word in (f.description or "")]
-
-    overrides = {k: v for s in stats for k, v in (s.get("params") or {}).items()}
-    lines.append(f"- Defaults chosen because they made the paper's signs agree (docs/situations.md, 'Calibration'): "
-                 f"{', '.join(marked('calibrated')) or 'none'}; chosen in feasibility runs by whether the dp effect "
-                 f"appeared (docs/model.md): {', '.join(marked('feasibility')) or 'none'}"
-                 + (f"; this run overrides {overrides}." if overrides else "."))
-    return lines + [""]
 
 
 def _print_summary(stats: list[dict]) -> None:

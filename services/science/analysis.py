@@ -187,8 +187,9 @@ def _mechanism_tables(stats: dict) -> list[str]:
     lines += [f"Mechanisms ({mech[0]['trials']} probed trials per condition): the share of the subject's free "
               f"decisions whose first move is no longer a best first move when the mechanism alone is "
               f"removed and the recorded decision re-planned (iterations {EARLY[0]}-{EARLY[1]} / "
-              f"{LATE[0]}-{LATE[1]}, and from {EARLY[0]} to the subject's last move that changed its pose, "
-              f"after which it only stays or pushes against what it reached; number of decisions).", "",
+              f"{LATE[0]}-{LATE[1]}, and while moving: from {EARLY[0]}, in each stretch between the scene's "
+              f"holds, up to the subject's last move there that changed its pose (a stretch without one "
+              f"counts whole); number of decisions).", "",
               "| condition | mechanism removed | share 4-30 | share 31-70 | share while moving |",
               "| --- | --- | --- | --- | --- |"]
     for m in mech:
@@ -479,17 +480,27 @@ def _quantiles(x: np.ndarray) -> dict:
 
 
 def _while_moving(tr: dict, move_names: tuple[str, ...]) -> np.ndarray:
-    """The subject's free decisions from iteration EARLY[0] up to its last effective move of the trial.
+    """The subject's free decisions while it is still choosing a path, stretch by stretch.
 
-    An effective move is one that changes the subject's pose: any move but 'stay' that the
-    world did not block (a turn is never blocked).  Afterwards the subject only stays or
-    pushes against what it reached; the shares over this window say how often a mechanism
-    decides while the path is still being chosen.
+    A stretch is a run of free iterations from EARLY[0] on between the scene's holds (situation
+    files script them; the reset of a false-belief scene starts a new stretch).  Within a
+    stretch the window ends at the subject's last effective move there: any move but 'stay'
+    that the world did not block (a turn is never blocked; with ``turn_deg`` 0 a turn counts
+    though it leaves the pose).  What follows is standing: it stays or pushes against what it
+    reached, or against nothing.  A stretch in which the subject never makes an effective move
+    counts whole: standing still is then all it chooses there.  Iterations are in order.
     """
     it, free = tr["iteration"], (tr["held"] == 0) & (tr["iteration"] >= EARLY[0])
     effective = free & (tr["move"] != move_names.index("stay")) & (tr["blocked"] == 0)
-    last = it[effective].max() if effective.any() else EARLY[0] - 1
-    return free & (it <= last)
+    mask = np.zeros(len(it), dtype=bool)
+    starts = np.flatnonzero(free & ~np.concatenate([[False], free[:-1]]))
+    for a in starts:
+        b = a
+        while b + 1 < len(it) and free[b + 1]:
+            b += 1
+        moved = np.flatnonzero(effective[a:b + 1])
+        mask[a:(a + moved[-1] + 1 if len(moved) else b + 1)] = True
+    return mask
 
 
 def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: list[str],
@@ -515,7 +526,8 @@ def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: li
                               "share": float(vals.mean()) if len(vals) else None}
             vals = np.concatenate([tr[col][_while_moving(tr, move_names)] for tr in trials])
             vals = vals[np.isfinite(vals)]
-            row["moving"] = {"window": [EARLY[0], "the subject's last effective move"], "decisions": int(len(vals)),
+            row["moving"] = {"window": [EARLY[0], "the last effective move of each stretch between holds"],
+                             "decisions": int(len(vals)),
                              "share": float(vals.mean()) if len(vals) else None}
             if row["early"]["decisions"] or row["late"]["decisions"]:
                 entry["shares"].append(row)
@@ -619,3 +631,78 @@ def stories(sit_data: dict, order: list[str], targets: list[str], params: ModelP
             s["other_fe_mean"] = {"go": float(fe_o[GO - 1]), "end": float(fe_o[-1])}
         out.append(s)
     return out
+
+
+# --- what the agreement count does not say -----------------------------------------------
+
+MECHANISM_TARGET = 0.2  # share of the subject's decisions a manipulated mechanism should change
+THIN_CELL = 50  # a share resting on fewer decisions shows their number
+
+
+def _share_cell(x) -> str:
+    if x is None:
+        return "-"
+    share, n = x
+    text = f"**{share:.2f}**" if share >= MECHANISM_TARGET else f"{share:.2f}"
+    return text + (f" ({n})" if n < THIN_CELL else "")
+
+
+def reading_guide(stats: list[dict]) -> list[str]:
+    """What the agreement count does not say, from the same stats: sizes, contrasts, mechanisms, choices."""
+    ratios = [c["ratio"] for s in stats for c in s["paper_comparison"] if c.get("ratio") is not None]
+    pairs = [c for s in stats for c in s.get("pairwise", []) if c["agree"] is not None]
+    lines = ["Read with it:", ""]
+    if ratios:
+        inside = sum(0.5 <= r <= 2.0 for r in ratios)
+        lines.append(f"- Sizes: ours / paper |t| has median {float(np.median(ratios)):.2f} (range {min(ratios):.2f}-"
+                     f"{max(ratios):.2f}); {inside} of {len(ratios)} lie within 0.5-2.")
+    if pairs:
+        tally: dict[str, list[bool]] = {}
+        for s in stats:
+            for c in s.get("pairwise", []):
+                if c["agree"] is not None:
+                    tally.setdefault(f"{s['situation']} {c['pair'][0]} -> {c['pair'][1]}", []).append(c["agree"])
+        failing = [f"{k} ({sum(v)} of {len(v)})" for k, v in tally.items() if not all(v)]
+        lines.append(f"- Adjacent conditions: {sum(c['agree'] for c in pairs)} of {len(pairs)} contrasts agree with "
+                     f"the paper's direction at p < 0.01" + (f"; pairs where some do not: {', '.join(failing)}."
+                                                             if failing else "."))
+    probes = [(s["situation"], m["condition"], r["mechanism"], r["moving"]["share"], r["moving"]["decisions"])
+              for s in stats
+              for m in s.get("mechanisms", []) for r in m["shares"] if r.get("moving", {}).get("share") is not None]
+    if probes:
+        reach = sum(p[3] >= MECHANISM_TARGET for p in probes)
+        names = list(dict.fromkeys(p[2] for p in probes))
+        rows = list(dict.fromkeys((p[0], p[1]) for p in probes))
+        cell = {(p[0], p[1], p[2]): p[3:] for p in probes}
+        trials = sorted({m["trials"] for s in stats for m in s.get("mechanisms", [])})
+        lines += [f"- Mechanisms ({'-'.join(map(str, dict.fromkeys([trials[0], trials[-1]])))} probed trials per "
+                  f"condition): {reach} of {len(probes)} probes change at least {MECHANISM_TARGET:.0%} of the "
+                  f"subject's decisions while it moves when the mechanism alone is removed (share per condition; "
+                  f"bold: at least {MECHANISM_TARGET:.0%}; '-': the decision does not use it; in brackets the "
+                  f"number of decisions where it is under {THIN_CELL}):", "",
+                  "  | situation | condition | " + " | ".join(names) + " |",
+                  "  " + "| --- " * (2 + len(names)) + "|"]
+        for sit, cond in rows:
+            lines.append(f"  | {sit} | {cond} | " + " | ".join(_share_cell(cell.get((sit, cond, n))) for n in names)
+                         + " |")
+        lines.append("")
+    vmax = [q["max"] for s in stats for m in s.get("mechanisms", []) for q in m["valence"].values() if q.get("n")]
+    cmax = [q["q95"] for s in stats for m in s.get("mechanisms", []) for n, q in m["certainty_mutual"].items()
+            if q.get("n") and not n.startswith("agent")]
+    if vmax and cmax:
+        lines.append(f"- Emotion reading (the probed trials): the largest valence any agent expressed is "
+                     f"{max(vmax):.2f}; the 95th "
+                     f"percentile of the certainty c_{{s,o,e}} about an object while the two agents see each other is "
+                     f"at most {max(cmax):.3f}, and the reading of the other's emotion is weighted by it.")
+    def marked(word: str) -> list[str]:
+        return [f"{k} = {getattr(ModelParams(), k)}" for k, f in ModelParams.model_fields.items()
+                if word in (f.description or "")]
+
+    distinct = {json.dumps(s.get("params") or {}, sort_keys=True) for s in stats}
+    overrides = ({s["situation"]: s.get("params") or {} for s in stats} if len(distinct) > 1
+                 else (stats[0].get("params") or {}) if stats else {})
+    lines.append(f"- Defaults chosen because they made the paper's signs agree (docs/situations.md, 'Calibration'): "
+                 f"{', '.join(marked('calibrated')) or 'none'}; chosen in feasibility runs by whether the dp effect "
+                 f"appeared (docs/model.md): {', '.join(marked('feasibility')) or 'none'}"
+                 + (f"; this run overrides {overrides}." if overrides else "."))
+    return lines + [""]
