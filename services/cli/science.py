@@ -55,6 +55,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                        mechanism_trials=_probes(args, MECHANISM_TRIALS))
     stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
     _print_summary(stats)
+    from ..science.analysis import reading_guide
+
+    print("\n".join(f"# {line}" if line else "#" for line in reading_guide(stats)[:-1]))
     print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
     return 0
 

@@ -675,7 +675,8 @@ def reading_guide(stats: list[dict]) -> list[str]:
         rows = list(dict.fromkeys((p[0], p[1]) for p in probes))
         cell = {(p[0], p[1], p[2]): p[3:] for p in probes}
         trials = sorted({m["trials"] for s in stats for m in s.get("mechanisms", [])})
-        lines += [f"- Mechanisms ({'-'.join(map(str, dict.fromkeys([trials[0], trials[-1]])))} probed trials per "
+        lines += [f"- Mechanisms ({'-'.join(map(str, dict.fromkeys([trials[0], trials[-1]])))} probed "
+                  f"trial{'s' if trials[-1] > 1 else ''} per "
                   f"condition): {reach} of {len(probes)} probes change at least {MECHANISM_TARGET:.0%} of the "
                   f"subject's decisions while it moves when the mechanism alone is removed (share per condition; "
                   f"bold: at least {MECHANISM_TARGET:.0%}; '-': the decision does not use it; in brackets the "
