@@ -4,7 +4,7 @@ mechanisms, emotion reading, and which defaults were calibrated."""
 from __future__ import annotations
 
 from services.cli.science import write_combined_report
-from services.science.analysis import reading_guide
+from services.science.guide import reading_guide
 
 
 def _q(x: float) -> dict:

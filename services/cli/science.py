@@ -55,7 +55,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                        mechanism_trials=_probes(args, MECHANISM_TRIALS))
     stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
     _print_summary(stats)
-    from ..science.analysis import reading_guide
+    from ..science.guide import reading_guide
 
     print("\n".join(f"# {line}" if line else "#" for line in reading_guide(stats)[:-1]))
     print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
@@ -68,7 +68,7 @@ def _probes(args: argparse.Namespace, default: int) -> int:
 
 
 def write_combined_report(out: Path, stats: list[dict], seconds: float | None = None) -> list[dict]:
-    from ..science.analysis import reading_guide
+    from ..science.guide import reading_guide
 
     sections = [(out / s["situation"] / "report.md").read_text() for s in stats]
     ok = sum(c["agree"] for s in stats for c in s["paper_comparison"])
