@@ -161,12 +161,15 @@ def test_mechanism_trials_flag_sets_how_many_trials_are_probed(tmp_path, capsys)
                  "--out", str(off)]) == 0
     assert (off / "metrics.csv").exists() and not (off / "mechanisms.csv").exists()
     assert "mechanisms" not in json.loads((off / "stats.json").read_text())
+    assert not list((off / "figures").glob("*_mechanisms.*"))
     assert main(["experiment", str(short), "--trials", "2", "--jobs", "1", "--mechanism-trials", "5",
                  "--out", str(two)]) == 0  # at most --trials
     with open(two / "mechanisms.csv") as f:
         probed = {(r["condition"], r["trial"]) for r in csv.DictReader(f)}
     assert probed == {(c, t) for c in ("dp1", "dp2", "dp3") for t in ("0", "1")}
     assert "mechanisms" in json.loads((two / "stats.json").read_text())
+    figure = next((two / "figures").glob("*_mechanisms.png"))  # the bars of the shares, linked from the report
+    assert figure.stat().st_size > 10_000 and f"(figures/{figure.name})" in (two / "report.md").read_text()
     with pytest.raises(SystemExit):
         main(["experiment", "situation1", "--mechanism-trials", "-1", "--out", str(tmp_path / "bad")])
     assert "--mechanism-trials" in capsys.readouterr().err

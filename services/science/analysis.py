@@ -103,6 +103,8 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
     out.mkdir(parents=True, exist_ok=True)
     (out / "stats.json").write_text(json.dumps(stats, indent=1))
     figures(sit_data, situation, order, targets, out / "figures", sc.paths)
+    if stats.get("mechanisms"):
+        mechanism_figure(stats["mechanisms"], situation, out / "figures")
     (out / "report.md").write_text(report_section(stats, sc.description))
     return stats
 
@@ -287,6 +289,8 @@ def report_section(stats: dict, description: str = "") -> str:
         lines += _stories_table(stats)
     lines += [f"![panel b](figures/{stats['situation']}_paths.png)", "",
               f"![panel c](figures/{stats['situation']}_timecourses.png)", ""]
+    if stats.get("mechanisms"):
+        lines += [f"![mechanisms](figures/{stats['situation']}_mechanisms.png)", ""]
     return "\n".join(lines)
 
 
@@ -314,6 +318,45 @@ def _agent_styles(trial: dict) -> list[tuple[str, str, str, str | None]]:
         label = "O (other)" if len(others) == 1 else f"O{a[len('agent'):]} ({a})"
         styles.append((a, OTHER_COLOURS[i % len(OTHER_COLOURS)], label, "Oranges" if i == 0 else None))
     return styles
+
+
+def mechanism_figure(mechanisms: list[dict], situation: str, out: Path) -> None:
+    """Bars: per mechanism and condition, the share of the subject's decisions it changes (4-30, while moving).
+
+    The dashed line is the 20 % a mechanism the paper manipulates should reach; a mechanism a
+    condition's decisions do not use has no bar there.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(r["mechanism"] for m in mechanisms for r in m["shares"]))
+    conds = [m["condition"] for m in mechanisms]
+    colours = plt.get_cmap("viridis")(np.linspace(0.1, 0.85, len(conds)))
+    width = 0.8 / max(len(conds), 1)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), constrained_layout=True, sharey=True)
+    for ax, (window, title) in zip(axes, (("early", f"iterations {EARLY[0]}-{EARLY[1]}"),
+                                           ("moving", "while the subject moves"))):
+        for k, (m, colour) in enumerate(zip(mechanisms, colours)):
+            rows = {r["mechanism"]: r.get(window, {}) for r in m["shares"]}
+            xs = [i for i, n in enumerate(names) if rows.get(n, {}).get("share") is not None]
+            ax.bar([x - 0.4 + (k + 0.5) * width for x in xs], [rows[names[x]]["share"] for x in xs], width,
+                   color=colour, label=m["condition"])
+        ax.axhline(0.2, ls="--", color="0.4", lw=0.8)
+        ax.set_xticks(range(len(names)), [n.replace("_", " ") for n in names], rotation=20, ha="right")
+        ax.set_ylim(0, 1.15)
+        ax.set_yticks(np.linspace(0, 1, 6))
+        ax.set_title(title)
+        ax.grid(alpha=0.25, axis="y")
+    axes[0].set_ylabel("share of decisions changed")
+    axes[1].legend(title="condition", loc="upper left", ncol=len(conds))
+    fig.suptitle(f"{situation}: decisions whose first move changes with one mechanism removed "
+                 f"({mechanisms[0]['trials']} probed trials per condition)")
+    for ext in ("png", "pdf"):
+        fig.savefig(out / f"{situation}_mechanisms.{ext}", dpi=150)
+    plt.close(fig)
 
 
 def figures(sit_data: dict, situation: str, order: list[str], targets: list[str], out: Path,
