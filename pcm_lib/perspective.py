@@ -16,11 +16,14 @@ from .appraisal import attention, ideal_log_normaliser, perceived_value, uncerta
 from .bodies import Body
 from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local, wrap_angle
 from .params import ModelParams
-from .volume import classify_placements, reference_volume, inside_mesh_volumes, placement_volumes, triangle_cone_volumes
+from .volume import (classify_placements, face_sums, inside_face_determinants, inside_mesh_volumes,
+                     placement_volumes, reference_volume, triangle_cone_volumes)
 
 
 #: Batches of pose_kl geometry a scene keeps (a few decisions' worth: every agent's batches).
 GEOMETRY_MEMO_SIZE = 8
+#: Placements (viewer pose, body, entity pose) a FieldMemo keeps: many ticks of one mind's fields.
+PLACEMENT_MEMO_SIZE = 2048
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,22 +176,17 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
         keys = np.ascontiguousarray(np.concatenate([viewer_poses[rows], entity_poses[rows, idx[cols]]], axis=1))
         _, first, back = np.unique(keys.view(np.dtype((np.void, keys.itemsize * 6))).ravel(),
                                    return_index=True, return_inverse=True)
-        verts = world_to_local(
-            body_vertices_world(body.vertices, keys[first, 3:]), keys[first, None, :3], p
-        )
-        inside, outside = classify_placements(verts, p)
+        verts, inside, outside = _placed_meshes(body, keys[first, :3], keys[first, 3:], p)
         vol = np.zeros(first.size)
         if inside.any():
             vol[inside] = inside_mesh_volumes(verts[inside], body.faces, p)
         rest = np.flatnonzero(~(inside | outside))
         if rest.size:
-            straddling.append((vol, rest, verts[rest][:, body.faces].reshape(-1, 3, 3), len(body.faces)))
+            straddling.append((vol, rest, verts[rest], body.faces))
         scatter.append((pair, vol, back.ravel()))
-    if straddling:  # every straddling triangle of the batch in one clipping pass
-        cones = np.split(triangle_cone_volumes(np.concatenate([t for _, _, t, _ in straddling]), p),
-                         np.cumsum([len(t) for _, _, t, _ in straddling])[:-1])
-        for (vol, rest, _, f), c in zip(straddling, cones):
-            vol[rest] = c.reshape(-1, f).sum(axis=1)
+    if straddling:
+        for (vol, rest, _, _), v in zip(straddling, _straddling_volumes([(m, f) for _, _, m, f in straddling], p)):
+            vol[rest] = v
     for pair, vol, back in scatter:
         v_p[pair] = vol[back]
     v_p = v_p.reshape(n, e)
@@ -196,21 +194,53 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
     return FieldView(viewers, v_p, gamma, sigma)
 
 
-class FieldMemo:
-    """The last few batches of ``view_fields``, by their exact inputs: a repeated batch is not recomputed.
+def _placed_meshes(body: Body, viewer_poses: np.ndarray, entity_poses: np.ndarray,
+                   p: ModelParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``body`` at each of ``entity_poses`` (P, 3) in the frame of the same row of ``viewer_poses`` (P, 3).
 
-    ``view_fields`` is a pure function of the scene and its three arrays, so a
-    batch whose arrays are equal bit for bit has the same fields.  An agent
-    that did not move and saw nothing move asks for the same fields at the
-    next tick.  Holds at most ``size`` batches (the latest), of fields or of
-    sigmas alone (``sigma``); one per mind.  What it returns is shared: read it,
-    do not write it.
+    Returns its vertices (P, V, 3) in units, and which placements lie wholly
+    inside the field and which wholly outside (``classify_placements``).
+    """
+    verts = world_to_local(body_vertices_world(body.vertices, entity_poses), viewer_poses[:, None, :], p)
+    inside, outside = classify_placements(verts, p)
+    return verts, inside, outside
+
+
+def _straddling_volumes(placed: list[tuple[np.ndarray, np.ndarray]], p: ModelParams) -> list[np.ndarray]:
+    """v_p of placements (R, V, 3) of meshes (faces (F, 3)) that straddle the field, every triangle in one clipping pass."""
+    tris = [verts[:, faces].reshape(-1, 3, 3) for verts, faces in placed]
+    cones = np.split(triangle_cone_volumes(np.concatenate(tris), p), np.cumsum([len(t) for t in tris])[:-1])
+    return [c.reshape(-1, len(faces)).sum(axis=1) for c, (_, faces) in zip(cones, placed)]
+
+
+class FieldMemo:
+    """``view_fields`` and ``view_sigma`` of one scene, from placements kept by their exact inputs.
+
+    Every quantity of a field is a function of one placement, a viewer's pose
+    and an entity's body and pose: gamma and sigma of the entity's centre, and
+    v_p, which is where a batch enters: a body's placements wholly inside the
+    field are summed face after face when a batch holds two or more of them,
+    pairwise when it holds one (``volume.face_sums``).  A placement keeps gamma,
+    sigma, whether it is inside, and its v_p both ways, so a batch is built from
+    what earlier batches computed and gets the bits ``view_fields`` gives it.
+    An agent that did not move and saw nothing move asks for the same fields at
+    the next tick; one that moved still sees the objects from where it stands
+    in the others' fields.  Holds the last ``size`` batches and the last
+    ``placements`` placements; one per mind.  What it returns is shared: read
+    it, do not write it.
     """
 
-    def __init__(self, scene: Scene, size: int = 6):
+    def __init__(self, scene: Scene, size: int = 6, placements: int = PLACEMENT_MEMO_SIZE):
         self.scene = scene
         self.size = size
-        self._kept: dict[bytes, FieldView] = {}
+        self.placements = placements
+        self._kept: dict[bytes, FieldView | np.ndarray] = {}
+        self._placed: dict[bytes, list] = {}  # key -> [gamma, sigma, inside (None: no v_p yet), among, alone]
+        self._group = [0] * scene.n_entities
+        for g, (_, idx) in enumerate(scene.groups):
+            for j in idx.tolist():
+                self._group[j] = g
+        self._prefix = [g.to_bytes(2, "little") for g in self._group]
 
     def __call__(self, scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray,
                  entity_poses: np.ndarray) -> FieldView:
@@ -221,13 +251,7 @@ class FieldMemo:
         entity_poses = np.asarray(entity_poses, dtype=float)
         key = b"|".join((str(viewers.dtype).encode(), repr((viewers.shape, entity_poses.shape)).encode(),
                          viewers.tobytes(), viewer_poses.tobytes(), entity_poses.tobytes()))
-        view = self._kept.pop(key, None)
-        if view is None:
-            view = view_fields(scene, viewers, viewer_poses, entity_poses)
-            if len(self._kept) >= self.size:
-                self._kept.pop(next(iter(self._kept)))
-        self._kept[key] = view  # the latest last
-        return view
+        return self._batch(key, lambda: self._fields(viewers, viewer_poses, entity_poses))
 
     def sigma(self, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
         """``view_sigma`` of the scene, kept the same way.
@@ -247,13 +271,99 @@ class FieldMemo:
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
         key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))
-        sigma = self._kept.pop(key, None)
-        if sigma is None:
-            sigma = view_sigma(self.scene, viewer_poses, entity_poses)
+
+        def make() -> np.ndarray:
+            entries = self._entries(None, viewer_poses, entity_poses)[1]
+            return np.array([en[1] for en in entries]).reshape(entity_poses.shape[:2])
+        return self._batch(key, make)
+
+    def _batch(self, key: bytes, make):
+        out = self._kept.pop(key, None)
+        if out is None:
+            out = make()
             if len(self._kept) >= self.size:
                 self._kept.pop(next(iter(self._kept)))
-        self._kept[key] = sigma
-        return sigma
+        self._kept[key] = out  # the latest last
+        return out
+
+    def _fields(self, viewers: np.ndarray, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> FieldView:
+        """``view_fields`` of the batch, from its placements."""
+        n, e = entity_poses.shape[:2]
+        own = viewers.tolist()
+        keys, entries = self._entries(own, viewer_poses, entity_poses)
+        inside: list[set] = [set() for _ in self.scene.groups]  # the distinct placements of each body inside
+        for i, (k, en) in enumerate(zip(keys, entries)):
+            if en[2] and i % e != own[i // e]:
+                inside[self._group[i % e]].add(k)
+        v_p = [0.0 if i % e == own[i // e] else en[3] if len(inside[self._group[i % e]]) > 1 else en[4]
+               for i, en in enumerate(entries)]
+        shape = (n, e)
+        return FieldView(viewers, np.array(v_p).reshape(shape), np.array([en[0] for en in entries]).reshape(shape),
+                         np.array([en[1] for en in entries]).reshape(shape))
+
+    def _entries(self, own: list[int] | None, viewer_poses: np.ndarray,
+                 entity_poses: np.ndarray) -> tuple[list[bytes], list[list]]:
+        """Every (row, entity)'s key and entry, row-major, computing those not kept (v_p only off ``own``'s columns)."""
+        sc, placed = self.scene, self._placed
+        n, e = entity_poses.shape[:2]
+        vb = np.ascontiguousarray(viewer_poses).tobytes()
+        eb = np.ascontiguousarray(entity_poses).tobytes()
+        keys, entries = [], []
+        fresh: dict[bytes, list] = {}  # the entries to make, with (row, entity) of their first pair
+        solid: dict[bytes, tuple[int, int]] = {}  # the entries whose v_p is to compute
+        for r in range(n):
+            v = vb[24 * r : 24 * r + 24]
+            for j in range(e):
+                at = 24 * (r * e + j)
+                k = self._prefix[j] + v + eb[at : at + 24]
+                en = placed.get(k)
+                if en is None:
+                    en = fresh.get(k)
+                    if en is None:
+                        en = fresh[k] = [None, None, None, None, None, r, j]
+                if own is not None and j != own[r] and en[2] is None and k not in solid:
+                    solid[k] = (r, j)
+                keys.append(k)
+                entries.append(en)
+        if fresh:
+            rows, cols = np.array([en[5:] for en in fresh.values()]).T
+            gamma, sigma = _gamma_sigma(sc.params, viewer_poses[rows], place(sc.centroids[cols], entity_poses[rows, cols]))
+            for (k, en), g, s in zip(fresh.items(), gamma.tolist(), sigma.tolist()):
+                en[0], en[1] = g, s
+                del en[5:]
+                placed[k] = en
+        if solid:
+            self._volumes(solid, [placed[k] for k in solid], viewer_poses, entity_poses)
+        while len(placed) > self.placements:
+            placed.pop(next(iter(placed)))
+        return keys, entries
+
+    def _volumes(self, solid: dict[bytes, tuple[int, int]], entries: list[list], viewer_poses: np.ndarray,
+                 entity_poses: np.ndarray) -> None:
+        """v_p of placements (their first (row, entity)) into their entries: inside, among, alone."""
+        sc, p = self.scene, self.scene.params
+        pairs = np.array(list(solid.values()))
+        group = np.array([self._group[j] for j in pairs[:, 1].tolist()])
+        straddling, filled = [], []
+        for g, (body, _) in enumerate(sc.groups):
+            at = np.flatnonzero(group == g)
+            if at.size == 0:
+                continue
+            rows, cols = pairs[at, 0], pairs[at, 1]
+            verts, inside, outside = _placed_meshes(body, viewer_poses[rows], entity_poses[rows, cols], p)
+            among, alone = np.zeros(at.size), np.zeros(at.size)
+            if inside.any():
+                among[inside], alone[inside] = face_sums(inside_face_determinants(verts[inside], body.faces, p))
+            rest = np.flatnonzero(~(inside | outside))
+            if rest.size:
+                straddling.append((verts[rest], body.faces))
+            filled.append((at, inside, among, alone, rest))
+        volumes = iter(_straddling_volumes(straddling, p) if straddling else ())
+        for at, inside, among, alone, rest in filled:
+            if rest.size:
+                among[rest] = alone[rest] = next(volumes)
+            for i, ins, a, b in zip(at.tolist(), inside.tolist(), among.tolist(), alone.tolist()):
+                entries[i][2:] = [ins, a, b]
 
 
 def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,

@@ -288,8 +288,61 @@ def inside_mesh_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParam
     The v_p of Section 4.3 'Perceived value and basic cost function' under the
     chart phi of Appendix A.2.
     """
+    return inside_face_determinants(verts, faces, params).sum(axis=1) / 6.0
+
+
+def inside_face_determinants(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
+    """det(phi(a), phi(b), phi(c)) of every face of placements wholly inside the field, (P, F).
+
+    Parameters
+    ----------
+    verts : ndarray, shape (P, V, 3)
+        P placements of a closed mesh, each in its viewer's frame, in model units.
+    faces : ndarray of int, shape (F, 3)
+        The mesh's outward-wound triangles.
+    params : ModelParams
+        Gives c.
+
+    Returns
+    -------
+    ndarray, shape (P, F)
+        Six times the signed chart volume of each face's cone.  Laid out face
+        major (the gather's order), so that a sum over faces of several
+        placements runs face after face; a lone placement's row is contiguous
+        and numpy sums it pairwise (``face_sums`` gives both).
+
+    Notes
+    -----
+    The v_p of Section 4.3 under the chart phi of Appendix A.2, before the sum.
+    """
     t = projective_chart(verts, params.c)[:, faces]  # (P, F, 3, 3)
-    return _det3(t[..., 0, :], t[..., 1, :], t[..., 2, :]).sum(axis=1) / 6.0
+    return _det3(t[..., 0, :], t[..., 1, :], t[..., 2, :])
+
+
+def face_sums(dets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's sum of ``dets`` (P, F) / 6, as ``inside_mesh_volumes`` gives it among others and alone, (P,) each.
+
+    Parameters
+    ----------
+    dets : ndarray, shape (P, F)
+        Face determinants (``inside_face_determinants``).
+
+    Returns
+    -------
+    among : ndarray, shape (P,)
+        The sums of a call of two or more placements: face after face.
+    alone : ndarray, shape (P,)
+        The sums of a call of one placement: numpy's pairwise sum of a contiguous row.
+
+    Notes
+    -----
+    v_p of Section 4.3.  The two differ in the last bits; a field computed
+    with others in one batch has the first, a batch with one inside placement
+    of a body the second.
+    """
+    rows = np.ascontiguousarray(dets)
+    among = np.add.reduce(np.ascontiguousarray(np.concatenate([rows, rows[:1]]).T), axis=0)[:-1]
+    return among / 6.0, rows.sum(axis=1) / 6.0
 
 
 def mesh_chart_volumes(verts: np.ndarray, faces: np.ndarray, params: ModelParams) -> np.ndarray:
