@@ -252,7 +252,7 @@ class Beliefs:
         (Appendix B.7.5 'More sophisticated case'; docs/model.md, row 'whose world
         the other appraises').
         """
-        worlds = np.stack([w.poses for w in self.attributed])
+        worlds = np.array([w.poses for w in self.attributed])
         worlds[self.subject] = self.own.poses
         return worlds
 

@@ -77,7 +77,7 @@ class Mind:
         self.rng = np.random.default_rng(seed)
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
-        self._last_plan: tuple[bytes, Plan] | None = None
+        self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
         self._last_appraisal: tuple | None = None  # the last ``_appraise``: its inputs, fields and values
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
@@ -169,15 +169,21 @@ class Mind:
         """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
 
         A planner is a pure function of the problem up to ``make_plan``, which
-        alone draws from the generator (ties), so the reuse draws as it would.
+        alone draws from the generator (ties), so the reuse draws as it would;
+        once a reuse has drawn nothing, the next ones return that plan.
         """
         key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
-        if self._last_plan is not None and self._last_plan[0] == key:
-            last = self._last_plan[1]
-            return make_plan(last.path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
-                             last.tree)
+        last = self._last_plan
+        if last is not None and last[0] == key:
+            if last[2]:  # its choice drew nothing: make_plan gives the same plan again
+                return last[1]
+            before = self.rng.bit_generator.state
+            plan = make_plan(last[1].path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
+                             last[1].tree)
+            self._last_plan = (key, plan, self.rng.bit_generator.state == before)
+            return plan
         plan = self._plan(prob, self.rng)
-        self._last_plan = (key, plan)
+        self._last_plan = (key, plan, False)
         return plan
 
     # --- one tick -------------------------------------------------------------------

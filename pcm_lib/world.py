@@ -11,6 +11,7 @@ that moment, then opens the next tick: its scripted events fire.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -170,7 +171,7 @@ class World:
         """
         fwd, turn = self._move_arrays[move]
         pose = self.poses[agent]
-        if self._still[move] and pose.all() and np.isfinite(pose).all():
+        if self._still[move] and all(v != 0.0 and math.isfinite(v) for v in pose.tolist()):
             return MoveOutcome(move, pose.copy(), False)
         cand = apply_moves(pose, fwd, turn)[0]
         if not self._translates[move]:

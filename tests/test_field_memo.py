@@ -1,0 +1,89 @@
+"""perspective.FieldMemo against the plain view_fields: the same bits, batch by batch, on real runs."""
+
+import numpy as np
+import pytest
+
+from pcm_lib import perspective
+from pcm_lib.bodies import cozmo_body, cube_body
+from pcm_lib.params import ModelParams
+from pcm_lib.perspective import FieldMemo, Scene, view_fields, view_sigma
+from pcm_lib.scenario import build, draw_layout, load_scenario
+from pcm_lib.simulation import run
+from pcm_lib.volume import face_sums, inside_face_determinants
+
+
+def _same(view, plain) -> None:
+    for name in ("viewers", "v_p", "gamma", "sigma"):
+        got, want = getattr(view, name), getattr(plain, name)
+        assert got.shape == want.shape and got.tobytes() == want.tobytes(), name
+
+
+def _scene() -> Scene:
+    bot, cube = cozmo_body(), cube_body()
+    return Scene(("a", "b", "c1", "c2"), (bot, bot, cube, cube), 2, ModelParams())
+
+
+def test_a_batch_sums_a_bodys_inside_faces_face_after_face_and_a_lone_placement_pairwise():
+    """The reason the memo keeps v_p both ways: view_fields' rows depend on their batch in the last bits."""
+    sc = _scene()
+    # one cube wholly in a's field, the other behind it: each row has one inside cube placement, the batch two
+    rows, worlds = np.array([0, 0]), None
+    for k in range(50):
+        world = np.array([[0.0, 0.0, 0.0], [-0.5, 0.3, 0.0], [0.25 + 0.003 * k, 0.04, 0.3], [-0.4, -0.3, 1.0]])
+        viewer_poses = np.array([world[0], world[0] + [0.0, 0.001, 0.0]])
+        batch = view_fields(sc, rows, viewer_poses, np.stack([world, world]))
+        alone = [view_fields(sc, rows[:1], viewer_poses[i : i + 1], world[None]) for i in range(2)]
+        if any(batch.v_p[i, 2] != alone[i].v_p[0, 2] for i in range(2)):
+            worlds = np.stack([world, world])
+            break
+    assert worlds is not None and (batch.v_p[:, 2] > 0).all() and (batch.v_p[:, 3] == 0).all()
+    verts = perspective._placed_meshes(sc.bodies[2], viewer_poses, worlds[:, 2], sc.params)[0]
+    among, lone = face_sums(inside_face_determinants(verts, sc.bodies[2].faces, sc.params))
+    assert among.tobytes() == batch.v_p[:, 2].tobytes()
+    assert lone.tobytes() == np.array([alone[0].v_p[0, 2], alone[1].v_p[0, 2]]).tobytes()
+    memo = FieldMemo(sc)
+    _same(memo(sc, rows, viewer_poses, worlds), batch)
+    for i in range(2):  # every placement kept from the batch, rebuilt as a lone row
+        _same(memo(sc, rows[i : i + 1], viewer_poses[i : i + 1], worlds[i : i + 1]), alone[i])
+
+
+def test_the_memo_serves_one_scene_and_forgets_beyond_its_bounds():
+    sc = _scene()
+    memo = FieldMemo(sc, size=2, placements=5)
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        world = np.concatenate([rng.uniform(-0.4, 0.4, (4, 2)), rng.uniform(-3, 3, (4, 1))], axis=1)
+        _same(memo(sc, np.array([1]), world[None, 1], world[None]), view_fields(sc, np.array([1]), world[None, 1],
+                                                                                world[None]))
+        assert len(memo._placed) <= 5 and len(memo._kept) <= 2
+    with pytest.raises(ValueError, match="one scene"):
+        memo(_scene(), np.array([0]), world[None, 0], world[None])
+
+
+@pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation4", "fb"), ("crowd", None)])
+def test_every_batch_of_a_run_equals_view_fields(monkeypatch, situation, condition):
+    """Every batch the minds ask their memos for during a run, against view_fields and view_sigma."""
+    sc = load_scenario(situation)
+    setup = build(sc, condition or next(iter(sc.conditions)))
+    asked = []
+    call, sigma = FieldMemo.__call__, FieldMemo.sigma
+
+    def fields(self, scene, viewers, viewer_poses, entity_poses):
+        out = call(self, scene, viewers, viewer_poses, entity_poses)
+        asked.append(("fields", np.array(viewers), np.array(viewer_poses), np.array(entity_poses), out))
+        return out
+
+    def sigmas(self, viewer_poses, entity_poses):
+        out = sigma(self, viewer_poses, entity_poses)
+        asked.append(("sigma", None, np.array(viewer_poses), np.array(entity_poses), out))
+        return out
+
+    monkeypatch.setattr(FieldMemo, "__call__", fields)
+    monkeypatch.setattr(FieldMemo, "sigma", sigmas)
+    run(setup, draw_layout(sc, setup.scene, np.random.default_rng(5)), 5)
+    assert sum(kind == "fields" for kind, *_ in asked) > 10
+    for kind, viewers, viewer_poses, entity_poses, out in asked:
+        if kind == "fields":
+            _same(out, view_fields(setup.scene, viewers, viewer_poses, entity_poses))
+        else:
+            assert out.tobytes() == view_sigma(setup.scene, viewer_poses, entity_poses).tobytes()
