@@ -135,18 +135,19 @@ class Mind:
         the preferences of those perspectives and the subject's own.  Poses
         equal bit for bit to the last tick's reuse its fields (C_s is then
         ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it),
-        and preferences equal too reuse everything (shared: read it, do not
-        write it).
+        with q_s equal too mu and the emotions, and all preferences equal
+        reuse everything (shared: read it, do not write it).
         """
         s, sc = self.subject, self.scene
         weights = prob.im[s]
         used = [b for b in range(sc.n_agents) if weights[b] != 0.0]
         where = b"|".join([own.tobytes()] + [prob.objects[b].tobytes() for b in used if b != s])
-        key = b"|".join([where, prob.prefs[s].tobytes()] + [prob.prefs[b].tobytes() for b in used])
+        mine = prob.prefs[s].tobytes()
+        key = b"|".join([where, mine] + [prob.prefs[b].tobytes() for b in used])
         last = self._last_appraisal
         if last is not None and last[1] == key:
             return last[3]
-        mu = None
+        mu = emotion = None
         if last is not None and last[0] == where:
             view, batch = last[2]
             if used == [s]:  # C_s's batch is the own field: its mu serves both
@@ -154,15 +155,17 @@ class Mind:
                 fe_b, mu = values_free_energy(sc, batch, values), values[0]
             else:
                 fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
+                if last[4] == mine:  # the own field and q_s as they were: mu and the emotions too
+                    mu, emotion = last[3][2], last[3][3:]
             fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         else:
             fe, view, batch = self._current_cost_and_field(prob, own)
         if mu is None:
             mu = field_values(sc, view, prob.prefs[s])[0]
-        others = np.arange(sc.n_entities) != s
-        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
-        out = (fe, view, mu, e_pos, e_neg)
-        self._last_appraisal = (where, key, (view, batch), out)
+        if emotion is None:
+            emotion = emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n, sc.params.emotion_exponent)
+        out = (fe, view, mu) + tuple(emotion)
+        self._last_appraisal = (where, key, (view, batch), out, mine)
         return out
 
     def _decide(self, prob: PlanningProblem) -> Plan:

@@ -176,7 +176,7 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
         keys = np.ascontiguousarray(np.concatenate([viewer_poses[rows], entity_poses[rows, idx[cols]]], axis=1))
         _, first, back = np.unique(keys.view(np.dtype((np.void, keys.itemsize * 6))).ravel(),
                                    return_index=True, return_inverse=True)
-        verts, inside, outside = _placed_meshes(body, keys[first, :3], keys[first, 3:], p)
+        verts, inside, outside = _placed_meshes(body.vertices, keys[first, :3], keys[first, 3:], p)
         vol = np.zeros(first.size)
         if inside.any():
             vol[inside] = inside_mesh_volumes(verts[inside], body.faces, p)
@@ -194,14 +194,16 @@ def view_fields(scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray, ent
     return FieldView(viewers, v_p, gamma, sigma)
 
 
-def _placed_meshes(body: Body, viewer_poses: np.ndarray, entity_poses: np.ndarray,
+def _placed_meshes(vertices: np.ndarray, viewer_poses: np.ndarray, entity_poses: np.ndarray,
                    p: ModelParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``body`` at each of ``entity_poses`` (P, 3) in the frame of the same row of ``viewer_poses`` (P, 3).
+    """A mesh's ``vertices`` (V, 3), or each placement's (P, V, 3), at ``entity_poses`` (P, 3) seen from ``viewer_poses``.
 
-    Returns its vertices (P, V, 3) in units, and which placements lie wholly
-    inside the field and which wholly outside (``classify_placements``).
+    Returns the vertices (P, V, 3) in each viewer's frame, in units, and which
+    placements lie wholly inside the field and which wholly outside
+    (``classify_placements``).  Every operation is per vertex or per placement,
+    so placements of several bodies in one call get their own bits.
     """
-    verts = world_to_local(body_vertices_world(body.vertices, entity_poses), viewer_poses[:, None, :], p)
+    verts = world_to_local(body_vertices_world(vertices, entity_poses), viewer_poses[:, None, :], p)
     inside, outside = classify_placements(verts, p)
     return verts, inside, outside
 
@@ -241,6 +243,18 @@ class FieldMemo:
             for j in idx.tolist():
                 self._group[j] = g
         self._prefix = [g.to_bytes(2, "little") for g in self._group]
+        # the mesh shapes (vertex count, faces) of the bodies: every entity's vertices, by shape
+        shapes: dict[tuple, list[int]] = {}
+        for j, b in enumerate(scene.bodies):
+            shapes.setdefault((b.vertices.shape, b.faces.tobytes()), []).append(j)
+        self._shape = [0] * scene.n_entities
+        self._meshes = []
+        for g, idx in enumerate(shapes.values()):
+            first = scene.bodies[idx[0]]
+            vertices = np.zeros((scene.n_entities,) + first.vertices.shape)
+            for j in idx:
+                vertices[j], self._shape[j] = scene.bodies[j].vertices, g
+            self._meshes.append((vertices, first.faces))
 
     def __call__(self, scene: Scene, viewers: np.ndarray, viewer_poses: np.ndarray,
                  entity_poses: np.ndarray) -> FieldView:
@@ -336,23 +350,26 @@ class FieldMemo:
 
     def _volumes(self, solid: dict[bytes, tuple[int, int]], entries: list[list], viewer_poses: np.ndarray,
                  entity_poses: np.ndarray) -> None:
-        """v_p of placements (their first (row, entity)) into their entries: inside, among, alone."""
-        sc, p = self.scene, self.scene.params
+        """v_p of placements (their first (row, entity)) into their entries: inside, among, alone.
+
+        Bodies of one mesh shape (vertex count and faces) are placed in one pass.
+        """
+        p = self.scene.params
         pairs = np.array(list(solid.values()))
-        group = np.array([self._group[j] for j in pairs[:, 1].tolist()])
+        shape = np.array([self._shape[j] for j in pairs[:, 1].tolist()])
         straddling, filled = [], []
-        for g, (body, _) in enumerate(sc.groups):
-            at = np.flatnonzero(group == g)
+        for g, (vertices, faces) in enumerate(self._meshes):
+            at = np.flatnonzero(shape == g) if len(self._meshes) > 1 else np.arange(len(pairs))
             if at.size == 0:
                 continue
             rows, cols = pairs[at, 0], pairs[at, 1]
-            verts, inside, outside = _placed_meshes(body, viewer_poses[rows], entity_poses[rows, cols], p)
+            verts, inside, outside = _placed_meshes(vertices[cols], viewer_poses[rows], entity_poses[rows, cols], p)
             among, alone = np.zeros(at.size), np.zeros(at.size)
             if inside.any():
-                among[inside], alone[inside] = face_sums(inside_face_determinants(verts[inside], body.faces, p))
+                among[inside], alone[inside] = face_sums(inside_face_determinants(verts[inside], faces, p))
             rest = np.flatnonzero(~(inside | outside))
             if rest.size:
-                straddling.append((verts[rest], body.faces))
+                straddling.append((verts[rest], faces))
             filled.append((at, inside, among, alone, rest))
         volumes = iter(_straddling_volumes(straddling, p) if straddling else ())
         for at, inside, among, alone, rest in filled:

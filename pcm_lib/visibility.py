@@ -192,15 +192,19 @@ def sightings(scene: Scene, poses: np.ndarray, observer: int, tracks: Tracks,
         now = visible(scene, poses, observer)
         tracks.last_view = (scene, observer, raw, now.copy())
     out = []
-    for e in np.flatnonzero(now):
-        pose = np.array(poses[e], dtype=float)
-        if kinds[e] is None:
-            out.append(Sighting(pose, int(e)))
+    seen, ids = tracks.seen.tolist(), tracks.ids.tolist()
+    for e, visible_now in enumerate(now.tolist()):
+        if not visible_now:
+            ids[e] = -1
             continue
-        if not tracks.seen[e] or tracks.ids[e] < 0:
-            tracks.ids[e] = tracks.next_id
+        pose = poses[e].copy()
+        if kinds[e] is None:
+            out.append(Sighting(pose, e))
+            continue
+        if not seen[e] or ids[e] < 0:
+            ids[e] = tracks.next_id
             tracks.next_id += 1
-        out.append(Sighting(pose, None, kinds[e], int(tracks.ids[e])))
-    tracks.ids[~now] = -1
+        out.append(Sighting(pose, None, kinds[e], ids[e]))
+    tracks.ids = np.array(ids, dtype=tracks.ids.dtype)
     tracks.seen = now
     return out

@@ -142,10 +142,12 @@ def _clip_polygons(poly: np.ndarray, count: np.ndarray, dist: np.ndarray) -> tup
     vertices, the most one convex cut can make.
     """
     m, k, _ = poly.shape
+    grown = np.concatenate([poly, np.zeros((m, 1, 3))], axis=1)
+    if not (dist < 0.0).any():  # no vertex beyond the plane, used or not: nothing to cut
+        return grown, count
     idx = np.arange(k)
     valid = idx[None, :] < count[:, None]
     sub = np.flatnonzero(((dist < 0.0) & valid).any(axis=1))
-    grown = np.concatenate([poly, np.zeros((m, 1, 3))], axis=1)
     if sub.size == 0:
         return grown, count
     p, c, d, v = poly[sub], count[sub], dist[sub], valid[sub]

@@ -37,7 +37,7 @@ def test_a_batch_sums_a_bodys_inside_faces_face_after_face_and_a_lone_placement_
             worlds = np.stack([world, world])
             break
     assert worlds is not None and (batch.v_p[:, 2] > 0).all() and (batch.v_p[:, 3] == 0).all()
-    verts = perspective._placed_meshes(sc.bodies[2], viewer_poses, worlds[:, 2], sc.params)[0]
+    verts = perspective._placed_meshes(sc.bodies[2].vertices, viewer_poses, worlds[:, 2], sc.params)[0]
     among, lone = face_sums(inside_face_determinants(verts, sc.bodies[2].faces, sc.params))
     assert among.tobytes() == batch.v_p[:, 2].tobytes()
     assert lone.tobytes() == np.array([alone[0].v_p[0, 2], alone[1].v_p[0, 2]]).tobytes()

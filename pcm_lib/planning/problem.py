@@ -52,8 +52,8 @@ def imagined_step_lengths(forward_m: np.ndarray, dp: int, params: ModelParams) -
     movement.  With g = 0 every depth moves at s times the world's step
     (docs/model.md, rows 'speed in imagination' and 'acceleration with depth').
     """
-    factor = params.imagined_step_scale + params.imagined_step_growth * np.arange(dp)
-    return np.asarray(forward_m, dtype=float)[None] * factor[:, None]
+    scale, growth = params.imagined_step_scale, params.imagined_step_growth
+    return np.multiply.outer([scale + growth * k for k in range(dp)], np.asarray(forward_m, dtype=float))
 
 
 @dataclass(frozen=True, eq=False)
