@@ -203,6 +203,8 @@ class Beliefs:
     witnessing: np.ndarray = field(init=False)  # (A, E) bool: agent a saw e last tick (as s believes)
     labels: np.ndarray = field(init=False)  # (A, E) int
     tracks: dict[int, int] = field(default_factory=dict)
+    # per other agent, its last ``in_field`` test: (params, its pose and the objects' positions as bytes, result)
+    _witnessed: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         e = len(self.kinds)
@@ -288,6 +290,16 @@ class Beliefs:
         other = int(np.flatnonzero(row == label)[0])
         row[other], row[e] = row[e], label
 
+    def _in_field(self, a: int, where: np.ndarray, params: ModelParams) -> np.ndarray:
+        """``in_field`` of agent a's believed pose and the positions ``where``; equal inputs reuse the last answer."""
+        key = self.own.poses[a].tobytes() + where.tobytes()
+        last = self._witnessed.get(a)
+        if last is not None and last[0] is params and last[1] == key:
+            return last[2]
+        seen = in_field(self.own.poses[a], where, params)
+        self._witnessed[a] = (params, key, seen)
+        return seen
+
     def update(self, own_pose: np.ndarray, sightings: list[Sighting], tick: int, params: ModelParams) -> None:
         """correctPredictions (Algorithm 3): correct what was witnessed, keep the rest.
 
@@ -330,7 +342,7 @@ class Beliefs:
             self.own.last_seen[e] = tick
         agents = slice(0, self.n_agents)
         objects = [(e, pose) for e, pose in resolved if e >= self.n_agents]
-        where = np.stack([pose[:2] for _, pose in objects]) if objects else None
+        where = np.array([pose[:2] for _, pose in objects]) if objects else None
         for a in range(self.n_agents):
             if a == s:
                 continue
@@ -339,7 +351,7 @@ class Beliefs:
             model.last_seen[agents] = self.own.last_seen[agents]
             now = np.zeros(len(self.kinds), dtype=bool)
             kept, fresh = [], []
-            seen = in_field(self.own.poses[a], where, params) if objects else ()
+            seen = self._in_field(a, where, params) if objects else ()
             for (e, pose), witnessed in zip(objects, seen):
                 if not witnessed:
                     continue

@@ -79,6 +79,8 @@ class Mind:
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
         self._last_appraisal: tuple | None = None  # the last ``_appraise``: its inputs, fields and values
+        self._last_inference: tuple | None = None  # the last ``infer`` that heard someone: inputs, prefs, certainties
+        self._problem: tuple[bytes, PlanningProblem] | None = None  # the last ``problem``, by its inputs
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
         self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
@@ -99,6 +101,15 @@ class Mind:
         if not heard:
             self.prefs[s] = update_own(before, self.spec.ip[s], s)
             return
+        # the update is a pure function of p^t, the valences and the poses sigma reads: equal ones repeat it
+        key = (b"|".join([before.tobytes(), own.tobytes()] + [self.beliefs.attributed[a].poses.tobytes() for a, _ in heard]),
+               tuple(heard))  # valences equal as floats: -0.0 and 0.0 give g the same f
+        last = self._last_inference
+        if last is not None and last[0] == key:
+            self.prefs[...] = last[1]
+            for a, _ in heard:
+                self.certainty[a], self.certainty_tick[a] = last[2][a], self.tick
+            return
         viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
         viewers[0], worlds[0] = own[s], own
         for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
@@ -112,6 +123,7 @@ class Mind:
             self.certainty[a], self.certainty_tick[a] = c, self.tick
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
+        self._last_inference = (key, self.prefs.copy(), {a: self.certainty[a].copy() for a, _ in heard})
 
     def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, FieldView]:
         """C_s of the current state (``subject_cost``), the subject's own field (``view_fields``), and C_s's fields.
@@ -175,7 +187,10 @@ class Mind:
         alone draws from the generator (ties), so the reuse draws as it would;
         once a reuse has drawn nothing, the next ones return that plan.
         """
-        key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
+        if self._problem is not None and self._problem[1] is prob:
+            key = self._problem[0]  # the same bytes: own poses, the attributed worlds with it, prefs
+        else:
+            key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
         last = self._last_plan
         if last is not None and last[0] == key:
             if last[2]:  # its choice drew nothing: make_plan gives the same plan again
@@ -191,10 +206,20 @@ class Mind:
 
     # --- one tick -------------------------------------------------------------------
     def problem(self) -> PlanningProblem:
-        return PlanningProblem(
-            self.scene, self.subject, self.beliefs.own.poses.copy(), self.beliefs.attributed_poses(),
+        """The decision the mind faces now; beliefs and preferences equal bit for bit to the last one's give it again.
+
+        Shared when given again: read it, do not write it.
+        """
+        attributed = self.beliefs.attributed_poses()
+        key = b"|".join((self.beliefs.own.poses.tobytes(), attributed.tobytes(), self.prefs.tobytes()))
+        if self._problem is not None and self._problem[0] == key:
+            return self._problem[1]
+        prob = PlanningProblem(
+            self.scene, self.subject, self.beliefs.own.poses.copy(), attributed,
             self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
         )
+        self._problem = (key, prob)
+        return prob
 
     def step(self, tick: int, own_pose: np.ndarray, sightings: list[Sighting], valences: dict[int, float],
              hold: bool = False) -> Decision:

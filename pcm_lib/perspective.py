@@ -226,8 +226,8 @@ class FieldMemo:
     sigma, whether it is inside, and its v_p both ways, so a batch is built from
     what earlier batches computed and gets the bits ``view_fields`` gives it.
     An agent that did not move and saw nothing move asks for the same fields at
-    the next tick, and the own field after C_s's batch repeats its placements.
-    Batches of sigmas alone (``sigma``) are kept whole.  Holds the last
+    the next tick, the own field after C_s's batch repeats its placements, and
+    inference's sigmas (``sigma``) are those of the fields C_s weighs.  Holds the last
     ``size`` batches and the last ``placements`` placements; one per mind.
     What it returns is shared: read it, do not write it.
     """
@@ -285,7 +285,8 @@ class FieldMemo:
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
         key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))
-        return self._batch(key, lambda: view_sigma(self.scene, viewer_poses, entity_poses))
+        return self._batch(key, lambda: np.array([en[1] for en in self._entries(None, viewer_poses, entity_poses)[1]])
+                           .reshape(entity_poses.shape[:2]))
 
     def _batch(self, key: bytes, make):
         out = self._kept.pop(key, None)
@@ -311,9 +312,9 @@ class FieldMemo:
         return FieldView(viewers, np.array(v_p).reshape(shape), np.array([en[0] for en in entries]).reshape(shape),
                          np.array([en[1] for en in entries]).reshape(shape))
 
-    def _entries(self, own: list[int], viewer_poses: np.ndarray,
+    def _entries(self, own: list[int] | None, viewer_poses: np.ndarray,
                  entity_poses: np.ndarray) -> tuple[list[bytes], list[list]]:
-        """Every (row, entity)'s key and entry, row-major, computing those not kept (v_p off ``own``'s columns)."""
+        """Every (row, entity)'s key and entry, row-major, computing those not kept (v_p off ``own``'s columns; None: no v_p)."""
         sc, placed = self.scene, self._placed
         n, e = entity_poses.shape[:2]
         vb = np.ascontiguousarray(viewer_poses).tobytes()
@@ -331,7 +332,7 @@ class FieldMemo:
                     en = fresh.get(k)
                     if en is None:
                         en = fresh[k] = [None, None, None, None, None, r, j]
-                if j != own[r] and en[2] is None and k not in solid:
+                if own is not None and j != own[r] and en[2] is None and k not in solid:
                     solid[k] = (r, j)
                 keys.append(k)
                 entries.append(en)
