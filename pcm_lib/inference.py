@@ -9,8 +9,6 @@ others, by its preference-influence row I^p_{s,s,.}.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -44,17 +42,8 @@ def gain(v: np.ndarray, q: np.ndarray, q_n: float, alpha: float, lam: float, pow
 
         g(v, q) = -q_n + (q_n - q) alpha + 1 / (1 + exp(-lambda f(v))),
 
-    with alpha = 1, lambda = 25 and f(x) = x^3.  A finite float ``v`` (one
-    agent's valence) takes its logistic term in Python floats: the same IEEE
-    operations and libm's pow and exp, without numpy's per-call cost.
+    with alpha = 1, lambda = 25 and f(x) = x^3.
     """
-    if isinstance(v, float) and math.isfinite(v):
-        f = abs(v) ** power if v > 0.0 else -(abs(v) ** power) if v < 0.0 else 0.0
-        try:
-            logistic = 1.0 / (1.0 + math.exp(-lam * f))
-        except OverflowError:
-            logistic = 0.0
-        return -q_n + (q_n - q) * alpha + logistic
     v = np.asarray(v, dtype=float)
     f = np.sign(v) * np.power(np.abs(v), power)
     return -q_n + (q_n - q) * alpha + 1.0 / (1.0 + np.exp(-lam * f))

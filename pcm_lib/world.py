@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .moves import MoveSet, apply_moves, blocked, resolve_moves
+from .moves import MoveSet, blocked, resolve_moves
 from .perspective import Scene
 
 
@@ -93,9 +93,8 @@ class World:
         self.iterations = iterations
         self.agents = tuple(scene.names[: scene.n_agents])
         self.tick = 0
-        # per move and per agent, the arrays resolve_move hands to the move rules
-        self._move_arrays = [(self.moves.forward_m[m : m + 1], self.moves.turn_rad[m : m + 1])
-                             for m in range(len(self.moves))]
+        # per move and per agent, what resolve_move hands to the move rules
+        self._forwards, self._turns = self.moves.forward_m.tolist(), self.moves.turn_rad.tolist()
         self._translates = [bool(f != 0) for f in self.moves.forward_m]
         self._still = [bool(f == 0 and t == 0) for f, t in zip(self.moves.forward_m, self.moves.turn_rad)]
         self._others = [np.flatnonzero(np.arange(scene.n_entities) != a) for a in range(scene.n_agents)]
@@ -164,16 +163,19 @@ class World:
         """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is.
 
         ``resolve_moves`` for one pose and one move, as ``apply_moves`` then
-        ``blocked`` (``resolve_move_reference`` is the plain call).  A move
+        ``blocked`` (``resolve_move_reference`` is the plain call), the
+        candidate pose in scalars.  A move
         without translation is never blocked (``blocked`` stops only a move
         that closes in on a body); one without a turn either adds zeros, which
         leave a finite pose with no zero coordinate as it is.
         """
-        fwd, turn = self._move_arrays[move]
         pose = self.poses[agent]
         if self._still[move] and all(v != 0.0 and math.isfinite(v) for v in pose.tolist()):
             return MoveOutcome(move, pose.copy(), False)
-        cand = apply_moves(pose, fwd, turn)[0]
+        x, y, theta = pose.tolist()
+        theta = theta + self._turns[move]  # as apply_moves, on one pose: numpy's cos and sin, IEEE products and sums
+        fwd_m = self._forwards[move]
+        cand = np.array([x + fwd_m * np.cos(theta), y + fwd_m * np.sin(theta), theta])
         if not self._translates[move]:
             return MoveOutcome(move, cand, False)
         stop = bool(blocked(pose[:2], cand[:2], self.scene.radii[agent], self.poses[self._others[agent], :2],
