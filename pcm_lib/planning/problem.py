@@ -53,7 +53,7 @@ def imagined_step_lengths(forward_m: np.ndarray, dp: int, params: ModelParams) -
     (docs/model.md, rows 'speed in imagination' and 'acceleration with depth').
     """
     scale, growth = params.imagined_step_scale, params.imagined_step_growth
-    return np.multiply.outer([scale + growth * k for k in range(dp)], np.asarray(forward_m, dtype=float))
+    return np.array([scale + growth * k for k in range(dp)])[:, None] * np.asarray(forward_m, dtype=float)[None]
 
 
 @dataclass(frozen=True, eq=False)
