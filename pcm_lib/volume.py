@@ -299,11 +299,11 @@ def inside_face_determinants(verts: np.ndarray, faces: np.ndarray, params: Model
     Parameters
     ----------
     verts : ndarray, shape (P, V, 3)
-        P placements of a closed mesh, each in its viewer's frame, in model units.
+        The placed vertices, as ``inside_mesh_volumes`` takes them.
     faces : ndarray of int, shape (F, 3)
-        The mesh's outward-wound triangles.
+        The triangles (vertex indices), wound outward.
     params : ModelParams
-        Gives c.
+        The chart's c.
 
     Returns
     -------
