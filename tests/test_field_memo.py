@@ -87,3 +87,42 @@ def test_every_batch_of_a_run_equals_view_fields(monkeypatch, situation, conditi
             _same(out, view_fields(setup.scene, viewers, viewer_poses, entity_poses))
         else:
             assert out.tobytes() == view_sigma(setup.scene, viewer_poses, entity_poses).tobytes()
+
+
+@pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation4", "fb")])
+def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation, condition):
+    """Mind's reuses (problem, inference, appraisal, plan, fields) against a twin that forgets them before each step."""
+    from pcm_lib.simulation import make_minds
+    from pcm_lib.visibility import Tracks, sightings
+    from pcm_lib.world import World
+
+    sc = load_scenario(situation)
+    setup = build(sc, condition)
+    initial = draw_layout(sc, setup.scene, np.random.default_rng(2))
+    minds, twins = make_minds(setup, initial, 2), make_minds(setup, initial, 2)
+    world = World(setup.scene, initial, setup.events, setup.iterations)
+    tracks = [Tracks.new(setup.scene.n_entities) for _ in minds]
+    valence = {i: 0.0 for i in range(len(minds))}
+    now, reused = world.reset(), 0
+    while not now.over:
+        decisions = []
+        for i, (mind, twin) in enumerate(zip(minds, twins)):
+            seen = sightings(setup.scene, now.poses, i, tracks[i], setup.kinds)
+            heard = {j: v for j, v in valence.items() if j != i}
+            before = (mind._problem, mind._last_appraisal)
+            twin._problem = twin._last_inference = twin._last_plan = twin._last_appraisal = None
+            twin._fields = FieldMemo(setup.scene)
+            d = mind.step(now.tick, now.poses[i], seen, heard, hold=i in now.held)
+            e = twin.step(now.tick, now.poses[i], seen, heard, hold=i in now.held)
+            # the problem given again, or the fields of the last appraisal with new preferences
+            reused += mind._problem is before[0] or (before[1] is not None and mind._last_appraisal is not before[1]
+                                                     and mind._last_appraisal[0] == before[1][0])
+            for name in ("move", "valence", "e_pos", "e_neg", "fe", "plan_fe", "mu", "sigma", "prefs"):
+                assert np.asarray(getattr(d, name)).tobytes() == np.asarray(getattr(e, name)).tobytes(), (now.tick, name)
+            assert mind.certainty.tobytes() == twin.certainty.tobytes()
+            assert mind.rng.bit_generator.state == twin.rng.bit_generator.state
+            decisions.append(d)
+        step = world.step({a: d.move for a, d in zip(world.agents, decisions)})
+        valence = {i: d.valence for i, d in enumerate(decisions)}
+        now = step.next
+    assert reused > 0
