@@ -120,6 +120,7 @@ def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation,
             for name in ("move", "valence", "e_pos", "e_neg", "fe", "plan_fe", "mu", "sigma", "prefs"):
                 assert np.asarray(getattr(d, name)).tobytes() == np.asarray(getattr(e, name)).tobytes(), (now.tick, name)
             assert mind.certainty.tobytes() == twin.certainty.tobytes()
+            assert mind.certainty_tick.tobytes() == twin.certainty_tick.tobytes()
             assert mind.rng.bit_generator.state == twin.rng.bit_generator.state
             decisions.append(d)
         step = world.step({a: d.move for a, d in zip(world.agents, decisions)})
