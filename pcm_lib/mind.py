@@ -146,7 +146,8 @@ class Mind:
         objects of the perspectives C_s weighs; C_s, mu and the emotions add
         the preferences of those perspectives and the subject's own.  Poses
         equal bit for bit to the last tick's reuse its fields (C_s is then
-        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it),
+        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it, row
+        by row: a perspective whose preferences are unchanged keeps its term),
         with q_s equal too mu and the emotions, and all preferences equal
         reuse everything (shared: read it, do not write it).
         """
@@ -155,18 +156,25 @@ class Mind:
         used = [b for b in range(sc.n_agents) if weights[b] != 0.0]
         where = b"|".join([own.tobytes()] + [prob.objects[b].tobytes() for b in used if b != s])
         mine = prob.prefs[s].tobytes()
-        key = b"|".join([where, mine] + [prob.prefs[b].tobytes() for b in used])
+        rows = [prob.prefs[b].tobytes() for b in used]
+        key = b"|".join([where, mine] + rows)
         last = self._last_appraisal
         if last is not None and last[1] == key:
             return last[3]
-        mu = emotion = None
+        mu = emotion = terms = None
         if last is not None and last[0] == where:
             view, batch = last[2]
             if used == [s]:  # C_s's batch is the own field: its mu serves both
                 values = field_values(sc, view, prob.prefs[s])
                 fe_b, mu = values_free_energy(sc, batch, values), values[0]
             else:
-                fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
+                # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
+                fe_b = last[5][1].copy() if last[5] is not None else np.empty(len(used))
+                again = [i for i, r in enumerate(rows) if last[5] is None or r != last[5][0][i]]
+                if again:
+                    fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
+                        batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
+                terms = (rows, fe_b)
                 if last[4] == mine:  # the own field and q_s as they were: mu and the emotions too
                     mu, emotion = last[3][2], last[3][3:]
             fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
@@ -177,7 +185,7 @@ class Mind:
         if emotion is None:
             emotion = emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n, sc.params.emotion_exponent)
         out = (fe, view, mu) + tuple(emotion)
-        self._last_appraisal = (where, key, (view, batch), out, mine)
+        self._last_appraisal = (where, key, (view, batch), out, mine, terms)
         return out
 
     def _decide(self, prob: PlanningProblem) -> Plan:
