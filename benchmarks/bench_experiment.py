@@ -8,7 +8,8 @@ planning time / trial time, both wall clock and CPU time of this process (the
 CPU share is less sensitive to other processes on the machine).  The rest of a
 tick is timed the same way, part by part (CPU shares, ``other_cpu``): the
 appraisal of the current state (``Mind._appraise``: C_s, the own field, mu and
-the emotions), inference (``Mind.infer``), the beliefs' correction
+the emotions), inference (``Mind.infer``, whose sigmas leave gamma and sigma of
+their placements in the mind's ``FieldMemo`` for C_s's batch), the beliefs' correction
 (``Beliefs.update``), and, on the in-process loop, the world's sightings and
 moves; what remains is the loop, the metrics and the rest of ``Mind.step``.
 The last lines are one JSON object per situation: median seconds per trial,
