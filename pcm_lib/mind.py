@@ -77,8 +77,10 @@ class Mind:
         self.rng = np.random.default_rng(seed)
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
-        self._last_plan: tuple[bytes, Plan] | None = None
+        self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
         self._last_appraisal: tuple | None = None  # the last ``_appraise``: its inputs, fields and values
+        self._last_inference: tuple | None = None  # the last ``infer`` that heard someone: inputs, prefs, certainties
+        self._problem: tuple[bytes, PlanningProblem] | None = None  # the last ``problem``, by its inputs
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
         self.imagined_terms: tuple | None = None  # (tree, leaves, terms) of the last ``imagination``
@@ -99,6 +101,15 @@ class Mind:
         if not heard:
             self.prefs[s] = update_own(before, self.spec.ip[s], s)
             return
+        # the update is a pure function of p^t, the valences and the poses sigma reads: equal ones repeat it
+        key = (b"|".join([before.tobytes(), own.tobytes()] + [self.beliefs.attributed[a].poses.tobytes() for a, _ in heard]),
+               tuple(heard))  # valences equal as floats: -0.0 and 0.0 give g the same f
+        last = self._last_inference
+        if last is not None and last[0] == key:
+            self.prefs[...] = last[1]
+            for a, _ in heard:
+                self.certainty[a], self.certainty_tick[a] = last[2][a], self.tick
+            return
         viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
         viewers[0], worlds[0] = own[s], own
         for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
@@ -112,6 +123,7 @@ class Mind:
             self.certainty[a], self.certainty_tick[a] = c, self.tick
             self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
+        self._last_inference = (key, self.prefs.copy(), {a: self.certainty[a].copy() for a, _ in heard})
 
     def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, FieldView]:
         """C_s of the current state (``subject_cost``), the subject's own field (``view_fields``), and C_s's fields.
@@ -134,58 +146,88 @@ class Mind:
         objects of the perspectives C_s weighs; C_s, mu and the emotions add
         the preferences of those perspectives and the subject's own.  Poses
         equal bit for bit to the last tick's reuse its fields (C_s is then
-        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it),
-        and preferences equal too reuse everything (shared: read it, do not
-        write it).
+        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it, row
+        by row: a perspective whose preferences are unchanged keeps its term),
+        with q_s equal too mu and the emotions, and all preferences equal
+        reuse everything (shared: read it, do not write it).
         """
         s, sc = self.subject, self.scene
         weights = prob.im[s]
         used = [b for b in range(sc.n_agents) if weights[b] != 0.0]
         where = b"|".join([own.tobytes()] + [prob.objects[b].tobytes() for b in used if b != s])
-        key = b"|".join([where, prob.prefs[s].tobytes()] + [prob.prefs[b].tobytes() for b in used])
+        mine = prob.prefs[s].tobytes()
+        rows = [prob.prefs[b].tobytes() for b in used]
+        key = b"|".join([where, mine] + rows)
         last = self._last_appraisal
         if last is not None and last[1] == key:
             return last[3]
-        mu = None
+        mu = emotion = terms = None
         if last is not None and last[0] == where:
             view, batch = last[2]
             if used == [s]:  # C_s's batch is the own field: its mu serves both
                 values = field_values(sc, view, prob.prefs[s])
                 fe_b, mu = values_free_energy(sc, batch, values), values[0]
             else:
-                fe_b = field_free_energy(sc, batch, np.concatenate([prob.prefs[b][None] for b in used]))
+                # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
+                fe_b = last[5][1].copy() if last[5] is not None else np.empty(len(used))
+                again = [i for i, r in enumerate(rows) if last[5] is None or r != last[5][0][i]]
+                if again:
+                    fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
+                        batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
+                terms = (rows, fe_b)
+                if last[4] == mine:  # the own field and q_s as they were: mu and the emotions too
+                    mu, emotion = last[3][2], last[3][3:]
             fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         else:
             fe, view, batch = self._current_cost_and_field(prob, own)
         if mu is None:
             mu = field_values(sc, view, prob.prefs[s])[0]
-        others = np.arange(sc.n_entities) != s
-        e_pos, e_neg = emotions(mu[others], sc.params.q_n, sc.params.emotion_exponent)
-        out = (fe, view, mu, e_pos, e_neg)
-        self._last_appraisal = (where, key, (view, batch), out)
+        if emotion is None:
+            emotion = emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n, sc.params.emotion_exponent)
+        out = (fe, view, mu) + tuple(emotion)
+        self._last_appraisal = (where, key, (view, batch), out, mine, terms)
         return out
 
     def _decide(self, prob: PlanningProblem) -> Plan:
         """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
 
         A planner is a pure function of the problem up to ``make_plan``, which
-        alone draws from the generator (ties), so the reuse draws as it would.
+        alone draws from the generator (ties), so the reuse draws as it would;
+        once a reuse has drawn nothing, the next ones return that plan.
         """
-        key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
-        if self._last_plan is not None and self._last_plan[0] == key:
-            last = self._last_plan[1]
-            return make_plan(last.path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
-                             last.tree)
+        if self._problem is not None and self._problem[1] is prob:
+            key = self._problem[0]  # the same bytes: own poses, the attributed worlds with it, prefs
+        else:
+            key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
+        last = self._last_plan
+        if last is not None and last[0] == key:
+            if last[2]:  # its choice drew nothing: make_plan gives the same plan again
+                return last[1]
+            before = self.rng.bit_generator.state
+            plan = make_plan(last[1].path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
+                             last[1].tree)
+            self._last_plan = (key, plan, self.rng.bit_generator.state == before)
+            return plan
         plan = self._plan(prob, self.rng)
-        self._last_plan = (key, plan)
+        self._last_plan = (key, plan, False)
         return plan
 
     # --- one tick -------------------------------------------------------------------
     def problem(self) -> PlanningProblem:
-        return PlanningProblem(
-            self.scene, self.subject, self.beliefs.own.poses.copy(), self.beliefs.attributed_poses(),
+        """The decision the mind faces now; beliefs and preferences equal bit for bit to the last one's give it again.
+
+        Shared when given again: read it, do not write it.
+        """
+        attributed = self.beliefs.attributed_poses()
+        key = b"|".join((self.beliefs.own.poses.tobytes(), attributed.tobytes(), self.prefs.tobytes()))
+        if self._problem is not None and self._problem[0] == key:
+            return self._problem[1]
+        prob = PlanningProblem(
+            self.scene, self.subject, self.beliefs.own.poses.copy(), attributed,
             self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
         )
+        self._problem = (key, prob)
+        return prob
 
     def step(self, tick: int, own_pose: np.ndarray, sightings: list[Sighting], valences: dict[int, float],
              hold: bool = False) -> Decision:
