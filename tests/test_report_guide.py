@@ -28,7 +28,7 @@ def _stats(params_b: dict | None = None) -> list[dict]:
                       pair("c2", "c3", None, "aa_look")],
          "mechanisms": [{"condition": "c2", "trials": 30,
                          "shares": [share("dp_minus_one", 0.1, 8), share("pred_off", 0.5), share("scb_off", None, 0)],
-                         "valence": {"agent1": _q(0.12)}, "certainty_mutual": {"agent2": _q(0.9), "cube1": _q(0.05)}}]},
+                         "valence": {"agent1": _q(0.12), "agent2": _q(0.1)}, "certainty_mutual": {"agent2": _q(0.9), "cube1": _q(0.05)}}]},
         {"situation": "sitB", "params": params_b or {}, "paper_comparison": [cmp(3.0)], "pairwise": []},
     ]
 

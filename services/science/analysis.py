@@ -536,13 +536,10 @@ def _while_moving(tr: dict, move_names: tuple[str, ...]) -> np.ndarray:
     it, free = tr["iteration"], (tr["held"] == 0) & (tr["iteration"] >= EARLY[0])
     effective = free & (tr["move"] != move_names.index("stay")) & (tr["blocked"] == 0)
     mask = np.zeros(len(it), dtype=bool)
-    starts = np.flatnonzero(free & ~np.concatenate([[False], free[:-1]]))
-    for a in starts:
-        b = a
-        while b + 1 < len(it) and free[b + 1]:
-            b += 1
-        moved = np.flatnonzero(effective[a:b + 1])
-        mask[a:(a + moved[-1] + 1 if len(moved) else b + 1)] = True
+    edges = np.diff(np.concatenate([[0], free.astype(int), [0]]))
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):  # stretch [a, b)
+        moved = np.flatnonzero(effective[a:b])
+        mask[a:a + moved[-1] + 1 if moved.size else b] = True
     return mask
 
 
