@@ -8,6 +8,7 @@ other agents express.  Everything else it knows is its own belief.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -60,6 +61,18 @@ class Decision:
     prefs: np.ndarray  # (A, E) after this tick's inference
 
 
+
+class _Appraisal(NamedTuple):
+    """The last ``Mind._appraise``: what it keyed on, the fields it used and what it gave."""
+
+    where: bytes  # the own pose and the objects of the perspectives C_s weighs
+    key: bytes  # ``where`` and the preferences of those perspectives and the subject's own
+    view: FieldView  # the subject's own field
+    batch: FieldView  # C_s's fields, one row per perspective weighed
+    out: tuple  # (fe, view, mu, e+, e-)
+    mine: bytes  # q_s
+    terms: tuple | None  # (each perspective's preferences as bytes, its term of C_s), when C_s weighs others
+
 class Mind:
     """A PCM agent.  Pure: the caller feeds observations and carries out moves."""
 
@@ -78,7 +91,7 @@ class Mind:
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
         self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
-        self._last_appraisal: tuple | None = None  # the last ``_appraise``: its inputs, fields and values
+        self._last_appraisal: _Appraisal | None = None
         self._last_inference: tuple | None = None  # the last ``infer`` that heard someone: inputs, prefs, certainties
         self._problem: tuple[bytes, PlanningProblem] | None = None  # the last ``problem``, by its inputs
         self.tick = -1
@@ -159,24 +172,24 @@ class Mind:
         rows = [prob.prefs[b].tobytes() for b in used]
         key = b"|".join([where, mine] + rows)
         last = self._last_appraisal
-        if last is not None and last[1] == key:
-            return last[3]
+        if last is not None and last.key == key:
+            return last.out
         mu = emotion = terms = None
-        if last is not None and last[0] == where:
-            view, batch = last[2]
+        if last is not None and last.where == where:
+            view, batch = last.view, last.batch
             if used == [s]:  # C_s's batch is the own field: its mu serves both
                 values = field_values(sc, view, prob.prefs[s])
                 fe_b, mu = values_free_energy(sc, batch, values), values[0]
             else:
                 # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
-                fe_b = last[5][1].copy() if last[5] is not None else np.empty(len(used))
-                again = [i for i, r in enumerate(rows) if last[5] is None or r != last[5][0][i]]
+                fe_b = last.terms[1].copy() if last.terms is not None else np.empty(len(used))
+                again = [i for i, r in enumerate(rows) if last.terms is None or r != last.terms[0][i]]
                 if again:
                     fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
                         batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
                 terms = (rows, fe_b)
-                if last[4] == mine:  # the own field and q_s as they were: mu and the emotions too
-                    mu, emotion = last[3][2], last[3][3:]
+                if last.mine == mine:  # the own field and q_s as they were: mu and the emotions too
+                    mu, emotion = last.out[2], last.out[3:]
             fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         else:
             fe, view, batch = self._current_cost_and_field(prob, own)
@@ -185,7 +198,7 @@ class Mind:
         if emotion is None:
             emotion = emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n, sc.params.emotion_exponent)
         out = (fe, view, mu) + tuple(emotion)
-        self._last_appraisal = (where, key, (view, batch), out, mine, terms)
+        self._last_appraisal = _Appraisal(where, key, view, batch, out, mine, terms)
         return out
 
     def _decide(self, prob: PlanningProblem) -> Plan:
