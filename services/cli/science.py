@@ -53,11 +53,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for sit in PAPER_SITUATIONS:
         run_experiment(sit, out / sit, args.trials, args.seed, args.jobs, args.transport, params=params,
                        mechanism_trials=_probes(args, MECHANISM_TRIALS))
-    stats = write_combined_report(out, rebuild(out), time.perf_counter() - start)
-    _print_summary(stats)
     from ..science.guide import reading_guide
 
-    print("\n".join(f"# {line}" if line else "#" for line in reading_guide(stats)[:-1]))
+    stats = rebuild(out)
+    guide = reading_guide(stats)
+    write_combined_report(out, stats, time.perf_counter() - start, guide)
+    _print_summary(stats)
+    print("\n".join(f"# {line}" if line else "#" for line in guide[:-1]))
     print(f"# {time.perf_counter() - start:.1f} s; report in {out / 'report.md'}")
     return 0
 
@@ -67,7 +69,10 @@ def _probes(args: argparse.Namespace, default: int) -> int:
     return default if args.mechanism_trials is None else args.mechanism_trials
 
 
-def write_combined_report(out: Path, stats: list[dict], seconds: float | None = None) -> list[dict]:
+def write_combined_report(out: Path, stats: list[dict], seconds: float | None = None,
+                          guide: list[str] | None = None) -> list[dict]:
+    """report.md and stats.json of a reproduction: the count of agreeing effects, ``guide`` (by default
+    ``reading_guide`` of the stats), then each situation's section."""
     from ..science.guide import reading_guide
 
     sections = [(out / s["situation"] / "report.md").read_text() for s in stats]
@@ -76,7 +81,7 @@ def write_combined_report(out: Path, stats: list[dict], seconds: float | None = 
     head = ["# Reproduction of Rudrauf et al. (2021), situations 1-4", "",
             f"{ok} of {total} effects reported by the paper agree in sign with p < 0.001 (paper |t| > 10) "
             "or p < 0.05 (weaker effects)." + (f" Wall time {seconds:.0f} s." if seconds else ""), "",
-            *reading_guide(stats)]
+            *(reading_guide(stats) if guide is None else guide)]
     text = "\n".join(head) + "\n" + "\n".join(
         sec.replace("](figures/", f"]({s['situation']}/figures/") for sec, s in zip(sections, stats))
     (out / "report.md").write_text(text)

@@ -14,16 +14,14 @@ from ..world.service import WorldService
 from .bus import Hub, InProcBus
 from .deployment import check_transport
 from .node import RunSpec, resolve
-from .recorder import McapLog, recording_files
+from .recorder import McapLog, clear_recording
 from .summary import run_summary, tick_incidents, write_outputs
 from .tick_table import TickTable
 
 
 def new_recording(spec: RunSpec, setup) -> McapLog:
     """The run's run.mcap, from nothing (a former run's files in its directory are removed)."""
-    spec.out.mkdir(parents=True, exist_ok=True)
-    for stale in recording_files(spec.out / "run.mcap"):
-        stale.unlink()
+    clear_recording(spec.out)
     mcap = McapLog(spec.out / "run.mcap")
     mcap.derived = foxglove_tap(setup)
     return mcap

@@ -41,7 +41,7 @@ from ..agent.person_page import HttpPortError, http_port_error
 from .bus import ZenohBus, open_router, zenoh_config
 from .node import RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
-from .recorder import recording_files
+from .recorder import clear_recording
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from .summary import run_summary, shortfall, tick_incidents, write_outputs
@@ -167,10 +167,8 @@ class Launcher:
                 print(f"error: run id {s.run_id!r} is live on {self.connect} already ({', '.join(live)}); "
                       "choose another --run-id", file=sys.stderr, flush=True)
                 return 2
-        s.out.mkdir(parents=True, exist_ok=True)
-        for stale in (s.out / "checkpoints").glob("*.json"):  # a new run starts from its priors
-            stale.unlink()
-        for stale in recording_files(s.out / "run.mcap"):  # and its recording from nothing
+        clear_recording(s.out)  # a new run's recording starts from nothing
+        for stale in (s.out / "checkpoints").glob("*.json"):  # and from its priors
             stale.unlink()
         with contextlib.ExitStack() as stack:  # closed in reverse: the bus, the router, the credentials files
             endpoint, self.creds = run_router(stack, s, self.connect, self.credentials, self.agents, list(self.robots))

@@ -331,6 +331,13 @@ def _continuation_index(main: Path, f: Path) -> int:
     return int(f.name[len(main.stem) + 1: -len(main.suffix) or None])
 
 
+def clear_recording(out: Path) -> None:
+    """A run directory ready for a new recording: created, and a former run's recording set removed."""
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in recording_files(out / "run.mcap"):
+        stale.unlink()
+
+
 def recording_files(path: Path) -> list[Path]:
     """The recording set of a run, in order: ``run.mcap``, ``run.1.mcap``, ``run.2.mcap``, ...
 

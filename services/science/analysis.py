@@ -18,10 +18,11 @@ from pcm_lib.beliefs import in_field
 from pcm_lib.mechanisms import DESCRIPTIONS, MECHANISMS
 from pcm_lib.moves import MoveSet
 from pcm_lib.params import ModelParams
-from pcm_lib.scenario import BUILTIN, build, condition_order
+from pcm_lib.scenario import build, condition_order
 from pcm_lib.stats import END_WINDOW, linear_trend, mean_and_se, pairwise_contrast, t_ratio
 
 from ..runtime.deployment import load_simulated
+from .guide import MECHANISM_TARGET
 
 GO = 3
 METRICS = ("fe", "valence", "aa_move", "aa_look", "ja")
@@ -34,7 +35,7 @@ def load_metrics(path: Path) -> dict[str, dict]:
 
 
 def _scenario_for(situation: str, scenario: str | None = None):
-    return load_simulated(scenario or (situation if situation in BUILTIN else situation))
+    return load_simulated(scenario or situation)
 
 
 def effects(sit_data: dict, order: list[str], targets: list[str]) -> list[dict]:
@@ -323,7 +324,7 @@ def _agent_styles(trial: dict) -> list[tuple[str, str, str, str | None]]:
 def mechanism_figure(mechanisms: list[dict], situation: str, out: Path) -> None:
     """Bars: per mechanism and condition, the share of the subject's decisions it changes (4-30, while moving).
 
-    The dashed line is the 20 % a mechanism the paper manipulates should reach; a mechanism a
+    The dashed line is ``guide.MECHANISM_TARGET``, what a mechanism the paper manipulates should reach; a mechanism a
     condition's decisions do not use has no bar there.
     """
     import matplotlib
@@ -344,7 +345,7 @@ def mechanism_figure(mechanisms: list[dict], situation: str, out: Path) -> None:
             xs = [i for i, n in enumerate(names) if rows.get(n, {}).get("share") is not None]
             ax.bar([x - 0.4 + (k + 0.5) * width for x in xs], [rows[names[x]]["share"] for x in xs], width,
                    color=colour, label=m["condition"])
-        ax.axhline(0.2, ls="--", color="0.4", lw=0.8)
+        ax.axhline(MECHANISM_TARGET, ls="--", color="0.4", lw=0.8)
         ax.set_xticks(range(len(names)), [n.replace("_", " ") for n in names], rotation=20, ha="right")
         ax.set_ylim(0, 1.15)
         ax.set_yticks(np.linspace(0, 1, 6))
@@ -555,20 +556,18 @@ def mechanism_summary(mech: dict, order: list[str], names: list[str], agents: li
             continue
         entry = {"condition": cond, "trials": len(trials), "shares": [], "valence": {}, "certainty_mutual": {},
                  "preferences": {}}
+        windows = {label: ([lo, hi], [(tr["iteration"] >= lo) & (tr["iteration"] <= hi) & (tr["held"] == 0)
+                                      for tr in trials]) for label, (lo, hi) in (("early", EARLY), ("late", LATE))}
+        windows["moving"] = ([EARLY[0], "the last effective move of each stretch between holds"],
+                             [_while_moving(tr, move_names) for tr in trials])
         for m in MECHANISMS:
             col = f"mech_{m}"
             row = {"mechanism": m, "description": DESCRIPTIONS[m]}
-            for label, (lo, hi) in (("early", EARLY), ("late", LATE)):
-                vals = np.concatenate([tr[col][(tr["iteration"] >= lo) & (tr["iteration"] <= hi)
-                                               & (tr["held"] == 0)] for tr in trials])
+            for label, (window, masks) in windows.items():
+                vals = np.concatenate([tr[col][mask] for tr, mask in zip(trials, masks)])
                 vals = vals[np.isfinite(vals)]
-                row[label] = {"window": [lo, hi], "decisions": int(len(vals)),
+                row[label] = {"window": window, "decisions": int(len(vals)),
                               "share": float(vals.mean()) if len(vals) else None}
-            vals = np.concatenate([tr[col][_while_moving(tr, move_names)] for tr in trials])
-            vals = vals[np.isfinite(vals)]
-            row["moving"] = {"window": [EARLY[0], "the last effective move of each stretch between holds"],
-                             "decisions": int(len(vals)),
-                             "share": float(vals.mean()) if len(vals) else None}
             if row["early"]["decisions"] or row["late"]["decisions"]:
                 entry["shares"].append(row)
         for a in agents:

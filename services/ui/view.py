@@ -41,7 +41,6 @@ from .web import WebFront
 log = logging.getLogger("pcm.view")
 
 
-
 class Timeline:
     """The run's ``Trajectory`` (poses, events, each agent's valence, move and FE, who acted) with the
     view's extras per tick: each mind's own preferences (from its diagnostics) and its mind's summary.
