@@ -91,7 +91,8 @@ def test_every_batch_of_a_run_equals_view_fields(monkeypatch, situation, conditi
 
 @pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation4", "fb")])
 def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation, condition):
-    """Mind's reuses (problem, inference, appraisal, plan, fields) against a twin that forgets them before each step."""
+    """Mind's reuses (problem, inference, appraisal, plan, fields, the beliefs' field tests) against a twin that
+    forgets them before each step."""
     from pcm_lib.simulation import make_minds
     from pcm_lib.visibility import Tracks, sightings
     from pcm_lib.world import World
@@ -112,6 +113,7 @@ def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation,
             before = (mind._problem, mind._last_appraisal)
             twin._problem = twin._last_inference = twin._last_plan = twin._last_appraisal = None
             twin._fields = FieldMemo(setup.scene)
+            twin.beliefs._witnessed.clear()
             d = mind.step(now.tick, now.poses[i], seen, heard, hold=i in now.held)
             e = twin.step(now.tick, now.poses[i], seen, heard, hold=i in now.held)
             # the problem given again, or the fields of the last appraisal with new preferences

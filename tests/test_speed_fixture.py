@@ -28,12 +28,13 @@ CROSS_PLATFORM_RTOL = 1e-9
 
 
 def _platform() -> dict:
-    from numpy import __version__
-    try:
-        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-    except ImportError:  # numpy 1.x
-        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-    return {"numpy": __version__, "simd": [t for t in __cpu_dispatch__ if __cpu_features__.get(t)]}
+    """The fixture maker's own ``platform``, so that the two never disagree on what a platform is."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_fixture", HERE / "make_fixture.py")
+    maker = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(maker)
+    return maker.platform()
 
 
 EXACT = SPEC.get("platform") == _platform()
