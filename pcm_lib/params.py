@@ -60,7 +60,10 @@ class ModelParams(BaseModel):
     step_m: float = Field(0.06, ge=0, description="length of one forward step in the world")
     turn_deg: float = Field(40.0, ge=0, description="angle of one turn (calibrated: docs/situations.md)")
     allow_backward: bool = Field(False, description="add a backward step to the move set")
-    imagined_step_scale: float = Field(2.0, gt=0, description="speed in imagination / in the world at the first imagined step (calibrated)")
+    imagined_step_scale: float = Field(
+        1.0, gt=0, description="speed in imagination / in the world at the first imagined step (the text's: "
+        "an executed move lands where it was imagined)"
+    )
     imagined_step_growth: float = Field(
         0.0, ge=0, description="added to that ratio at each deeper imagined step (planning.imagined_step_lengths)"
     )

@@ -100,11 +100,14 @@ def test_pairwise_contrast_is_the_two_sample_t_with_pooled_d():
 # --- regression: the main effects and mechanisms, fixed seeds --------------------------
 
 TRIALS = 3
+# With the imagined step at the world's, situation 2's subject takes up the other's cube in
+# about 4 trials of 10 (docs/situations.md); 3 trials would often hold none.
+TRIALS_PER_SITUATION = {"situation2": 10}
 
 
 def _ends(situation: str, condition: str, col: str) -> np.ndarray:
     out = []
-    for i in range(TRIALS):
+    for i in range(TRIALS_PER_SITUATION.get(situation, TRIALS)):
         setup, initial, seed = _setup(situation, condition, i)
         out.append(_end(setup, run(setup, initial, seed), col))
     return np.array(out)
@@ -132,13 +135,15 @@ def test_social_mechanisms_decide_the_subjects_moves():
         k: np.mean(v) for k, v in shares.items()}
 
 
-@pytest.mark.parametrize("situation, condition, mechanism, window", [
-    ("situation2", "tom", "initial_prefs", (30, 69)),  # preferences taken on through I^p decide the late moves
-    ("situation4", "tb", "pred_off", (3, 29)),  # the predicted other decides phase 1
+@pytest.mark.parametrize("situation, condition, mechanism, window, trials", [
+    # preferences taken on through I^p decide the late moves (trials 4 and 5: two of the
+    # three of the first ten in which the subject takes up the other's cube)
+    ("situation2", "tom", "initial_prefs", (30, 69), (4, 5)),
+    ("situation4", "tb", "pred_off", (3, 29), (0, 1)),  # the predicted other decides phase 1
 ])
-def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism, window):
+def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism, window, trials):
     changed = []
-    for i in range(2):
+    for i in trials:
         setup, initial, seed = _setup(situation, condition, i, iterations=window[1] + 1)
         changed += [p.changes[mechanism] for p in probe_run(setup, initial, seed, counterfactual_ticks=window)[1]
                     if mechanism in p.changes]

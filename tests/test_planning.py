@@ -95,13 +95,13 @@ def test_fast_planner_matches_reference_with_many_agents(n_agents, dp, pred, hal
 def test_only_agents_that_can_meet_are_tested_and_blocking_still_happens():
     """The pruned collision test: in a spread-out crowd some pairs are skipped, the close ones kept.
 
-    Two agents face each other 0.2 m apart (one imagined step each closes the gap);
+    Two agents face each other 0.14 m apart (one imagined step each closes the gap);
     a third stands 1.5 m away.  The subject's predicted neighbour blocks its step,
     and planning agrees with the reference, which tests every pair.
     """
     names = ("agent1", "agent2", "agent3", "cube1", "cube2")
     scene = Scene(names, (ROBOT,) * 3 + (CUBE, CUBE), 3, PARAMS)
-    poses = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, np.pi], [0.0, 1.5, 0.0], [0.5, 0.3, 0.0], [-0.4, -0.5, 0.0]])
+    poses = np.array([[0.0, 0.0, 0.0], [0.14, 0.0, np.pi], [0.0, 1.5, 0.0], [0.5, 0.3, 0.0], [-0.4, -0.5, 0.0]])
     prefs = np.full((3, 5), 0.5)
     prefs[:, 3] = 0.9  # everybody likes cube 1, ahead of the two neighbours
     prob = PlanningProblem(scene, 0, poses, np.repeat(poses[None], 3, axis=0), prefs, np.eye(3), 2, True, False,

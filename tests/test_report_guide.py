@@ -43,7 +43,7 @@ def test_guide_reports_sizes_contrasts_mechanisms_and_calibrated_defaults():
     assert "largest valence any agent expressed is 0.12" in text
     assert "at most 0.040" in text  # the 95th percentile of the objects' certainty, not the agents' nor the max
     calibrated, feasibility = text.split("feasibility runs")
-    assert "turn_deg = 40.0" in calibrated and "imagined_step_scale = 2.0" in calibrated
+    assert "turn_deg = 40.0" in calibrated and "imagined_step_scale" not in calibrated  # the text's value, not a calibration
     assert "fov_h_deg = 90.0" in feasibility and "unit_m = 0.044" in feasibility and "turn_deg = " not in feasibility
     assert "overrides {'sitA': {}, 'sitB': {'turn_deg': 30.0}}" in text  # different per situation: named per situation
 
