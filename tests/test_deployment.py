@@ -3,6 +3,7 @@ keys by the services, apart from the model: pcm_lib's scenario refuses those key
 
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -100,6 +101,45 @@ def test_pcm_run_reads_a_robot_named_by_the_scenario_file(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip() == "error: situation1: agent1 are physical (robot = ...): give --robots FILE"
     assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def count_calls(monkeypatch, calls: Counter, name: str, *modules) -> None:
+    """Count the calls of the function ``name`` as each of ``modules`` calls it (the real one runs)."""
+    for module in modules:
+        real = getattr(module, name)
+
+        def counted(*args, _real=real, **kwargs):
+            calls[name] += 1
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(module, name, counted)
+
+
+def test_pcm_run_reads_its_files_and_checks_its_transport_once(tmp_path, monkeypatch, capsys):
+    """Start-up reads the scenario file once, the robots file once and checks the transport once; what
+    follows (the launcher, the in-process run) takes what was read."""
+    import services.cli.run as cli_run
+    import services.cozmo_gateway.robots_file as robots_file
+    import services.runtime.deployment as deployment
+    import services.runtime.inproc as inproc
+    from services.cli import main
+
+    calls = Counter()
+    count_calls(monkeypatch, calls, "read_scenario", deployment)
+    count_calls(monkeypatch, calls, "load_robots", robots_file)
+    count_calls(monkeypatch, calls, "check_transport", cli_run, inproc)
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[robots.cozmo1]\nbody = "agent1"\nfake = true\n')
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("")
+    # a launched run with a robot, refused at its last check (--out), after the launcher was built
+    assert main(["run", str(scenario_file(tmp_path, ROBOT_ENTITY)), "--robots", str(robots),
+                 "--out", str(not_a_dir)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: --out {not_a_dir}: exists and is not a directory"
+    assert calls == {"read_scenario": 1, "load_robots": 1, "check_transport": 1}
+    calls.clear()
+    assert main(["run", "situation1", "--transport", "inproc", "--out", str(tmp_path / "run")]) == 0
+    assert calls == {"read_scenario": 1, "check_transport": 1}
 
 
 def test_an_experiment_refuses_a_file_that_deploys_people_or_robots_naming_them(tmp_path):

@@ -8,6 +8,7 @@ not whether the nominal intrinsics fit a particular robot.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -235,8 +236,18 @@ yaw_deg = 0.0
 def test_marker_map_errors_name_the_field(tmp_path, text, field):
     path = tmp_path / "map.toml"
     path.write_text(text)
-    with pytest.raises(MarkerMapError, match=field):
+    with pytest.raises(MarkerMapError) as info:
         MarkerMap.from_toml(path)
+    file, _, rest = str(info.value).partition(": ")  # the file, then the field and the problem
+    assert file == str(path) and re.match(field, rest), str(info.value)
+
+
+def test_a_missing_or_broken_marker_map_is_named_in_one_line(tmp_path):
+    with pytest.raises(MarkerMapError, match=r"^\S*nope\.toml: no such marker map$"):
+        MarkerMap.from_toml(tmp_path / "nope.toml")
+    (tmp_path / "bad.toml").write_text("side_m = = 1")
+    with pytest.raises(MarkerMapError, match=r"bad\.toml: not valid TOML: "):
+        MarkerMap.from_toml(tmp_path / "bad.toml")
 
 
 def test_corner_order_matches_detector():

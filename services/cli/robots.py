@@ -18,7 +18,7 @@ def cmd_markers(args: argparse.Namespace) -> int:
 
     try:
         marker_map = MarkerMap.from_toml(args.map)
-    except (MarkerMapError, FileNotFoundError) as exc:
+    except MarkerMapError as exc:  # the file, the field and the problem (a missing file too)
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)

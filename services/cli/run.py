@@ -17,22 +17,25 @@ from pcm_lib.simulation import run as run_direct
 from ..agent.person_page import HttpPortError
 from ..runtime.bus import BusError, connection_args
 from ..runtime.deployment import Deployment, check_transport, load_deployed
-from ..runtime.node import (SERVICES, RunSpec, check_run_id, gateway_robot, parse_params, physical_robots, resolve,
-                            serve_on)
+from ..runtime.node import (SERVICES, Resolved, RunSpec, check_run_id, gateway_robot, parse_params, physical_robots,
+                            resolve, serve_on)
 from ..runtime.security import CredentialsError, client_credentials, service_user
 from .common import NATURAL, PORT, SECONDS, check_out
 
 
-def run_spec(args: argparse.Namespace, run_id: str) -> RunSpec:
-    """The RunSpec named by a command's options (scenario, condition, seed, out, clock, ...)."""
-    sc = load_deployed(args.scenario)[0]
+def run_spec(args: argparse.Namespace, run_id: str) -> tuple[RunSpec, Resolved]:
+    """The RunSpec named by a command's options (scenario, condition, seed, out, clock, ...) and what it
+    resolves to (``node.resolve``), the scenario file read once."""
+    loaded = load_deployed(args.scenario, args.condition)  # no condition: the first's deployment
+    sc = loaded[0]
     condition = args.condition or next(iter(sc.conditions))
     if condition not in sc.conditions:
         raise ScenarioError(f"{sc.name}: unknown condition {condition!r}; conditions: {', '.join(sc.conditions)}")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{condition}-s{args.seed}-{run_id}"
-    return RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
+    spec = RunSpec(str(args.scenario), condition, args.seed, run_id, out, args.clock, args.planner, args.deadline,
                    args.period, parse_params(args.param), tuple(args.human or ()), args.http_port,
                    getattr(args, "robots", None))
+    return spec, resolve(spec, loaded)
 
 
 def _check_pages(args: argparse.Namespace, deployment: Deployment) -> None:
@@ -49,35 +52,38 @@ def _check_pages(args: argparse.Namespace, deployment: Deployment) -> None:
         check_http_port(view_port, "--view-port")
 
 
-def _check_robots(args: argparse.Namespace, spec: RunSpec, setup, deployment: Deployment) -> list[str]:
-    """A whole run's deployment: only the zenoh transport runs robots' gateways, and the robots its
-    scenario file names are in its robots file (a ScenarioError or ValueError before anything
-    starts); the notices ``check_transport`` gives for people played by their minds."""
-    notices = check_transport(deployment, spec.robots, args.transport)
-    physical_robots(spec, setup, deployment)
-    return notices
+def _whole_run(args: argparse.Namespace, spec: RunSpec, resolved: Resolved):
+    """A whole run's checks before anything starts (its pages, its transport, its robots file: a
+    ScenarioError or ValueError), the notices for people played by their minds printed; the
+    Launcher of a zenoh run (None for the other transports)."""
+    from ..runtime.launcher import Launcher
+
+    _check_pages(args, resolved.deployment)
+    for line in check_transport(resolved.deployment, spec.robots, args.transport):
+        print(line, file=sys.stderr)
+    if args.transport != "zenoh":
+        return None
+    return Launcher(spec, args.connect, user=args.user, credentials=args.credentials,
+                    view_port=getattr(args, "view_port", None), resolved=resolved)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ..runtime.inproc import run_inproc
-    from ..runtime.launcher import Launcher, new_run_id
+    from ..runtime.launcher import new_run_id
 
     logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        spec = run_spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
-        setup, initial, deployment = resolve(spec)
-        if args.service is None:
-            _check_pages(args, deployment)
-            for line in _check_robots(args, spec, setup, deployment):
-                print(line, file=sys.stderr)
+        spec, resolved = run_spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
+        setup, initial, deployment = resolved
+        launcher = _whole_run(args, spec, resolved) if args.service is None else None
         if args.service in (None, "recorder"):  # a whole run, or the process that writes the recording
             check_out(spec.out)
+        robots = physical_robots(spec, setup, deployment) if args.service in ("world", "gateway") else None
         if args.service == "gateway":
-            gateway_robot(spec, setup, deployment, args.agent)
-        if args.service or args.connect:
-            own = "launcher" if not args.service else (
-                service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
-                else None)
+            gateway_robot(robots, args.agent)
+        if args.service:
+            own = (service_user(args.service, args.agent) if args.agent or args.service not in ("agent", "human", "gateway")
+                   else None)
             client = client_credentials(args.user, args.credentials, own)
     except (ValueError, HttpPortError) as exc:  # ScenarioError, a bad --param, an unwritable --out, a busy port
         print(f"error: {exc}", file=sys.stderr)
@@ -88,7 +94,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             return 2
         try:
             return asyncio.run(serve_on(args.service, spec, args.connect, args.agent, client["user"],
-                                        client["password"], robot_address=getattr(args, "robot_address", None)))
+                                        client["password"], getattr(args, "robot_address", None), resolved, robots))
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -102,11 +108,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.transport == "direct":
         rc = _run_direct(setup, initial, spec)
     elif args.transport == "inproc":
-        rc, _ = asyncio.run(run_inproc(spec))
+        rc, _ = asyncio.run(run_inproc(spec, resolved=resolved))
     else:
         try:
-            rc = asyncio.run(Launcher(spec, args.connect, user=args.user, credentials=args.credentials,
-                                      view_port=getattr(args, "view_port", None)).run())
+            rc = asyncio.run(launcher.run())
         except HttpPortError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

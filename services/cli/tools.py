@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import sys
 from pathlib import Path
 
 from pcm_lib.scenario import ScenarioError
 
 from ..runtime.bus import BusError, connection_args
-from ..runtime.node import resolve
 from ..runtime.security import CredentialsError, client_credentials
+from ..runtime.summary import read_summary
 from .common import NATURAL, PORT, SECONDS, number
 from .run import run_spec
 
@@ -26,9 +25,9 @@ def _replay_setup_named(args: argparse.Namespace, recorded, rec: Path):
     if recorded is not None:
         args.condition = args.condition or recorded.condition
         if args.seed is None:
-            args.seed = json.loads((rec.parent / "summary.json").read_text()).get("seed", 0)
+            args.seed = read_summary(rec.parent).get("seed", 0)  # there: replay_setup read the recording's
     args.seed = 0 if args.seed is None else args.seed
-    setup = resolve(run_spec(args, "replay"))[0]
+    setup = run_spec(args, "replay")[1].setup
     if recorded is not None and (setup.scenario, setup.condition) != (recorded.scenario, recorded.condition):
         raise ViewError(f"{rec} records {recorded.scenario} / {recorded.condition}, not {setup.scenario} / "
                         f"{setup.condition}; leave the scenario out to view the recording's own")
@@ -49,7 +48,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         if not args.connect:
             raise ViewError("a live view needs --connect ENDPOINT (or --replay FILE)")
         args.seed = 0 if args.seed is None else args.seed
-        setup, _, deployment = resolve(run_spec(args, args.run_id or "*")) if args.scenario else (None, None, None)
+        setup, _, deployment = run_spec(args, args.run_id or "*")[1] if args.scenario else (None, None, None)
         humans = deployment.humans if deployment is not None else ()
         client = client_credentials(args.user, args.credentials, "view")
         with live_bus(args.connect, client["user"], client["password"], asyncio.get_running_loop()) as bus:

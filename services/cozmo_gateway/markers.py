@@ -14,7 +14,6 @@ the centre and ``yaw``: the direction the printed face looks at, i.e. its outwar
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,8 @@ from typing import Any
 
 import cv2
 import numpy as np
+
+from ..runtime.toml_file import load_toml
 
 DEFAULT_DICTIONARY = "DICT_4X4_50"
 
@@ -114,12 +115,8 @@ class MarkerMap:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "MarkerMap":
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise MarkerMapError(f"{path}: not valid TOML: {exc}") from exc
-        return cls.from_dict(data)
+        """The map of a marker-map file; a MarkerMapError names the file, the field and the problem."""
+        return load_toml(path, cls.from_dict, MarkerMapError, "marker map")
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "MarkerMap":

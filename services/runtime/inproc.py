@@ -13,9 +13,9 @@ from ..tools.foxglove import foxglove_tap
 from ..world.service import WorldService
 from .bus import Hub, InProcBus
 from .deployment import check_transport
-from .node import RunSpec, resolve
+from .node import Resolved, RunSpec, resolve
 from .recorder import McapLog, clear_recording
-from .summary import run_summary, tick_incidents, write_outputs
+from .summary import run_summary, tick_incidents, undecided_ticks, write_outputs
 from .tick_table import TickTable
 
 
@@ -29,15 +29,19 @@ def new_recording(spec: RunSpec, setup) -> McapLog:
 
 async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
                      scripts: dict[str, list[tuple[str, float]]] | None = None,
-                     taps: list | None = None) -> tuple[int, list[dict]]:
+                     taps: list | None = None, resolved: Resolved | None = None) -> tuple[int, list[dict]]:
     """The same services as tasks of this process, over an in-process bus.
 
     ``record=False`` (batch experiments) writes no file at all.  ``scripts``
     puts a scripted person (``HumanService``) in place of the named agents.
-    ``taps`` see every message published.
+    ``taps`` see every message published.  ``resolved``: the spec's setup, initial poses and
+    deployment, when the caller has them and has checked them for this transport (``check_transport``);
+    else read and checked here.
     """
-    setup, initial, deployment = resolve(spec)
-    check_transport(deployment, spec.robots, "inproc")
+    if resolved is None:
+        resolved = resolve(spec)
+        check_transport(resolved.deployment, spec.robots, "inproc")
+    setup, initial, _ = resolved
     loop = asyncio.get_running_loop()
     hub = Hub()
     mcap = new_recording(spec, setup) if record else None
@@ -76,7 +80,7 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     table.finish()
     # a scripted person always acts; an agent without its move at a tick (real time: late) voids completion
     incidents = tick_incidents(table.trajectory, setup.iterations, tuple(scripts))
-    completed = ticks == setup.iterations and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
+    completed = ticks == setup.iterations and not undecided_ticks(incidents)
     if not record:
         return (0 if completed else 1), table.rows
     errors = [mcap.error] if mcap.error else []

@@ -39,12 +39,12 @@ from pcm_lib.trajectory import Trajectory
 
 from ..agent.person_page import HttpPortError, http_port_error
 from .bus import ZenohBus, open_router, zenoh_config
-from .node import RunSpec, physical_robots, resolve
+from .node import Resolved, RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
 from .recorder import clear_recording
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
-from .summary import run_summary, shortfall, tick_incidents, write_outputs
+from .summary import run_summary, shortfall, tick_incidents, undecided_ticks, write_outputs
 from .supervisor import Supervisor
 from .tick_table import TickTable
 
@@ -93,12 +93,14 @@ class Launcher:
 
     def __init__(self, spec: RunSpec, connect: str | None = None, max_restarts: int = 3, quiet: bool = False,
                  user: str | None = None, credentials: str | None = None, view_port: int | None = None,
-                 start_timeout_s: float = 120.0):
+                 start_timeout_s: float = 120.0, resolved: Resolved | None = None):
         """``credentials`` (with ``connect``): a ``user:password`` file for the launcher (``user``,
         default 'launcher'); when it holds the other users too, each child gets its own line.
         ``view_port``: serve the live view of this run there (0: any free port), as a spectator.
         ``start_timeout_s``: how long every service may take to come up before the world starts (a crowd
-        of processes importing numpy and zenoh on a loaded 2-core machine takes over 30 s)."""
+        of processes importing numpy and zenoh on a loaded 2-core machine takes over 30 s).
+        ``resolved``: the spec's setup, initial poses and deployment, when the caller has them (else read
+        here); a bad scenario or robots file is refused here, before anything starts."""
         self.spec = spec
         self.view_port = view_port
         self.connect = connect
@@ -108,7 +110,7 @@ class Launcher:
         self.creds: RunCredentials | None = None
         self.start_timeout_s = start_timeout_s
         self.quiet = quiet
-        setup, self.initial, deployment = resolve(spec)  # refuse a bad scenario before starting anything
+        setup, self.initial, deployment = resolved if resolved is not None else resolve(spec)
         self.setup = setup
         self.robots = physical_robots(spec, setup, deployment)
         self.robot_addresses: dict[str, str] = {}
@@ -193,14 +195,13 @@ class Launcher:
     def _end(self, table: TickTable, started: float, world_rc: int | None, endpoint: str) -> int:
         """The run's outcome, written to summary.json: its exit code."""
         ticks = self._ticks(table.trajectory)
-        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, self.supervisor.spans())
+        outages = self.supervisor.spans()
+        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, outages)
         completed = (world_rc == 0 and not self.interrupted and self.supervisor.failure is None
-                     and ticks == self.iterations
-                     and not any(i["no_decision"] or i["waited_in_vain"] for i in incidents)
-                     and not self.recording_errors)
+                     and ticks == self.iterations and not undecided_ticks(incidents) and not self.recording_errors)
         for why in self.recording_errors:
             print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
-        if not self._write_summary(started, ticks, completed, endpoint, table, incidents):
+        if not self._write_summary(started, ticks, completed, endpoint, table, incidents, outages):
             completed = False
         if self.interrupted:
             return 130
@@ -279,12 +280,12 @@ class Launcher:
         return max(ticks) if ticks else -1
 
     def _write_summary(self, started: float, ticks: int, completed: bool, endpoint: str, table: TickTable,
-                       incidents: list[dict]) -> bool:
+                       incidents: list[dict], outages: list[dict]) -> bool:
         """summary.json and trajectory.json, each whole or not at all; False (and one line) if not written."""
         sup = self.supervisor
         summary = run_summary(
             self.spec, "zenoh", self.iterations, ticks, completed, incidents, started, endpoint=endpoint,
-            processes=sup.processes(), interrupted=self.interrupted, failure=sup.failure, outages=sup.spans(),
+            processes=sup.processes(), interrupted=self.interrupted, failure=sup.failure, outages=outages,
             rejected_by_schema={n: st.rejected for n, st in self.statuses.items()}, human_pages=self.pages,
             recording_errors=self.recording_errors)
         return write_outputs(self.spec.out, summary, table.rows)

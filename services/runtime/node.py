@@ -22,11 +22,11 @@ import signal
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from pcm_lib.scenario import ScenarioError, Setup, build, draw_layout
+from pcm_lib.scenario import ScenarioDef, ScenarioError, Setup, build, draw_layout
 from pcm_lib.trajectory import layout_rng
 
 from ..agent.human import HumanService
@@ -76,12 +76,24 @@ def check_run_id(run_id: str) -> str:
                             "(no wildcard, '/', '?', '#', '$' or space)") from None
 
 
-def resolve(spec: RunSpec) -> tuple[Setup, np.ndarray, Deployment]:
-    """The run's setup, its initial poses and its deployment (the scenario file's and ``--human``)."""
-    sc, deployment = load_deployed(spec.scenario, spec.condition)
+class Resolved(NamedTuple):
+    """What a run's spec names, rebuilt by every process: the setup, the initial poses, the deployment."""
+
+    setup: Setup
+    initial: np.ndarray
+    deployment: Deployment
+
+
+def resolve(spec: RunSpec, loaded: tuple[ScenarioDef, Deployment] | None = None) -> Resolved:
+    """The run's setup, its initial poses and its deployment (the scenario file's and ``--human``).
+
+    ``loaded``: the scenario's model and its deployment in ``spec.condition``
+    (``load_deployed``), when the caller has read the file already.
+    """
+    sc, deployment = loaded if loaded is not None else load_deployed(spec.scenario, spec.condition)
     setup = build(sc, spec.condition, dict(spec.params))
     deployment = deployment.with_humans(spec.humans, setup.scene.names[: setup.scene.n_agents], sc.name)
-    return setup, draw_layout(sc, setup.scene, layout_rng(spec.seed)), deployment
+    return Resolved(setup, draw_layout(sc, setup.scene, layout_rng(spec.seed)), deployment)
 
 
 def physical_robots(spec: RunSpec, setup: Setup, deployment: Deployment) -> dict[str, "RobotDef"]:
@@ -155,9 +167,9 @@ def checkpoint_path(spec: RunSpec, service: str) -> Path:
     return path
 
 
-def gateway_robot(spec: RunSpec, setup: Setup, deployment: Deployment, body: str | None) -> "RobotDef":
-    """The robot of ``body`` (``--agent`` of ``--service gateway``), else a ScenarioError naming the bodies."""
-    robots = physical_robots(spec, setup, deployment)
+def gateway_robot(robots: dict[str, "RobotDef"], body: str | None) -> "RobotDef":
+    """The robot of ``body`` (``--agent`` of ``--service gateway``) among the run's ``robots``
+    (``physical_robots``), else a ScenarioError naming the bodies."""
     if body not in robots:
         raise ScenarioError(f"--service gateway needs --agent BODY, one of the robots' bodies: "
                             f"{', '.join(robots) or 'none'}")
@@ -165,12 +177,15 @@ def gateway_robot(spec: RunSpec, setup: Setup, deployment: Deployment, body: str
 
 
 def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None,
-                 robot_address: str | None = None) -> Service:
+                 robot_address: str | None = None, resolved: Resolved | None = None,
+                 robots: dict[str, "RobotDef"] | None = None) -> Service:
     """The service ``kind`` of the run ``spec`` on ``bus`` (``robot_address``: a gateway's robot, HOST:PORT
-    instead of the robots file's)."""
-    setup, initial, deployment = resolve(spec)
+    instead of the robots file's).  ``resolved`` and ``robots`` (``physical_robots``): the spec's, when
+    the caller has them already; else read here."""
+    setup, initial, deployment = resolved if resolved is not None else resolve(spec)
+    if kind in ("world", "gateway") and robots is None:
+        robots = physical_robots(spec, setup, deployment)
     if kind == "world":
-        robots = physical_robots(spec, setup, deployment)  # the robots file, read once
         return WorldService(bus, spec.run_id, setup, initial, spec.clock, spec.deadline_s, spec.period_s,
                             physical=tuple(b for b in setup.scene.names if b in robots),
                             services=("perception", "recorder"))
@@ -194,7 +209,7 @@ def make_service(kind: str, bus: Bus, spec: RunSpec, agent: str | None = None,
     if kind == "gateway":
         from ..cozmo_gateway.main import gateway_service  # pycozmo: the 'cozmo' extra
 
-        robot = gateway_robot(spec, setup, deployment, agent)
+        robot = gateway_robot(robots, agent)
         return gateway_service(bus, spec.run_id, robot, robot_address or robot.address)
     raise ValueError(f"unknown service {kind!r}; services: {', '.join(SERVICES)}")
 
@@ -228,7 +243,9 @@ async def serve(service: Service) -> int:
 
 
 async def serve_on(kind: str, spec: RunSpec, connect: str, agent: str | None = None, user: str | None = None,
-                   password: str | None = None, robot_address: str | None = None) -> int:
-    """The service ``kind`` of the run, in this process, on the Zenoh router at ``connect``: its exit code."""
+                   password: str | None = None, robot_address: str | None = None, resolved: Resolved | None = None,
+                   robots: dict[str, "RobotDef"] | None = None) -> int:
+    """The service ``kind`` of the run, in this process, on the Zenoh router at ``connect``: its exit code
+    (``resolved``, ``robots``: as ``make_service`` takes them)."""
     with ZenohBus(zenoh_config(connect=connect, user=user, password=password)) as bus:
-        return await serve(make_service(kind, bus, spec, agent, robot_address))
+        return await serve(make_service(kind, bus, spec, agent, robot_address, resolved, robots))

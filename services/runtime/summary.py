@@ -7,6 +7,7 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 
 from pcm_lib.trajectory import Trajectory
 
@@ -40,9 +41,15 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
     return out
 
 
+def undecided_ticks(incidents: list[dict]) -> list[int]:
+    """The ticks of ``incidents`` (``tick_incidents``) without every agent's decision of its own or
+    without a service the world waited for: a completed run has none."""
+    return [i["tick"] for i in incidents if i["no_decision"] or i["waited_in_vain"]]
+
+
 def shortfall(ticks: int, iterations: int, incidents: list[dict]) -> str:
     """Why a run did not complete, in one line: ticks short, ticks without a decision or a service."""
-    bad = [i["tick"] for i in incidents if i["no_decision"] or i["waited_in_vain"]]
+    bad = undecided_ticks(incidents)
     parts = [f"{ticks} of {iterations} ticks"] if ticks != iterations else []
     if bad:
         parts.append(f"{len(bad)} ticks without every agent's decision or service (first {bad[0]})")
@@ -79,6 +86,16 @@ def run_summary(spec: RunSpec, transport: str, iterations: int, ticks: int, comp
 def recordings_of(out) -> list[dict]:
     """The run's MCAP files present now, in order, as the standard reader reads them back."""
     return [recording_info(f) for f in recording_files(out / "run.mcap")]
+
+
+def read_summary(out) -> dict | None:
+    """The summary.json a run wrote in ``out`` (``write_outputs``); None when there is none, or it is not
+    a JSON object (not a run's summary)."""
+    try:
+        summary = json.loads((Path(out) / "summary.json").read_text())
+    except (OSError, ValueError):  # missing or unreadable; not JSON, or not UTF-8 text
+        return None
+    return summary if isinstance(summary, dict) else None
 
 
 def write_outputs(out, summary: dict, rows: list[dict]) -> bool:

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from pcm_lib.params import ModelParams
-from pcm_lib.scenario import BUILTIN, ScenarioError, build
+from pcm_lib.scenario import BUILTIN, ScenarioDef, ScenarioError, build
 from pcm_lib.stats import END_WINDOW
 
 from ..runtime.deployment import load_simulated
@@ -112,7 +112,7 @@ def parse_spec(data: dict, base: Path = Path(".")) -> SweepSpec:
     if len(designs) != 1:
         raise SpecError(f"design: give exactly one of [grid], [morris], [sobol] (found {designs or 'none'})")
     design = designs[0]
-    situations = _parse_situations(data.get("situations"), base)
+    scenarios = _parse_situations(data.get("situations"), base)
     trials, seed = data.get("trials", 100), data.get("seed", 0)
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 2:
         raise _field_error("trials", trials, "an integer >= 2 (the statistics need two trials per condition)")
@@ -132,25 +132,25 @@ def parse_spec(data: dict, base: Path = Path(".")) -> SweepSpec:
     else:
         params = _parse_bounds(design, table, fixed)
         options = _parse_sampler_options(design, table, params)
-    spec = SweepSpec(str(data.get("name", "sweep")), tuple(situations), trials, seed, design, params, options,
+    spec = SweepSpec(str(data.get("name", "sweep")), tuple(ref for ref, _ in scenarios), trials, seed, design, params, options,
                      dict(fixed), str(data.get("description", "")))
-    _check_in_situations(spec)
+    _check_in_situations(spec, [sc for _, sc in scenarios])
     return spec
 
 
-def _parse_situations(sits, base: Path) -> list[str]:
-    """Built-in names as they are, scenario files resolved against the spec's folder and loaded once."""
+def _parse_situations(sits, base: Path) -> list[tuple[str, ScenarioDef]]:
+    """Each situation's reference and its scenario, loaded once: built-in names as they are, scenario
+    files resolved against the spec's folder."""
     if not isinstance(sits, list) or not sits or not all(isinstance(s, str) for s in sits):
         raise SpecError("situations: a non-empty list of built-in names or scenario files")
-    situations = []
+    scenarios = []
     for s in sits:
         ref = s if s in BUILTIN else str((base / s).resolve())
         try:
-            load_simulated(ref)
+            scenarios.append((ref, load_simulated(ref)))
         except ScenarioError as exc:
             raise SpecError(f"situations: {exc}") from None
-        situations.append(ref)
-    return situations
+    return scenarios
 
 
 def _parse_grid(params: dict, fixed: dict) -> dict:
@@ -212,11 +212,10 @@ def _parse_sampler_options(design: str, table: dict, params: dict) -> dict:
     return {"samples": n}
 
 
-def _check_in_situations(spec: SweepSpec) -> None:
-    """Every extreme value against every situation and condition (their own parameters included)."""
+def _check_in_situations(spec: SweepSpec, scenarios: list[ScenarioDef]) -> None:
+    """Every extreme value against every situation's scenario and condition (their own parameters included)."""
     extremes = {k: ([v[0], v[-1]] if spec.design == "grid" else v) for k, v in spec.params.items()}
-    for ref in spec.situations:
-        sc = load_simulated(ref)
+    for sc in scenarios:
         for cond in sc.conditions:
             for k, values in extremes.items():
                 for v in values:

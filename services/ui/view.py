@@ -20,7 +20,6 @@ plays, pauses and steps like a player.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 from pathlib import Path
 
@@ -367,25 +366,25 @@ class ViewService:
 
 
 def replay_setup(recording: Path):
-    """The scenario of a recording, from the summary.json the launcher leaves beside it."""
+    """The scenario of a recording, from the summary.json the launcher leaves beside it (None: none)."""
     from ..runtime.node import RunSpec, resolve
+    from ..runtime.summary import read_summary
 
-    summary = recording.parent / "summary.json"
-    if not summary.exists():
+    s = read_summary(recording.parent)
+    if s is None:
         return None
-    s = json.loads(summary.read_text())
     try:
-        return resolve(RunSpec(s["scenario"], s["condition"], s["seed"], s["run_id"], recording.parent))[0]
+        return resolve(RunSpec(s["scenario"], s["condition"], s["seed"], s["run_id"], recording.parent)).setup
     except Exception:
         return None
 
 
 def recorded_humans(recording: Path) -> tuple[str, ...]:
     """The agents people played in a recorded run (its summary.json's pages), else none."""
-    try:
-        return tuple(json.loads((recording.parent / "summary.json").read_text()).get("human_pages") or ())
-    except (OSError, ValueError, AttributeError):
-        return ()
+    from ..runtime.summary import read_summary
+
+    pages = (read_summary(recording.parent) or {}).get("human_pages")
+    return tuple(pages) if isinstance(pages, dict) else ()
 
 
 __all__ = ["ViewService", "ViewError", "Timeline", "replay_setup", "recorded_humans", "recording_path", "load_recording", "live_bus",

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Any
 
 import tomli_w
 
+from ...runtime.toml_file import load_toml
 from ..geometry import CameraModel
 from .board import CalibrationBoard
 from .solve import CalibrationError, CalibrationResult
@@ -67,22 +67,8 @@ def load_camera(path: str | Path | None, base: CameraModel | None = None) -> Cam
     base = base or nominal_camera()
     if path is None:
         return base
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CalibrationFileError(f"{path}: no such calibration file (write one with `pcm calibrate`, "
-                                   "or give none for Cozmo's nominal intrinsics)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationFileError(f"{path}: cannot be read: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CalibrationFileError(f"{path}: not valid TOML: {exc}") from None
-    try:
-        return camera_from_dict(data, base)
-    except CalibrationFileError as exc:
-        raise CalibrationFileError(f"{path}: {exc}") from None
+    return load_toml(path, lambda data: camera_from_dict(data, base), CalibrationFileError, "calibration file",
+                     missing="write one with `pcm calibrate`, or give none for Cozmo's nominal intrinsics")
 
 
 def camera_from_dict(data: Mapping[str, Any], base: CameraModel | None = None) -> CameraModel:
