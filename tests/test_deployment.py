@@ -1,6 +1,7 @@
 """A run's deployment (who plays an agent, which body is a robot) is read from the scenario file's own
 keys by the services, apart from the model: pcm_lib's scenario refuses those keys."""
 
+import json
 import subprocess
 import sys
 from collections import Counter
@@ -154,22 +155,39 @@ def test_an_experiment_refuses_a_file_that_deploys_people_or_robots_naming_them(
     assert load_simulated("situation1") == load_scenario("situation1")
 
 
+def pcm_run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "services.cli", "run", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
+
+
 @pytest.mark.parametrize("transport", ["direct", "inproc"])
-def test_robots_need_the_zenoh_transport_and_people_are_played_by_their_minds_off_it(tmp_path, transport):
-    """Off zenoh no gateway runs: a robot is refused in one line before anything starts; a person the
-    file names is played by its PCM mind, and the run says so."""
+def test_robots_need_the_zenoh_transport_off_it(tmp_path, transport):
+    """Off zenoh no gateway runs: a robot is refused in one line before anything starts."""
     robot = scenario_file(tmp_path, ROBOT_ENTITY, name="robot.toml")
-    r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(robot), "--transport", transport,
-                        "--out", str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    r = pcm_run(str(robot), "--transport", transport, "--out", str(tmp_path / "r"), timeout=60)
     assert r.returncode == 2 and r.stderr.strip() == (
         f"error: agent1 (robot = 'cozmo1'): robots need their gateway processes: run physical bodies with "
         f"--transport zenoh, not {transport}")
     assert not (tmp_path / "r").exists()
-    if transport == "direct":  # a whole run, kept to the fast transport
-        person = scenario_file(tmp_path, HUMAN_AGENT, name="person.toml")
-        r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(person), "--transport", transport,
-                            "--out", str(tmp_path / "p")], capture_output=True, text=True, cwd=ROOT,
-                           timeout=120)
+
+
+def test_a_person_off_zenoh_is_played_by_its_mind_as_in_the_file_without_the_key(tmp_path):
+    """A person the file names, off zenoh, is played by its PCM mind, and the run says so: the pure
+    loop and the in-process services give, bit for bit, the trajectory of the same seed of the file
+    without ``kind = "human"``."""
+    person = scenario_file(tmp_path, HUMAN_AGENT, name="person.toml")
+    keyless = scenario_file(tmp_path, name="keyless.toml")
+    notice = '# agent2 (kind = "human") is played by its PCM mind: a person plays only over --transport zenoh'
+    trajectories = {}
+    for name, path, transport in (("person direct", person, "direct"), ("person inproc", person, "inproc"),
+                                  ("keyless direct", keyless, "direct")):
+        out = tmp_path / name.replace(" ", "-")
+        r = pcm_run(str(path), "--seed", "3", "--transport", transport, "--out", str(out))
         assert r.returncode == 0, r.stderr
-        assert ('# agent2 (kind = "human") is played by its PCM mind: a person plays only over --transport zenoh'
-                in r.stderr.splitlines())
+        assert (notice in r.stderr.splitlines()) == (path == person)
+        trajectories[name] = json.loads((out / "trajectory.json").read_text())
+    assert len(trajectories["keyless direct"]) == 70
+    assert trajectories["person direct"] == trajectories["keyless direct"]
+    assert trajectories["person inproc"] == trajectories["keyless direct"]
+    # the person's agent acts, as its mind decides (a person who never came would have stayed)
+    assert {row["agent2"]["move"] for row in trajectories["person inproc"]} != {"stay"}

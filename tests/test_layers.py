@@ -24,29 +24,56 @@ COMPOSERS = {
 }
 
 
-def upward_imports() -> dict[str, set[str]]:
-    """Every services module's imports of a higher layer than its own, by module."""
+def upward_imports(root: Path = ROOT) -> dict[str, set[str]]:
+    """Every services module's imports of a higher layer than its own, by module (under ``root``)."""
     out: dict[str, set[str]] = {}
-    for path in sorted((ROOT / "services").rglob("*.py")):
-        name = module_name(path)
+    for path in sorted((root / "services").rglob("*.py")):
+        name = module_name(path, root)
         layer = name.split(".")[1] if name.count(".") else None
         if layer not in RANK:
             continue
-        for imp in imported(path):
+        for imp in imported(path, root):
             parts = imp.split(".")
             if parts[0] == "services" and len(parts) > 1 and parts[1] in RANK and RANK[parts[1]] > RANK[layer]:
                 out.setdefault(name, set()).add(parts[1])
     return out
 
 
+def upward_violations(root: Path = ROOT) -> dict[str, list[str]]:
+    """The upward imports of modules under ``root`` that are not a named composer's: by module, the layers."""
+    extra = {m: sorted(layers - COMPOSERS.get(m, set())) for m, layers in upward_imports(root).items()}
+    return {m: layers for m, layers in extra.items() if layers}
+
+
+def pcm_lib_violations(root: Path = ROOT) -> dict[str, list[str]]:
+    """The imports of services by pcm_lib's modules under ``root``, by module."""
+    offending = {module_name(p, root): sorted(i for i in imported(p, root) if i.split(".")[0] == "services")
+                 for p in (root / "pcm_lib").rglob("*.py")}
+    return {m: i for m, i in offending.items() if i}
+
+
 def test_pcm_lib_imports_nothing_of_the_services():
-    offending = {module_name(p): sorted(i for i in imported(p) if i.split(".")[0] == "services")
-                 for p in (ROOT / "pcm_lib").rglob("*.py")}
-    assert not {m: i for m, i in offending.items() if i}
+    assert not pcm_lib_violations()
 
 
 def test_services_import_down_their_layers_but_for_the_named_composers():
-    found = upward_imports()
-    assert "services.runtime.node" in found  # the walk sees the composers' imports
-    extra = {m: sorted(layers - COMPOSERS.get(m, set())) for m, layers in found.items()}
-    assert not {m: layers for m, layers in extra.items() if layers}, "an import runs up a layer"
+    assert "services.runtime.node" in upward_imports()  # the walk sees the composers' imports
+    assert not upward_violations(), "an import runs up a layer"
+
+
+def test_the_checks_catch_a_forbidden_import_in_a_module_of_the_tree(tmp_path):
+    """The same walks over a copy of the tree's layout with one module that breaks each rule: each is
+    found, by module and layer; an allowed import (down a layer, a composer's) is not."""
+    def module(rel: str, text: str) -> None:
+        path = tmp_path / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+    module("services/runtime/recorder.py", "from ..ui.view import ViewService\n")  # up two layers
+    module("services/world/probe.py", "def f():\n    import services.science.sweep\n")  # lazily, absolute
+    module("services/science/fine.py", "from ..runtime import bus\nfrom services.world import service\n")
+    module("services/runtime/inproc.py", "from ..world.service import WorldService\n")  # a composer's
+    module("pcm_lib/mind.py", "def f():\n    from services.runtime.bus import Hub\n")
+    module("pcm_lib/pure.py", "import numpy\nfrom . import mind\n")
+    assert upward_violations(tmp_path) == {"services.runtime.recorder": ["ui"], "services.world.probe": ["science"]}
+    assert pcm_lib_violations(tmp_path) == {"pcm_lib.mind": ["services.runtime.bus", "services.runtime.bus.Hub"]}
