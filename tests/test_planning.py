@@ -208,26 +208,34 @@ def test_imagined_poses_at_each_depth_are_where_the_growing_step_puts_them():
             [np.cos(0.3 + np.radians(40.0)), np.sin(0.3 + np.radians(40.0))]), rtol=0, atol=1e-12)
 
 
-def test_a_longer_deeper_step_is_still_blocked_in_imagination():
-    """A cube 0.25 m ahead: the first step (0.06 m) is free, the second (0.12 m, to 0.18 m) would enter it.
+def test_a_longer_deeper_step_is_still_blocked_in_imagination_and_the_plan_goes_round_it():
+    """A liked cube 0.25 m ahead: the first step (0.06 m) is free, the second (0.12 m, to 0.18 m) would enter it.
 
     The subject keeps its position at depth 2 (Algorithm 3's blocked move), where
     the same step without growth (to 0.12 m) is free, and without imagined
-    collisions it goes through to 0.18 m.
+    collisions it goes through to 0.18 m.  The collision changes the plan: with
+    it, the least FE is to stay now and take the longer depth-2 step from here
+    (to 0.12 m, free); without growth or without collisions, forward twice.  Both
+    planners agree on every path and on the move.
     """
     scene = Scene(("agent", "cube"), (ROBOT, CUBE), 1, GROWING)
     poses = np.array([[0.0, 0.0, 0.0], [0.25, 0.0, 0.0]])
     prob = PlanningProblem(scene, 0, poses, poses[None], np.array([[0.5, 0.9]]), np.eye(1), 2, False, False,
                            MoveSet.from_params(GROWING))
-    fwd = prob.moves.index("forward")
-    leaf = fwd * len(prob.moves) + fwd
-    for params, x in ((GROWING, [0.06, 0.06]), (GROWING.model_copy(update={"imagined_step_growth": 0.0}), [0.06, 0.12]),
-                      (GROWING.model_copy(update={"imagined_collisions": False}), [0.06, 0.18])):
+    m, fwd, stay = len(prob.moves), prob.moves.index("forward"), prob.moves.index("stay")
+    for params, x, best in (
+            (GROWING, [0.06, 0.06], (stay, fwd)),
+            (GROWING.model_copy(update={"imagined_step_growth": 0.0}), [0.06, 0.12], (fwd, fwd)),
+            (GROWING.model_copy(update={"imagined_collisions": False}), [0.06, 0.18], (fwd, fwd))):
         p = with_params(prob, params)
         fast, ref = plan_fast(p, np.random.default_rng(0)), plan_reference(p, np.random.default_rng(0))
         np.testing.assert_allclose(fast.path_fe, ref.path_fe, rtol=0, atol=1e-9)
         for plan in (fast, ref):
-            np.testing.assert_allclose(tree_path(plan.tree, len(p.moves), leaf).agents[:, 0, 0], x, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(tree_path(plan.tree, m, fwd * m + fwd).agents[:, 0, 0], x, rtol=0, atol=1e-12)
+            assert divmod(int(np.argmin(plan.path_fe)), m) == best and plan.move == best[0]
+        if best[0] == stay:  # stay, then the depth-2 step: free, as far as that step goes
+            np.testing.assert_allclose(tree_path(fast.tree, m, stay * m + fwd).agents[:, 0, 0], [0.0, 0.12],
+                                       rtol=0, atol=1e-12)
 
 
 def test_prediction_changes_the_plan_somewhere():
