@@ -1,8 +1,10 @@
 """A run's deployment (who plays an agent, which body is a robot) is read from the scenario file's own
 keys by the services, apart from the model: pcm_lib's scenario refuses those keys."""
 
+import json
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -102,6 +104,45 @@ def test_pcm_run_reads_a_robot_named_by_the_scenario_file(tmp_path):
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
+def count_calls(monkeypatch, calls: Counter, name: str, *modules) -> None:
+    """Count the calls of the function ``name`` as each of ``modules`` calls it (the real one runs)."""
+    for module in modules:
+        real = getattr(module, name)
+
+        def counted(*args, _real=real, **kwargs):
+            calls[name] += 1
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(module, name, counted)
+
+
+def test_pcm_run_reads_its_files_and_checks_its_transport_once(tmp_path, monkeypatch, capsys):
+    """Start-up reads the scenario file once, the robots file once and checks the transport once; what
+    follows (the launcher, the in-process run) takes what was read."""
+    import services.cli.run as cli_run
+    import services.cozmo_gateway.robots_file as robots_file
+    import services.runtime.deployment as deployment
+    import services.runtime.inproc as inproc
+    from services.cli import main
+
+    calls = Counter()
+    count_calls(monkeypatch, calls, "read_scenario", deployment)
+    count_calls(monkeypatch, calls, "load_robots", robots_file)
+    count_calls(monkeypatch, calls, "check_transport", cli_run, inproc)
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[robots.cozmo1]\nbody = "agent1"\nfake = true\n')
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("")
+    # a launched run with a robot, refused at its last check (--out), after the launcher was built
+    assert main(["run", str(scenario_file(tmp_path, ROBOT_ENTITY)), "--robots", str(robots),
+                 "--out", str(not_a_dir)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: --out {not_a_dir}: exists and is not a directory"
+    assert calls == {"read_scenario": 1, "load_robots": 1, "check_transport": 1}
+    calls.clear()
+    assert main(["run", "situation1", "--transport", "inproc", "--out", str(tmp_path / "run")]) == 0
+    assert calls == {"read_scenario": 1, "check_transport": 1}
+
+
 def test_an_experiment_refuses_a_file_that_deploys_people_or_robots_naming_them(tmp_path):
     path = scenario_file(tmp_path, ROBOT_ENTITY, HUMAN_AGENT)
     out = subprocess.run([sys.executable, "-m", "services.cli", "experiment", str(path), "--trials", "1",
@@ -114,22 +155,39 @@ def test_an_experiment_refuses_a_file_that_deploys_people_or_robots_naming_them(
     assert load_simulated("situation1") == load_scenario("situation1")
 
 
+def pcm_run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "services.cli", "run", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
+
+
 @pytest.mark.parametrize("transport", ["direct", "inproc"])
-def test_robots_need_the_zenoh_transport_and_people_are_played_by_their_minds_off_it(tmp_path, transport):
-    """Off zenoh no gateway runs: a robot is refused in one line before anything starts; a person the
-    file names is played by its PCM mind, and the run says so."""
+def test_robots_need_the_zenoh_transport_off_it(tmp_path, transport):
+    """Off zenoh no gateway runs: a robot is refused in one line before anything starts."""
     robot = scenario_file(tmp_path, ROBOT_ENTITY, name="robot.toml")
-    r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(robot), "--transport", transport,
-                        "--out", str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    r = pcm_run(str(robot), "--transport", transport, "--out", str(tmp_path / "r"), timeout=60)
     assert r.returncode == 2 and r.stderr.strip() == (
         f"error: agent1 (robot = 'cozmo1'): robots need their gateway processes: run physical bodies with "
         f"--transport zenoh, not {transport}")
     assert not (tmp_path / "r").exists()
-    if transport == "direct":  # a whole run, kept to the fast transport
-        person = scenario_file(tmp_path, HUMAN_AGENT, name="person.toml")
-        r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(person), "--transport", transport,
-                            "--out", str(tmp_path / "p")], capture_output=True, text=True, cwd=ROOT,
-                           timeout=120)
+
+
+def test_a_person_off_zenoh_is_played_by_its_mind_as_in_the_file_without_the_key(tmp_path):
+    """A person the file names, off zenoh, is played by its PCM mind, and the run says so: the pure
+    loop and the in-process services give, bit for bit, the trajectory of the same seed of the file
+    without ``kind = "human"``."""
+    person = scenario_file(tmp_path, HUMAN_AGENT, name="person.toml")
+    keyless = scenario_file(tmp_path, name="keyless.toml")
+    notice = '# agent2 (kind = "human") is played by its PCM mind: a person plays only over --transport zenoh'
+    trajectories = {}
+    for name, path, transport in (("person direct", person, "direct"), ("person inproc", person, "inproc"),
+                                  ("keyless direct", keyless, "direct")):
+        out = tmp_path / name.replace(" ", "-")
+        r = pcm_run(str(path), "--seed", "3", "--transport", transport, "--out", str(out))
         assert r.returncode == 0, r.stderr
-        assert ('# agent2 (kind = "human") is played by its PCM mind: a person plays only over --transport zenoh'
-                in r.stderr.splitlines())
+        assert (notice in r.stderr.splitlines()) == (path == person)
+        trajectories[name] = json.loads((out / "trajectory.json").read_text())
+    assert len(trajectories["keyless direct"]) == 70
+    assert trajectories["person direct"] == trajectories["keyless direct"]
+    assert trajectories["person inproc"] == trajectories["keyless direct"]
+    # the person's agent acts, as its mind decides (a person who never came would have stayed)
+    assert {row["agent2"]["move"] for row in trajectories["person inproc"]} != {"stay"}
