@@ -135,3 +135,50 @@ def update_own(p_s: np.ndarray, ip_row: np.ndarray, subject: int) -> np.ndarray:
     q_new = np.asarray(ip_row, dtype=float) @ np.asarray(p_s, dtype=float)
     q_new[subject] = p_s[subject, subject]
     return q_new
+
+
+def update_attributed_row(p_sae: list[float], v_a: float, sigma_sa: float, sigma_ae: list[float], own: int,
+                          q_n: float, alpha: float, lam: float, power: float) -> tuple[list[float], list[float]]:
+    """``update_attributed`` of one row under one valence, with its ``certainty``, in Python floats.
+
+    Parameters
+    ----------
+    p_sae : list of float
+        p^t_{s,a,.}: the row of preferences s attributes to a, in [0, 1].
+    v_a : float
+        The valence v^t_a agent a expressed.
+    sigma_sa : float
+        sigma_{s,a}, the subject's uncertainty about a.
+    sigma_ae : list of float
+        sigma_{a,.}, a's uncertainty about each entity.
+    own : int
+        a's own entity index: its c is 0 (an agent's self-image is not read
+        from its valence).
+    q_n, alpha, lam, power : float
+        As ``update_attributed``.
+
+    Returns
+    -------
+    p : list of float
+        p^{t+1}_{s,a,.} in [0, 1].
+    c : list of float
+        The certainties c_{s,a,.}.
+
+    Notes
+    -----
+    Appendix B.4 'Inverse inference on preferences', the first equation, for
+    the few entities of a row: the same IEEE operations, in the same order,
+    as ``certainty``, ``gain`` and ``update_attributed`` on arrays (numpy's
+    exp and power on the one valence, products, sums and the clip in floats),
+    so the same bits without a dozen calls on arrays of four numbers.
+    """
+    sign = 1.0 if v_a > 0.0 else -1.0 if v_a < 0.0 else 0.0 if v_a == 0.0 else v_a  # as np.sign
+    f = sign * float(np.power(abs(v_a), power))
+    rise = 1.0 / (1.0 + float(np.exp(-lam * f)))
+    c = [(1.0 - sigma_sa) * (1.0 - s) for s in sigma_ae]
+    c[own] = 0.0
+    out = []
+    for p, ce in zip(p_sae, c):
+        x = p + (-q_n + (q_n - p) * alpha + rise) * ce
+        out.append(x if x != x else 1.0 if x >= 1.0 else x if x > 0.0 else 0.0)  # as np.clip(x, 0, 1)
+    return out, c

@@ -14,7 +14,7 @@ import numpy as np
 
 from .beliefs import Beliefs, Sighting
 from .emotion import emotions
-from .inference import certainty, update_attributed, update_own
+from .inference import update_attributed_row, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
 from .perspective import FieldMemo, FieldView, Scene, field_free_energy, field_values, values_free_energy
@@ -128,13 +128,13 @@ class Mind:
         for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
             worlds[row] = self.beliefs.attributed[a].poses
             viewers[row] = worlds[row, a]
-        sigma = self._fields.sigma(viewers, worlds)
+        sigma = self._fields.sigma(viewers, worlds).tolist()
         p = sc.params
-        for row, (a, v) in enumerate(heard, start=1):
-            c = certainty(sigma[0, a], sigma[row])
-            c[a] = 0.0  # an agent's self-image is not read from its valence
-            self.certainty[a], self.certainty_tick[a] = c, self.tick
-            self.prefs[a] = update_attributed(self.prefs[a], v, c, p.q_n, p.gain_alpha, p.gain_lambda, p.gain_power)
+        for row, (a, v) in enumerate(heard, start=1):  # certainty and update_attributed, in floats
+            self.prefs[a], self.certainty[a] = update_attributed_row(
+                self.prefs[a].tolist(), float(v), sigma[0][a], sigma[row], a, p.q_n, p.gain_alpha, p.gain_lambda,
+                p.gain_power)
+            self.certainty_tick[a] = self.tick
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
         self._last_inference = (key, self.prefs.copy(), {a: self.certainty[a].copy() for a, _ in heard})
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from .appraisal import attention, ideal_log_normaliser, perceived_value, uncertainty, view_kl
 from .bodies import Body
-from .geometry import bearing, body_vertices_world, floor_distance, place, projective_chart, world_to_local, wrap_angle
+from .geometry import bearing, floor_distance, place, projective_chart, world_to_local, wrap_angle
 from .params import ModelParams
 from .volume import (classify_placements, face_sums, inside_face_determinants, inside_mesh_volumes,
                      placement_volumes, reference_volume, triangle_cone_volumes)
@@ -203,9 +203,30 @@ def _placed_meshes(vertices: np.ndarray, viewer_poses: np.ndarray, entity_poses:
     (``classify_placements``).  Every operation is per vertex or per placement,
     so placements of several bodies in one call get their own bits.
     """
-    verts = world_to_local(body_vertices_world(vertices, entity_poses), viewer_poses[:, None, :], p)
+    verts = _local_vertices(vertices, viewer_poses, entity_poses, p)
     inside, outside = classify_placements(verts, p)
     return verts, inside, outside
+
+
+def _local_vertices(vertices: np.ndarray, viewer_poses: np.ndarray, entity_poses: np.ndarray,
+                    p: ModelParams) -> np.ndarray:
+    """``world_to_local(body_vertices_world(vertices, entity_poses), viewer_poses[:, None, :], p)``, (P, V, 3).
+
+    The same operations, each pose's cosine and sine taken once and the three
+    coordinates written in place (no stacks of the points in metres).
+    """
+    ex, ey, et = (entity_poses[:, k : k + 1] for k in range(3))
+    vx, vy, vt = (viewer_poses[:, k : k + 1] for k in range(3))
+    x, y, z = vertices[..., 0], vertices[..., 1], vertices[..., 2]
+    ce, se = np.cos(et), np.sin(et)
+    dx = ex + ce * x - se * y - vx
+    dy = ey + se * x + ce * y - vy
+    cv, sv = np.cos(vt), np.sin(vt)
+    out = np.empty(dx.shape + (3,))
+    np.divide(z - p.eye_height_m, p.unit_m, out=out[..., 0])
+    np.divide(dx * sv - dy * cv, p.unit_m, out=out[..., 1])
+    np.divide(dx * cv + dy * sv, p.unit_m, out=out[..., 2])
+    return out
 
 
 def _straddling_volumes(placed: list[tuple[np.ndarray, np.ndarray]], p: ModelParams) -> list[np.ndarray]:
@@ -338,7 +359,7 @@ class FieldMemo:
                 entries.append(en)
         if fresh:
             rows, cols = np.array([en[5:] for en in fresh.values()]).T
-            gamma, sigma = _gamma_sigma(sc.params, viewer_poses[rows], place(sc.centroids[cols], entity_poses[rows, cols]))
+            gamma, sigma = _centre_gamma_sigma(sc.params, viewer_poses[rows], sc.centroids[cols], entity_poses[rows, cols])
             for (k, en), g, s in zip(fresh.items(), gamma.tolist(), sigma.tolist()):
                 en[0], en[1] = g, s
                 del en[5:]
@@ -390,6 +411,34 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
     chart = projective_chart(np.where(in_chart[..., None], local, 0.0), p.c)
     gamma = np.where(in_chart, attention(chart[..., 0], chart[..., 1], p.attention_width_units), 0.0)
     return gamma, _sigma(p, viewer_poses, centres)
+
+
+def _centre_gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centroids: np.ndarray,
+                        entity_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_gamma_sigma`` of body-frame ``centroids`` (N, 3) placed at ``entity_poses`` (N, 3), seen from ``viewer_poses`` (N, 3).
+
+    The same operations as ``geometry.place``, then ``_gamma_sigma`` (``world_to_local``,
+    ``projective_chart``, ``attention``, ``_sigma``), on the rows' coordinates as flat
+    arrays (no stacked points, no chart of masked points), so the same bits at half
+    the calls: a field memo computes a few fresh placements at a time.
+    """
+    ex, ey, et = entity_poses.T
+    vx, vy, vt = viewer_poses.T
+    cx, cy, cz = centroids.T
+    ce, se = np.cos(et), np.sin(et)
+    dx = ex + ce * cx - se * cy - vx  # place, then world_to_local
+    dy = ey + se * cx + ce * cy - vy
+    cv, sv = np.cos(vt), np.sin(vt)
+    up = (cz - p.eye_height_m) / p.unit_m
+    right = (dx * sv - dy * cv) / p.unit_m
+    front = (dx * cv + dy * sv) / p.unit_m
+    w = p.c * front + 1.0
+    in_chart = w > 0.0
+    w = np.where(in_chart, w, 1.0)  # projective_chart of the chart's points; the rest are masked
+    gamma = np.where(in_chart, attention(up / w, right / w, p.attention_width_units), 0.0)
+    dist = np.hypot(dx, dy) / p.omega_unit  # _sigma: floor_distance and bearing
+    ecc = np.abs(wrap_angle(np.arctan2(dy, dx) - vt)) * p.eccentricity_scale
+    return gamma, uncertainty(dist, ecc, p.kappa)
 
 
 def _sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pcm_lib.emotion import emotions, exponent_for, valence
-from pcm_lib.inference import certainty, gain, update_attributed, update_own
+from pcm_lib.inference import certainty, gain, update_attributed, update_attributed_row, update_own
 from pcm_lib.influence import normalise_rows, self_only
 
 
@@ -84,3 +84,45 @@ def test_normalise_rows_from_proportional_notation():
     with pytest.raises(ValueError):
         normalise_rows(np.array([[-1.0, 2.0]]))
     assert (self_only(2)[0] == np.eye(2)).all()
+
+
+def _attributed_reference(p, v, sigma_sa, sigma_ae, own, q_n=0.5, alpha=1.0, lam=25.0, power=3.0):
+    """certainty, then update_attributed: the plain path of update_attributed_row."""
+    c = certainty(sigma_sa, np.array(sigma_ae))
+    c[own] = 0.0
+    return update_attributed(np.array(p), v, c, q_n, alpha, lam, power), c
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(0, 1), min_size=2, max_size=6), st.floats(-1, 1), st.floats(0, 1),
+       st.lists(st.floats(0, 1), min_size=6, max_size=6), st.integers(0, 5))
+def test_the_row_update_in_floats_is_update_attributed_bit_for_bit(p, v, sigma_sa, sigma_ae, own):
+    own %= len(p)
+    sigma_ae = sigma_ae[: len(p)]
+    want_p, want_c = _attributed_reference(p, v, sigma_sa, sigma_ae, own)
+    got_p, got_c = update_attributed_row(p, v, sigma_sa, sigma_ae, own, 0.5, 1.0, 25.0, 3.0)
+    assert np.array(got_p).tobytes() == want_p.tobytes() and np.array(got_c).tobytes() == want_c.tobytes()
+
+
+@pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation2", None), ("situation4", "fb")])
+def test_every_row_update_of_a_run_is_update_attributed_bit_for_bit(monkeypatch, situation, condition):
+    """The minds' row updates during a run, against certainty and update_attributed on the same inputs."""
+    from pcm_lib import mind as mind_module
+    from pcm_lib.scenario import build, draw_layout, load_scenario
+    from pcm_lib.simulation import run
+
+    sc = load_scenario(situation)
+    setup = build(sc, condition or next(iter(sc.conditions)))
+    asked = []
+
+    def row(p, v, sigma_sa, sigma_ae, own, *rest):
+        out = update_attributed_row(p, v, sigma_sa, sigma_ae, own, *rest)
+        asked.append(((list(p), v, sigma_sa, list(sigma_ae), own, *rest), out))
+        return out
+
+    monkeypatch.setattr(mind_module, "update_attributed_row", row)
+    run(setup, draw_layout(sc, setup.scene, np.random.default_rng(5)), 5)
+    assert len(asked) > 10
+    for args, (got_p, got_c) in asked:
+        want_p, want_c = _attributed_reference(*args)
+        assert np.array(got_p).tobytes() == want_p.tobytes() and np.array(got_c).tobytes() == want_c.tobytes()

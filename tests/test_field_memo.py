@@ -129,3 +129,26 @@ def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation,
         valence = {i: d.valence for i, d in enumerate(decisions)}
         now = step.next
     assert reused > 0
+
+
+@pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation4", "fb")])
+def test_the_placed_meshes_of_a_run_are_world_to_local_of_the_placed_vertices(monkeypatch, situation, condition):
+    """_local_vertices, the placing that view_fields and the memo share, against the plain composition."""
+    from pcm_lib.geometry import body_vertices_world, world_to_local
+
+    sc = load_scenario(situation)
+    setup = build(sc, condition)
+    asked = []
+    local = perspective._local_vertices
+
+    def placed(vertices, viewer_poses, entity_poses, p):
+        out = local(vertices, viewer_poses, entity_poses, p)
+        asked.append((np.array(vertices), np.array(viewer_poses), np.array(entity_poses), p, out.copy()))
+        return out
+
+    monkeypatch.setattr(perspective, "_local_vertices", placed)
+    run(setup, draw_layout(sc, setup.scene, np.random.default_rng(5)), 5)
+    assert len(asked) > 10
+    for vertices, viewer_poses, entity_poses, p, out in asked:
+        plain = world_to_local(body_vertices_world(vertices, entity_poses), viewer_poses[:, None, :], p)
+        assert out.shape == plain.shape and out.tobytes() == plain.tobytes()
