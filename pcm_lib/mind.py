@@ -17,7 +17,7 @@ from .emotion import emotions
 from .inference import update_attributed_row, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import FieldMemo, FieldView, Scene, field_free_energy, field_values, values_free_energy
+from .perspective import PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values, values_free_energy
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
@@ -77,7 +77,10 @@ class Mind:
     """A PCM agent.  Pure: the caller feeds observations and carries out moves."""
 
     def __init__(self, scene: Scene, subject: int, spec: AgentSpec, initial_poses: np.ndarray,
-                 kinds: tuple[str | None, ...] | None = None, seed: int = 0, planner: str = "fast"):
+                 kinds: tuple[str | None, ...] | None = None, seed: int = 0, planner: str = "fast",
+                 placements: dict[bytes, list] | None = None):
+        """``placements``: a store of field placements shared with the other minds of the scene
+        (``FieldMemo``'s ``store``; None: the mind's own).  Sharing changes no bit of any decision."""
         a, e = scene.n_agents, scene.n_entities
         if spec.prefs.shape != (a, e) or spec.ip.shape != (a, a) or spec.im.shape != (a, a):
             raise ValueError(f"{spec.name}: prefs must be ({a}, {e}), I^p and I^m ({a}, {a})")
@@ -89,7 +92,8 @@ class Mind:
         self.beliefs = Beliefs.initial(subject, a, kinds or (None,) * e, initial_poses)
         self.rng = np.random.default_rng(seed)
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
-        self._fields = FieldMemo(scene)  # the fields of the last ticks, by their exact inputs
+        self._fields = (FieldMemo(scene) if placements is None  # the fields of the last ticks, by their exact inputs
+                        else FieldMemo(scene, placements=PLACEMENT_MEMO_SIZE * scene.n_agents, store=placements))
         self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
         self._last_appraisal: _Appraisal | None = None
         self._last_inference: tuple | None = None  # the last ``infer`` that heard someone: inputs, prefs, certainties

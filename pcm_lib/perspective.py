@@ -250,15 +250,21 @@ class FieldMemo:
     the next tick, the own field after C_s's batch repeats its placements, and
     inference's sigmas (``sigma``) are those of the fields C_s weighs.  Holds the last
     ``size`` batches and the last ``placements`` placements; one per mind.
+    ``store``, a dict of placements, may be shared by the memos of several
+    minds of one scene (``simulation.make_minds``): a placement's entry is the same
+    bits whichever batch computed it, so one mind's field of another's view
+    is the other's own field when their beliefs agree.
     What it returns is shared: read it, do not write it.
     """
 
-    def __init__(self, scene: Scene, size: int = 6, placements: int = PLACEMENT_MEMO_SIZE):
+    def __init__(self, scene: Scene, size: int = 6, placements: int = PLACEMENT_MEMO_SIZE,
+                 store: dict[bytes, list] | None = None):
         self.scene = scene
         self.size = size
         self.placements = placements
         self._kept: dict[bytes, FieldView | np.ndarray] = {}
-        self._placed: dict[bytes, list] = {}  # key -> [gamma, sigma, inside (None: no v_p yet), among, alone]
+        # key -> [gamma, sigma, inside (None: no v_p yet), among, alone]
+        self._placed: dict[bytes, list] = {} if store is None else store
         self._group = [0] * scene.n_entities
         for g, (_, idx) in enumerate(scene.groups):
             for j in idx.tolist():

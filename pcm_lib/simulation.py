@@ -36,9 +36,12 @@ def agent_seeds(seed: int, n_agents: int) -> list[int]:
 
 
 def make_minds(setup: Setup, initial: np.ndarray, seed: int, planner: str = "fast") -> list[Mind]:
+    """One mind per agent, sharing one store of field placements (``Mind``'s ``placements``)."""
     seeds = agent_seeds(seed, setup.scene.n_agents)
+    placements: dict[bytes, list] = {}
     return [
-        Mind(setup.scene, i, spec, initial, setup.kinds, seeds[i], planner) for i, spec in enumerate(setup.specs)
+        Mind(setup.scene, i, spec, initial, setup.kinds, seeds[i], planner, placements)
+        for i, spec in enumerate(setup.specs)
     ]
 
 

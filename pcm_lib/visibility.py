@@ -10,6 +10,7 @@ reported at all.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,34 +51,40 @@ def visible(scene: Scene, poses: np.ndarray, observer: int) -> np.ndarray:
     Notes
     -----
     What an agent witnesses, for Algorithm 3's correctPredictions: an open
-    choice (docs/model.md, row 'what an agent witnesses').  Every line of
-    sight against every body in one batch; a line passing a core's rim closer
-    than ``OCCLUSION_MARGIN_M`` is decided by the plain test
-    (``visible_reference``), so both give the same answer.
+    choice (docs/model.md, row 'what an agent witnesses').  Each line of sight
+    against each other body in floats (a handful of lines and bodies); a line
+    passing a core's rim closer than ``OCCLUSION_MARGIN_M`` is decided by the
+    plain test (``visible_reference``), so both give the same answer.
     """
     poses = np.asarray(poses, dtype=float)
     n = scene.n_entities
     out = np.asarray(in_field(poses[observer], poses[:, :2], scene.params), dtype=bool)
     out[observer] = False
-    targets = np.flatnonzero(out)
-    if targets.size == 0 or n < 3:
+    if n < 3 or not out.any():
         return out
-    eye = poses[observer, :2]
-    ab = poses[targets, :2] - eye  # (T, 2) the lines of sight
-    ac = poses[:, :2] - eye  # (E, 2) the eye to each body
-    ab2 = np.einsum("ti,ti->t", ab, ab)
-    t = np.clip(ab @ ac.T / np.maximum(ab2, 1e-18)[:, None], 0.0, 1.0)  # (T, E)
-    miss = np.hypot(t * ab[:, :1] - ac[None, :, 0], t * ab[:, 1:] - ac[None, :, 1]) - scene.core_radii[None, :]
-    near = np.abs(miss) <= OCCLUSION_MARGIN_M * (1.0 + np.sqrt(ab2))[:, None]
-    blockers = np.ones((targets.size, n), dtype=bool)
-    blockers[:, observer] = False
-    blockers[np.arange(targets.size), targets] = False
-    hidden = ((miss < 0.0) & ~near & blockers).any(axis=1)
-    for row, col in zip(*np.nonzero(near & blockers & ~hidden[:, None])):  # too close to call: the plain test
-        e = targets[row]
-        hidden[row] = hidden[row] or _segment_hits_disc(eye, poses[e, :2], poses[col, :2],
-                                                        scene.bodies[col].core_radius_m)
-    out[targets[hidden]] = False
+    xy = poses[:, :2].tolist()
+    ex, ey = xy[observer]
+    radii = scene.core_radii.tolist()
+    for e in np.flatnonzero(out).tolist():
+        bx, by = xy[e][0] - ex, xy[e][1] - ey  # the line of sight
+        ab2 = bx * bx + by * by
+        den, margin = max(ab2, 1e-18), OCCLUSION_MARGIN_M * (1.0 + math.sqrt(ab2))
+        hidden, close = False, []
+        for o in range(n):
+            if o == observer or o == e:
+                continue
+            cx, cy = xy[o][0] - ex, xy[o][1] - ey
+            t = min(max((bx * cx + by * cy) / den, 0.0), 1.0)
+            miss = math.hypot(t * bx - cx, t * by - cy) - radii[o]
+            if abs(miss) <= margin:  # too close to call: the plain test
+                close.append(o)
+            elif miss < 0.0:
+                hidden = True
+                break
+        if not hidden:
+            hidden = any(_segment_hits_disc(poses[observer, :2], poses[e, :2], poses[o, :2],
+                                            scene.bodies[o].core_radius_m) for o in close)
+        out[e] = not hidden
     return out
 
 

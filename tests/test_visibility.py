@@ -17,7 +17,7 @@ def _scene(n_agents: int, n_cubes: int, far_units: float = 23.0) -> Scene:
 
 
 @pytest.mark.parametrize("n_agents,n_cubes", [(1, 1), (2, 2), (3, 4), (5, 6)])
-def test_batched_visibility_equals_the_plain_rule(n_agents, n_cubes):
+def test_visibility_equals_the_plain_rule(n_agents, n_cubes):
     scene = _scene(n_agents, n_cubes)
     rng = np.random.default_rng(10 * n_agents + n_cubes)
     hidden = 0
