@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .moves import MoveSet, blocked, resolve_moves
+from .moves import MoveSet, resolve_moves
 from .perspective import Scene
 
 
@@ -97,8 +97,8 @@ class World:
         self._forwards, self._turns = self.moves.forward_m.tolist(), self.moves.turn_rad.tolist()
         self._translates = [bool(f != 0) for f in self.moves.forward_m]
         self._still = [bool(f == 0 and t == 0) for f, t in zip(self.moves.forward_m, self.moves.turn_rad)]
-        self._others = [np.flatnonzero(np.arange(scene.n_entities) != a) for a in range(scene.n_agents)]
-        self._other_radii = [scene.radii[o] for o in self._others]
+        self._others = [[o for o in range(scene.n_entities) if o != a] for a in range(scene.n_agents)]
+        self._radii = scene.radii.tolist()
 
     def reset(self) -> TickStart:
         """Every body back to its initial pose; tick 0 opens (its events fire)."""
@@ -163,8 +163,8 @@ class World:
         """Where ``move`` would take ``agent`` now (blocked or not), leaving the world as it is.
 
         ``resolve_moves`` for one pose and one move, as ``apply_moves`` then
-        ``blocked`` (``resolve_move_reference`` is the plain call), the
-        candidate pose in scalars.  A move
+        ``blocked`` (``resolve_move_reference`` is the plain call), in
+        floats: the same operations.  A move
         without translation is never blocked (``blocked`` stops only a move
         that closes in on a body); one without a turn either adds zeros, which
         leave a finite pose with no zero coordinate as it is.
@@ -175,14 +175,21 @@ class World:
         x, y, theta = pose.tolist()
         theta = theta + self._turns[move]  # as apply_moves, on one pose: numpy's cos and sin, IEEE products and sums
         fwd_m = self._forwards[move]
-        cand = np.array([x + fwd_m * np.cos(theta), y + fwd_m * np.sin(theta), theta])
+        nx, ny = float(x + fwd_m * np.cos(theta)), float(y + fwd_m * np.sin(theta))
         if not self._translates[move]:
-            return MoveOutcome(move, cand, False)
-        stop = bool(blocked(pose[:2], cand[:2], self.scene.radii[agent], self.poses[self._others[agent], :2],
-                            self._other_radii[agent]))
+            return MoveOutcome(move, np.array([nx, ny, theta]), False)
+        # moves.blocked in floats: the same differences, squares, sums and comparisons
+        radius, stop = self._radii[agent], False
+        for o in self._others[agent]:
+            ox, oy = self.poses[o, :2].tolist()
+            new_d2 = (nx - ox) * (nx - ox) + (ny - oy) * (ny - oy)
+            limit = radius + self._radii[o]
+            if new_d2 < limit * limit and new_d2 < (x - ox) * (x - ox) + (y - oy) * (y - oy):
+                stop = True
+                break
         if stop:
-            cand[:2] = pose[:2]
-        return MoveOutcome(move, cand, stop or bool((cand[:2] == pose[:2]).all()))
+            nx, ny = x, y
+        return MoveOutcome(move, np.array([nx, ny, theta]), stop or (nx == x and ny == y))
 
     def resolve_move_reference(self, agent: int, move: int) -> MoveOutcome:
         """``resolve_move`` by ``resolve_moves`` for every move: the oracle of its shortcut."""
