@@ -154,8 +154,14 @@ def update_attributed_row(p_sae: list[float], v_a: float, sigma_sa: float, sigma
     own : int
         a's own entity index: its c is 0 (an agent's self-image is not read
         from its valence).
-    q_n, alpha, lam, power : float
-        As ``update_attributed``.
+    q_n : float
+        The neutral preference (0.5 in Table 2).
+    alpha : float
+        The alpha of ``gain`` (1).
+    lam : float
+        The lambda of ``gain`` (25).
+    power : float
+        The power of f in ``gain`` (3).
 
     Returns
     -------
