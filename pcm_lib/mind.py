@@ -17,7 +17,8 @@ from .emotion import emotions
 from .inference import update_attributed_row, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values, values_free_energy
+from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values,
+                          values_free_energy)
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
 
@@ -235,10 +236,13 @@ class Mind:
 
         Shared when given again: read it, do not write it.
         """
-        attributed = self.beliefs.attributed_poses()
-        key = b"|".join((self.beliefs.own.poses.tobytes(), attributed.tobytes(), self.prefs.tobytes()))
+        b = self.beliefs
+        own = b.own.poses.tobytes()  # the bytes of (own, attributed_poses(), prefs), the worlds row by row
+        worlds = b"".join(own if a == self.subject else w.poses.tobytes() for a, w in enumerate(b.attributed))
+        key = b"|".join((own, worlds, self.prefs.tobytes()))
         if self._problem is not None and self._problem[0] == key:
             return self._problem[1]
+        attributed = b.attributed_poses()
         prob = PlanningProblem(
             self.scene, self.subject, self.beliefs.own.poses.copy(), attributed,
             self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,

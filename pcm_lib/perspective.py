@@ -365,7 +365,8 @@ class FieldMemo:
                 entries.append(en)
         if fresh:
             rows, cols = np.array([en[5:] for en in fresh.values()]).T
-            gamma, sigma = _centre_gamma_sigma(sc.params, viewer_poses[rows], sc.centroids[cols], entity_poses[rows, cols])
+            gamma, sigma = _centre_gamma_sigma(sc.params, viewer_poses[rows], sc.centroids[cols],
+                                               entity_poses[rows, cols])
             for (k, en), g, s in zip(fresh.items(), gamma.tolist(), sigma.tolist()):
                 en[0], en[1] = g, s
                 del en[5:]
@@ -421,7 +422,7 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
 
 def _centre_gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centroids: np.ndarray,
                         entity_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``_gamma_sigma`` of body-frame ``centroids`` (N, 3) placed at ``entity_poses`` (N, 3), seen from ``viewer_poses`` (N, 3).
+    """``_gamma_sigma`` of body-frame ``centroids`` (N, 3) at ``entity_poses`` (N, 3) seen from ``viewer_poses`` (N, 3).
 
     The same operations as ``geometry.place``, then ``_gamma_sigma`` (``world_to_local``,
     ``projective_chart``, ``attention``, ``_sigma``), on the rows' coordinates as flat
