@@ -20,7 +20,7 @@ from .moves import MoveSet
 from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values,
                           values_free_energy)
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
-from .planning.problem import evaluate_with_fields, make_plan, subject_request, tree_path
+from .planning.problem import aim_at, make_plan, tree_path
 
 
 @dataclass(frozen=True)
@@ -143,31 +143,37 @@ class Mind:
         self.prefs[s] = update_own(before, self.spec.ip[s], s)
         self._last_inference = (key, self.prefs.copy(), {a: self.certainty[a].copy() for a, _ in heard})
 
-    def _current_cost_and_field(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, FieldView]:
-        """C_s of the current state (``subject_cost``), the subject's own field (``view_fields``), and C_s's fields.
+    def _present_fields(self, prob: PlanningProblem, own: np.ndarray, used: list[int]) -> tuple[FieldView, FieldView]:
+        """The subject's own field and C_s's fields of the current state, one row per perspective C_s weighs.
 
-        When C_s weighs only the subject's own perspective, its batch of fields
+        C_s's batch holds the rows ``subject_request`` gives ``evaluate_with_fields``
+        for the one state ``own`` (b's pose, aimed at the subject under Scb, over
+        b's world); when C_s weighs only the subject's own perspective that batch
         is the own field itself, computed once.  Otherwise the own field is its
         own batch, as ``view_fields`` alone gives it (a batch's volumes can
         differ from a lone field's in the last bits).
         """
-        s = self.subject
-        request = subject_request(prob, own[None, : self.scene.n_agents])
-        costs, batch = evaluate_with_fields(prob, [request], keep=True, fields=self._fields)
-        view = batch if request.used == [s] else self._fields(self.scene, np.array([s]), own[None, s], own[None])
-        return float(costs[0][0]), view, batch
+        s, sc = self.subject, self.scene
+        a = sc.n_agents
+        poses, worlds = np.empty((len(used), 3)), np.empty((len(used),) + own.shape)
+        worlds[:, :a] = own[:a]
+        for i, b in enumerate(used):  # as world_of and aim_at, for one state
+            worlds[i, a:] = prob.objects[b]
+            poses[i] = aim_at(own[None, b], own[None, s])[0] if b != s and prob.scb else own[b]
+        batch = self._fields(sc, np.array(used), poses, worlds)
+        return (batch if used == [s] else self._fields(sc, np.array([s]), own[None, s], own[None])), batch
 
     def _appraise(self, prob: PlanningProblem, own: np.ndarray) -> tuple[float, FieldView, np.ndarray, float, float]:
-        """C_s and the own field (``_current_cost_and_field``), mu of that field, and E+ and E-.
+        """C_s of the current state (``subject_cost``), the own field (``_present_fields``), its mu, and E+ and E-.
 
         The fields are a pure function of the subject's own poses and of the
         objects of the perspectives C_s weighs; C_s, mu and the emotions add
-        the preferences of those perspectives and the subject's own.  Poses
-        equal bit for bit to the last tick's reuse its fields (C_s is then
-        ``field_free_energy`` of them, as ``evaluate_with_fields`` sums it, row
-        by row: a perspective whose preferences are unchanged keeps its term),
-        with q_s equal too mu and the emotions, and all preferences equal
-        reuse everything (shared: read it, do not write it).
+        the preferences of those perspectives and the subject's own.  C_s is
+        ``field_free_energy`` of its fields, row by row, weighted as
+        ``evaluate_with_fields`` weighs them.  Poses equal bit for bit to the
+        last tick's reuse its fields, where a perspective whose preferences are
+        unchanged keeps its term; with q_s equal too mu and the emotions, and
+        all preferences equal reuse everything (shared: read it, do not write it).
         """
         s, sc = self.subject, self.scene
         weights = prob.im[s]
@@ -179,25 +185,25 @@ class Mind:
         last = self._last_appraisal
         if last is not None and last.key == key:
             return last.out
+        if last is not None and last.where != where:
+            last = None  # new fields: nothing of the last appraisal holds
+        view, batch = (last.view, last.batch) if last is not None else self._present_fields(prob, own, used)
         mu = emotion = terms = None
-        if last is not None and last.where == where:
-            view, batch = last.view, last.batch
-            if used == [s]:  # C_s's batch is the own field: its mu serves both
-                values = field_values(sc, view, prob.prefs[s])
-                fe_b, mu = values_free_energy(sc, batch, values), values[0]
-            else:
-                # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
-                fe_b = last.terms[1].copy() if last.terms is not None else np.empty(len(used))
-                again = [i for i, r in enumerate(rows) if last.terms is None or r != last.terms[0][i]]
-                if again:
-                    fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
-                        batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
-                terms = (rows, fe_b)
-                if last.mine == mine:  # the own field and q_s as they were: mu and the emotions too
-                    mu, emotion = last.out[2], last.out[3:]
-            fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
+        if used == [s]:  # C_s's batch is the own field: its mu serves both
+            values = field_values(sc, view, prob.prefs[s])
+            fe_b, mu = values_free_energy(sc, batch, values), values[0]
         else:
-            fe, view, batch = self._current_cost_and_field(prob, own)
+            # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
+            kept = last.terms if last is not None else None
+            fe_b = kept[1].copy() if kept is not None else np.empty(len(used))
+            again = [i for i, r in enumerate(rows) if kept is None or r != kept[0][i]]
+            if again:
+                fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
+                    batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
+            terms = (rows, fe_b)
+            if last is not None and last.mine == mine:  # the own field and q_s as they were: mu and the emotions
+                mu, emotion = last.out[2], last.out[3:]
+        fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         if mu is None:
             mu = field_values(sc, view, prob.prefs[s])[0]
         if emotion is None:

@@ -152,3 +152,31 @@ def test_the_placed_meshes_of_a_run_are_world_to_local_of_the_placed_vertices(mo
     for vertices, viewer_poses, entity_poses, p, out in asked:
         plain = world_to_local(body_vertices_world(vertices, entity_poses), viewer_poses[:, None, :], p)
         assert out.shape == plain.shape and out.tobytes() == plain.tobytes()
+
+
+@pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation3", None), ("situation4", "fb"),
+                                                  ("crowd", None)])
+def test_the_appraisal_of_a_run_is_subject_cost_and_view_fields_of_the_present_state(situation, condition):
+    """Each decision's C_s, mu and sigma against subject_cost and the own field by view_fields, the plain path."""
+    from pcm_lib.perspective import field_values
+    from pcm_lib.planning.problem import subject_cost
+    from pcm_lib.simulation import make_minds
+
+    sc = load_scenario(situation)
+    setup = build(sc, condition or next(iter(sc.conditions)))
+    initial = draw_layout(sc, setup.scene, np.random.default_rng(7))
+    minds, checked = make_minds(setup, initial, 7), []
+
+    def check(rec):
+        for mind, d in zip(minds, rec.decisions):
+            prob, s = mind.problem(), mind.subject
+            own = prob.poses
+            assert d.fe == float(subject_cost(prob, own[None, : setup.scene.n_agents])[0])
+            view = view_fields(setup.scene, np.array([s]), own[None, s], own[None])
+            mu = field_values(setup.scene, view, prob.prefs[s])[0]
+            mu[s] = setup.scene.params.q_n
+            assert d.mu.tobytes() == mu.tobytes() and d.sigma.tobytes() == view.sigma[0].tobytes()
+            checked.append(d.fe)
+
+    run(setup, initial, 7, on_tick=check, minds=minds)
+    assert len(checked) > 50 and len(set(checked)) > 3
