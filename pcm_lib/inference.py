@@ -155,13 +155,13 @@ def update_attributed_row(p_sae: list[float], v_a: float, sigma_sa: float, sigma
         a's own entity index: its c is 0 (an agent's self-image is not read
         from its valence).
     q_n : float
-        The neutral preference (0.5 in Table 2).
+        q_n, as ``update_attributed`` takes it; so are the next three.
     alpha : float
-        The alpha of ``gain`` (1).
+        alpha of g.
     lam : float
-        The lambda of ``gain`` (25).
+        lambda of g.
     power : float
-        The power of f in ``gain`` (3).
+        The odd power of f in g.
 
     Returns
     -------
