@@ -197,7 +197,9 @@ class Mind:
             kept = last.terms if last is not None else None
             fe_b = kept[1].copy() if kept is not None else np.empty(len(used))
             again = [i for i, r in enumerate(rows) if kept is None or r != kept[0][i]]
-            if again:
+            if len(again) == len(used):  # every row: the batch as it is
+                fe_b[:] = field_free_energy(sc, batch, prob.prefs[used])
+            elif again:
                 fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
                     batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
             terms = (rows, fe_b)
