@@ -99,28 +99,27 @@ def test_pairwise_contrast_is_the_two_sample_t_with_pooled_d():
 
 # --- regression: the main effects and mechanisms, fixed seeds --------------------------
 
-TRIALS = 3
-# With the imagined step at the world's, situation 2's subject takes up the other's cube in
-# about 4 trials of 10 (docs/situations.md); 3 trials would often hold none.
-TRIALS_PER_SITUATION = {"situation2": 10}
-
-
-def _ends(situation: str, condition: str, col: str) -> np.ndarray:
+def _ends(situation: str, condition: str, col: str, trials: int) -> np.ndarray:
     out = []
-    for i in range(TRIALS_PER_SITUATION.get(situation, TRIALS)):
+    for i in range(trials):
         setup, initial, seed = _setup(situation, condition, i)
         out.append(_end(setup, run(setup, initial, seed), col))
     return np.array(out)
 
 
-@pytest.mark.parametrize("situation, low, high, col", [
-    ("situation1", "dp3", "dp1", "aa_move_cube1"),  # deeper processing gets closer to the liked cube
-    ("situation2", "tom", "no_tom", "aa_move_cube1"),  # ToM: the subject joins the other's cube
-    ("situation3", "def", "sad", "aa_move_cube1"),  # social anxiety: kept away from the liked cube
-    ("situation4", "fb", "tb", "aa_move_cube2"),  # only with the other's false belief does the subject take cube 2
+@pytest.mark.parametrize("situation, low, high, col, trials", [
+    ("situation1", "dp3", "dp1", "aa_move_cube1", 3),  # deeper processing gets closer to the liked cube
+    # one more level of imagination still helps: dp 3 goes around the disliked cube where dp 2
+    # stops short, in about half the trials (docs/situations.md, 'Depth')
+    ("situation1", "dp3", "dp2", "aa_move_cube1", 10),
+    # ToM: the subject joins the other's cube; with the imagined step at the world's it does so in
+    # about 4 trials of 10 (docs/situations.md), so 3 trials would often hold none
+    ("situation2", "tom", "no_tom", "aa_move_cube1", 10),
+    ("situation3", "def", "sad", "aa_move_cube1", 3),  # social anxiety: kept away from the liked cube
+    ("situation4", "fb", "tb", "aa_move_cube2", 3),  # only with the other's false belief does the subject take cube 2
 ])
-def test_main_effect_holds_on_fixed_seeds(situation, low, high, col):
-    lo, hi = _ends(situation, low, col), _ends(situation, high, col)
+def test_main_effect_holds_on_fixed_seeds(situation, low, high, col, trials):
+    lo, hi = _ends(situation, low, col, trials), _ends(situation, high, col, trials)
     assert hi.mean() > lo.mean() + 0.05, (lo, hi)
 
 
