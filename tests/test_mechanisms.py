@@ -99,12 +99,13 @@ def test_pairwise_contrast_is_the_two_sample_t_with_pooled_d():
 
 # --- regression: the main effects and mechanisms, fixed seeds --------------------------
 
+def _trial_end(situation: str, condition: str, col: str, trial: int) -> float:
+    setup, initial, seed = _setup(situation, condition, trial)
+    return _end(setup, run(setup, initial, seed), col)
+
+
 def _ends(situation: str, condition: str, col: str, trials: int) -> np.ndarray:
-    out = []
-    for i in range(trials):
-        setup, initial, seed = _setup(situation, condition, i)
-        out.append(_end(setup, run(setup, initial, seed), col))
-    return np.array(out)
+    return np.array([_trial_end(situation, condition, col, i) for i in range(trials)])
 
 
 @pytest.mark.parametrize("situation, low, high, col, trials", [
@@ -113,7 +114,8 @@ def _ends(situation: str, condition: str, col: str, trials: int) -> np.ndarray:
     # stops short, in about half the trials (docs/situations.md, 'Depth')
     ("situation1", "dp3", "dp2", "aa_move_cube1", 10),
     # ToM: the subject joins the other's cube; with the imagined step at the world's it does so in
-    # about 4 trials of 10 (docs/situations.md), so 3 trials would often hold none
+    # about a third of the trials (docs/situations.md; here trials 4, 5 and 7 of the ten), so 3
+    # trials would often hold none
     ("situation2", "tom", "no_tom", "aa_move_cube1", 10),
     ("situation3", "def", "sad", "aa_move_cube1", 3),  # social anxiety: kept away from the liked cube
     ("situation4", "fb", "tb", "aa_move_cube2", 3),  # only with the other's false belief does the subject take cube 2
@@ -135,12 +137,18 @@ def test_social_mechanisms_decide_the_subjects_moves():
 
 
 @pytest.mark.parametrize("situation, condition, mechanism, window, trials", [
-    # preferences taken on through I^p decide the late moves (trials 4 and 5: two of the
-    # three of the first ten in which the subject takes up the other's cube)
+    # preferences taken on through I^p decide the late moves of a subject that took them on:
+    # trials 4 and 5 are two of the three of the first ten where 'tom' ends nearer cube 1 than
+    # 'no_tom' (the test checks that they still are); in the other seven both end alike and the
+    # preferences decide nothing
     ("situation2", "tom", "initial_prefs", (30, 69), (4, 5)),
     ("situation4", "tb", "pred_off", (3, 29), (0, 1)),  # the predicted other decides phase 1
 ])
 def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism, window, trials):
+    if mechanism == "initial_prefs":  # the trials are chosen as ones where ToM changes the end
+        for i in trials:
+            tom, no_tom = (_trial_end(situation, c, "aa_move_cube1", i) for c in ("tom", "no_tom"))
+            assert tom < no_tom - 0.1, (i, tom, no_tom)
     changed = []
     for i in trials:
         setup, initial, seed = _setup(situation, condition, i, iterations=window[1] + 1)
