@@ -28,6 +28,7 @@ from services.runtime.launcher import Launcher
 from services.runtime.procs import free_port
 from services.runtime.node import RunSpec
 from services.runtime.recorder import read_messages, recording_files
+from services.tools.inspection import load_trajectory
 
 from test_bus import direct_trajectory, short_scenario  # noqa: E402
 
@@ -100,6 +101,74 @@ def test_killed_agent_restarts_rejoins_and_the_run_completes(tmp_path, scenario,
     assert_bit_for_bit(rows, undisturbed)
     moves = [json.loads(d) for _, sch, _, d in read_messages(s.out / "run.mcap") if sch == "pcm.Move"]
     assert {m["tick"] for m in moves if m["agent"] == "agent1"} == set(range(ITERATIONS))
+    assert_bit_for_bit(load_trajectory(s.out / "run.mcap").json_rows(), undisturbed)  # repeats read as once
+
+
+def hold_before(monkeypatch, tmp_path: Path, agent: str, tick: int, kind: str = "diagnostics") -> Path:
+    """Launch ``agent``'s first process held after its move of ``tick``, before its message ``kind``
+    (``diagnostics``: nothing of its record has gone out; ``mind``: its diagnostics have) of it
+    (fixtures/held_before_record.py); the file that exists once it is held."""
+    marker = tmp_path / f"held-{agent}"
+    argv_of = Launcher._argv
+
+    def held_argv(self, service, endpoint, who=None):
+        argv = argv_of(self, service, endpoint, who)
+        if who != agent or service != "agent":
+            return argv
+        assert argv[1:3] == ["-m", "services.cli"]
+        return [argv[0], str(ROOT / "tests" / "fixtures" / "held_before_record.py"), agent, str(tick), kind,
+                str(marker)] + argv[3:]
+
+    monkeypatch.setattr(Launcher, "_argv", held_argv)
+    return marker
+
+
+@pytest.mark.parametrize("held_at", ["diagnostics", "mind"])
+def test_an_agent_killed_between_its_move_and_its_record_says_the_record_when_it_is_back(
+        tmp_path, scenario, undisturbed, monkeypatch, held_at):
+    """agent1 is held after its move of tick 6, before its diagnostics (or its mind) go out, and killed
+    once the world has moved on to tick 7: the world counted the move, the restarted agent gets tick 7's
+    observation.  Resumed, it says its last tick again before it decides the next: the recording holds
+    every tick's diagnostics and mind of the undisturbed run, what had gone out of tick 6 twice (a
+    repeat), and what reads the recording (``pcm inspect``'s trajectory) gives the undisturbed rows."""
+    held_tick = 6
+    marker = hold_before(monkeypatch, tmp_path, "agent1", held_tick, held_at)
+
+    async def fault(launcher: Launcher) -> None:
+        assert marker.exists(), "agent1 was not held at its record of the tick the world ended"
+        await kill("agent:agent1")(launcher)
+
+    s = spec_for(tmp_path, scenario, "kill-before-record")
+    rc, launcher, summary, rows = run_with_fault(s, fault, held_tick + 1)
+    assert summary["processes"]["agent:agent1"]["restarts"] == 1
+    assert rc == 0 and summary["completed"], summary
+    assert_bit_for_bit(rows, undisturbed)
+    recorded = [(sch, json.loads(d)) for _, sch, _, d in read_messages(s.out / "run.mcap")]
+    of_agent1 = {sch: [m["tick"] for s_, m in recorded if s_ == sch and m["agent"] == "agent1"]
+                 for sch in ("pcm.Move", "pcm.Diagnostics", "pcm.Mind")}
+    for sch, ticks in of_agent1.items():
+        assert set(ticks) == set(range(ITERATIONS)), sch
+    said_twice = {"pcm.Move": 2, "pcm.Diagnostics": 2 if held_at == "mind" else 1, "pcm.Mind": 1}
+    assert {sch: ticks.count(held_tick) for sch, ticks in of_agent1.items()} == said_twice
+    assert_bit_for_bit(load_trajectory(s.out / "run.mcap").json_rows(), undisturbed)
+
+
+def test_a_move_applied_without_the_mind_s_record_is_not_a_completed_run(tmp_path, scenario, monkeypatch):
+    """agent1 is held after its move of the last tick, before its record, until the run is over: the
+    world plays every tick, but the summary names the tick and the agent whose record never came."""
+    last = ITERATIONS - 1
+    marker = hold_before(monkeypatch, tmp_path, "agent1", last)
+
+    async def nothing(launcher: Launcher) -> None:
+        pass
+
+    s = spec_for(tmp_path, scenario, "held-at-the-end")
+    rc, launcher, summary, rows = run_with_fault(s, nothing, 1)
+    assert marker.exists()
+    assert rc == 1 and not summary["completed"] and summary["ticks_completed"] == ITERATIONS
+    assert [(i["tick"], i["unrecorded"]) for i in summary["incidents"]] == [(last, ["agent1"])]
+    assert all(not i["no_decision"] for i in summary["incidents"])
+    assert rows[last]["agent1"] is None and all(r["agent1"] is not None for r in rows[:last])
 
 
 def test_killed_perception_is_restarted_resumes_and_the_run_is_the_same(tmp_path):

@@ -11,9 +11,12 @@ preferences, tie-breaking generator), the valences it heard and what it is
 about to say.  A restarted agent resumes from it; when it receives again the
 observation of a tick it has already decided (the world and perception repeat
 the current tick when a service rejoins), it says again what it said then: its
-last two valences, its move, its diagnostics and its mind.  So a peer that lost a
-valence, the world that lost a move and a restarted recorder all get them,
-and a restarted agent decides exactly as the undisturbed one would have.
+last two valences, its move, its diagnostics and its mind.  A resumed agent
+says it again on its first observation, whatever its tick: killed after its
+move and before its record, it finds the world a tick further on.  So a peer
+that lost a valence, the world that lost a move, a recorder that lost a mind's
+record and a restarted recorder all get them, and a restarted agent decides
+exactly as the undisturbed one would have.
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ class AgentService(AgentPort):
             self.said = [(k, p.encode()) for k, p in saved.get("said", [])]
             self.valences_said = {int(t): p.encode() for t, p in saved.get("valences_said", {}).items()}
             self.log.info("resumed from %s at tick %d", checkpoint, self.mind.tick)
+        # a resumed agent cannot know how much of its last decision went out before it died: it says it all again
+        self.unsaid = saved is not None
         self._news = asyncio.Event()
 
     def hear(self, agent: str, tick: int, valence: float) -> None:
@@ -138,11 +143,14 @@ class AgentService(AgentPort):
             obs = await self.queue.get()
             while not self.queue.empty():  # back from a stop: only the newest observation is current
                 obs = max(obs, self.queue.get_nowait(), key=lambda o: (o.done, o.tick))
+            if self.unsaid or obs.tick == self.mind.tick:
+                # resumed (its record of the tick may have died with it, though the world counted the move
+                # and moved on, even to its end), or the tick is being repeated for someone who missed it
+                self.say_again()
+                self.unsaid = False
             if obs.done:
                 break
             if obs.tick <= self.mind.tick:
-                if obs.tick == self.mind.tick:
-                    self.say_again()  # the tick is being repeated for someone who missed it
                 continue
             await self._await_valences(obs.peers, obs.tick - 1)
             self.act(obs)

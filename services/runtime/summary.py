@@ -18,7 +18,9 @@ from .recorder import recording_files, recording_info
 
 def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = (),
                    spans: list[dict] = ()) -> list[dict]:
-    """Per tick with anything amiss: agents without a decision of their own (and why), services down.
+    """Per tick with anything amiss: agents without a decision of their own (and why), agents whose
+    move the world applied but whose mind's record of the tick (its diagnostics) never came
+    (``unrecorded``: the row of such a tick is not the mind's), services down.
 
     ``spans``: the outages (service, why, from_tick, to_tick) of the run's processes.
     """
@@ -29,30 +31,32 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
         if tk is None or not tk.ended:
             if (tk is not None and tk.poses is not None) or t == 0:
                 out.append({"tick": t, "no_decision": {a: "the tick never ended" for a in traj.agents},
-                            "timed_out_humans": [], "waited_in_vain": [], "down": down_now})
+                            "unrecorded": [], "timed_out_humans": [], "waited_in_vain": [], "down": down_now})
             break
         acted = set(tk.acted)
         no_decision = {a: (f"{a} down: {down_now[a]}" if a in down_now else "no move before the deadline")
                        for a in traj.agents if a not in acted and a not in humans}
         timed_out = [a for a in traj.agents if a not in acted and a in humans]
-        if no_decision or timed_out or tk.down or down_now:
-            out.append({"tick": t, "no_decision": no_decision, "timed_out_humans": timed_out,
+        unrecorded = [a for a in traj.agents if a in acted and a not in humans
+                      and not (a in tk.agents and tk.agents[a].diagnosed)]
+        if no_decision or unrecorded or timed_out or tk.down or down_now:
+            out.append({"tick": t, "no_decision": no_decision, "unrecorded": unrecorded, "timed_out_humans": timed_out,
                         "waited_in_vain": list(tk.down), "down": down_now})
     return out
 
 
 def undecided_ticks(incidents: list[dict]) -> list[int]:
-    """The ticks of ``incidents`` (``tick_incidents``) without every agent's decision of its own or
-    without a service the world waited for: a completed run has none."""
-    return [i["tick"] for i in incidents if i["no_decision"] or i["waited_in_vain"]]
+    """The ticks of ``incidents`` (``tick_incidents``) without every agent's decision of its own, without
+    a mind's record of a move applied, or without a service the world waited for: a completed run has none."""
+    return [i["tick"] for i in incidents if i["no_decision"] or i["unrecorded"] or i["waited_in_vain"]]
 
 
 def shortfall(ticks: int, iterations: int, incidents: list[dict]) -> str:
-    """Why a run did not complete, in one line: ticks short, ticks without a decision or a service."""
+    """Why a run did not complete, in one line: ticks short, ticks without a decision, a record or a service."""
     bad = undecided_ticks(incidents)
     parts = [f"{ticks} of {iterations} ticks"] if ticks != iterations else []
     if bad:
-        parts.append(f"{len(bad)} ticks without every agent's decision or service (first {bad[0]})")
+        parts.append(f"{len(bad)} ticks without every agent's decision, record or service (first {bad[0]})")
     return "; ".join(parts) or "the world did not finish"
 
 
