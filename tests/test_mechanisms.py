@@ -136,19 +136,22 @@ def test_social_mechanisms_decide_the_subjects_moves():
         k: np.mean(v) for k, v in shares.items()}
 
 
-@pytest.mark.parametrize("situation, condition, mechanism, window, trials", [
+@pytest.mark.parametrize("situation, condition, mechanism, window, trials, chosen_against", [
     # preferences taken on through I^p decide the late moves of a subject that took them on:
     # trials 4 and 5 are two of the three of the first ten where 'tom' ends nearer cube 1 than
     # 'no_tom' (the test checks that they still are); in the other seven both end alike and the
     # preferences decide nothing
-    ("situation2", "tom", "initial_prefs", (30, 69), (4, 5)),
-    ("situation4", "tb", "pred_off", (3, 29), (0, 1)),  # the predicted other decides phase 1
+    ("situation2", "tom", "initial_prefs", (30, 69), (4, 5), ("no_tom", "aa_move_cube1")),
+    ("situation4", "tb", "pred_off", (3, 29), (0, 1), None),  # the predicted other decides phase 1
 ])
-def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism, window, trials):
-    if mechanism == "initial_prefs":  # the trials are chosen as ones where ToM changes the end
+def test_the_manipulated_mechanism_decides_moves(situation, condition, mechanism, window, trials, chosen_against):
+    """``chosen_against`` (baseline condition, metric): the trials were chosen as ones where
+    ``condition`` ends at least 0.1 nearer the target than the baseline, and still must."""
+    if chosen_against is not None:
+        baseline, col = chosen_against
         for i in trials:
-            tom, no_tom = (_trial_end(situation, c, "aa_move_cube1", i) for c in ("tom", "no_tom"))
-            assert tom < no_tom - 0.1, (i, tom, no_tom)
+            mine, base = (_trial_end(situation, c, col, i) for c in (condition, baseline))
+            assert mine < base - 0.1, (i, mine, base)
     changed = []
     for i in trials:
         setup, initial, seed = _setup(situation, condition, i, iterations=window[1] + 1)
