@@ -20,7 +20,7 @@ from .moves import MoveSet
 from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values,
                           values_free_energy)
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
-from .planning.problem import aim_at, make_plan, tree_path
+from .planning.problem import aim_at, tree_path
 
 
 @dataclass(frozen=True)
@@ -95,9 +95,10 @@ class Mind:
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = (FieldMemo(scene) if placements is None  # the fields of the last ticks, by their exact inputs
                         else FieldMemo(scene, placements=PLACEMENT_MEMO_SIZE * scene.n_agents, store=placements))
-        self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
+        self._last_plan: tuple[bytes, Plan, np.ndarray | None] | None = None  # problem, plan, its tied first moves
         self._last_appraisal: _Appraisal | None = None
         self._last_inference: tuple | None = None  # the last ``infer`` that heard someone: inputs, prefs, certainties
+        self._last_sigma: tuple | None = None  # its sigmas (lists) by the poses they read
         self._problem: tuple[bytes, PlanningProblem] | None = None  # the last ``problem``, by its inputs
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
@@ -113,27 +114,32 @@ class Mind:
         of the field it attributes to a: one batch of sigmas, no volumes.
         """
         s, sc = self.subject, self.scene
-        before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
         own = self.beliefs.own.poses
         heard = [(a, v) for a, v in valences.items() if a != s]
         if not heard:
-            self.prefs[s] = update_own(before, self.spec.ip[s], s)
+            self.prefs[s] = update_own(self.prefs, self.spec.ip[s], s)
             return
         # the update is a pure function of p^t, the valences and the poses sigma reads: equal ones repeat it
-        key = (b"|".join([before.tobytes(), own.tobytes()] + [self.beliefs.attributed[a].poses.tobytes() for a, _ in heard]),
-               tuple(heard))  # valences equal as floats: -0.0 and 0.0 give g the same f
+        attributed = self.beliefs.attributed
+        where = (tuple(a for a, _ in heard), b"|".join([own.tobytes()] + [attributed[a].poses.tobytes() for a, _ in heard]))
+        key = (self.prefs.tobytes(), where, tuple(heard))  # valences equal as floats: -0.0 and 0.0 give g the same f
         last = self._last_inference
         if last is not None and last[0] == key:
             self.prefs[...] = last[1]
             for a, _ in heard:
                 self.certainty[a], self.certainty_tick[a] = last[2][a], self.tick
             return
-        viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
-        viewers[0], worlds[0] = own[s], own
-        for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
-            worlds[row] = self.beliefs.attributed[a].poses
-            viewers[row] = worlds[row, a]
-        sigma = self._fields.sigma(viewers, worlds).tolist()
+        before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
+        if self._last_sigma is not None and self._last_sigma[0] == where:  # the poses as they were: their sigmas
+            sigma = self._last_sigma[1]
+        else:
+            viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
+            viewers[0], worlds[0] = own[s], own
+            for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
+                worlds[row] = attributed[a].poses
+                viewers[row] = worlds[row, a]
+            sigma = self._fields.sigma(viewers, worlds).tolist()
+            self._last_sigma = (where, sigma)
         p = sc.params
         for row, (a, v) in enumerate(heard, start=1):  # certainty and update_attributed, in floats
             self.prefs[a], self.certainty[a] = update_attributed_row(
@@ -218,8 +224,9 @@ class Mind:
         """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
 
         A planner is a pure function of the problem up to ``make_plan``, which
-        alone draws from the generator (ties), so the reuse draws as it would;
-        once a reuse has drawn nothing, the next ones return that plan.
+        alone draws from the generator (ties), so the reuse draws as it would:
+        among the same tied first moves (kept with the plan), by the same call;
+        a plan whose first move has no tie is given again as it is.
         """
         if self._problem is not None and self._problem[1] is prob:
             key = self._problem[0]  # the same bytes: own poses, the attributed worlds with it, prefs
@@ -227,15 +234,17 @@ class Mind:
             key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
         last = self._last_plan
         if last is not None and last[0] == key:
-            if last[2]:  # its choice drew nothing: make_plan gives the same plan again
-                return last[1]
-            before = self.rng.bit_generator.state
-            plan = make_plan(last[1].path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
-                             last[1].tree)
-            self._last_plan = (key, plan, self.rng.bit_generator.state == before)
-            return plan
+            plan, firsts = last[1], last[2]
+            if firsts is None:  # as choose_first_move: the distinct first moves of the paths within tol of the best
+                best = plan.path_fe <= plan.path_fe.min() + self.scene.params.tie_tolerance
+                firsts = np.logical_or.reduce(best.reshape(len(self.moves), -1), axis=1).nonzero()[0]
+                self._last_plan = (key, plan, firsts)
+            if len(firsts) == 1:  # make_plan draws nothing and gives this plan again
+                return plan
+            move = int(self.rng.choice(firsts))
+            return Plan(move, float(plan.first_move_fe[move]), plan.first_move_fe, plan.path_fe, plan.tree)
         plan = self._plan(prob, self.rng)
-        self._last_plan = (key, plan, False)
+        self._last_plan = (key, plan, None)
         return plan
 
     # --- one tick -------------------------------------------------------------------

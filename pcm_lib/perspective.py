@@ -262,7 +262,7 @@ class FieldMemo:
         self.scene = scene
         self.size = size
         self.placements = placements
-        self._kept: dict[bytes, FieldView | np.ndarray] = {}
+        self._kept: dict[tuple, FieldView | np.ndarray] = {}  # fields' keys have six parts, sigmas' three
         # key -> [gamma, sigma, inside (None: no v_p yet), among, alone]
         self._placed: dict[bytes, list] = {} if store is None else store
         self._group = [0] * scene.n_entities
@@ -290,8 +290,8 @@ class FieldMemo:
         viewers = np.asarray(viewers)
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
-        key = b"|".join((str(viewers.dtype).encode(), repr((viewers.shape, entity_poses.shape)).encode(),
-                         viewers.tobytes(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        key = (viewers.dtype.str, viewers.shape, entity_poses.shape, viewers.tobytes(), viewer_poses.tobytes(),
+               entity_poses.tobytes())
         return self._batch(key, lambda: self._fields(viewers, viewer_poses, entity_poses))
 
     def sigma(self, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
@@ -311,11 +311,11 @@ class FieldMemo:
         """
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
-        key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        key = (entity_poses.shape, viewer_poses.tobytes(), entity_poses.tobytes())
         return self._batch(key, lambda: np.array([en[1] for en in self._entries(None, viewer_poses, entity_poses)[1]])
                            .reshape(entity_poses.shape[:2]))
 
-    def _batch(self, key: bytes, make):
+    def _batch(self, key: tuple, make):
         out = self._kept.pop(key, None)
         if out is None:
             out = make()

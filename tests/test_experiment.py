@@ -84,3 +84,20 @@ def test_zenoh_transport_gives_the_same_metrics(tmp_path):
         ta, tb = da["situation2"]["conditions"][cond][0], db["situation2"]["conditions"][cond][0]
         for col in ta:
             np.testing.assert_allclose(ta[col], tb[col], rtol=0, atol=1e-12, err_msg=f"{cond} {col}")
+
+
+@pytest.mark.parametrize("situation", ["situation1", "situation4", "crowd"])
+def test_direct_metric_rows_are_those_of_the_pure_loops_tick_rows(tmp_path, situation):
+    """The pure loop's rows read off its records, against ``metric_rows`` of its trajectory's rows, repr for repr."""
+    from pcm_lib.scenario import condition_order, load_scenario
+    from services.science.experiment import RunSpec, agent_names, direct_metric_rows, direct_rows, metric_rows
+
+    sc = load_scenario(situation)
+    agents, targets = agent_names(sc), list(sc.targets)
+    for cond in condition_order(sc)[:2]:
+        spec = RunSpec(situation, cond, trial_seed(0, 3), "t", tmp_path)
+        want = metric_rows(sc.name, cond, 3, targets, direct_rows(spec), agents)
+        got = direct_metric_rows(spec, sc.name, 3, targets, agents)
+        assert len(got) == sc.iterations and repr(got) == repr(want)
+    with pytest.raises(KeyError, match="cube9"):
+        direct_metric_rows(spec, sc.name, 3, ["cube9"], agents)

@@ -111,7 +111,7 @@ def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation,
             seen = sightings(setup.scene, now.poses, i, tracks[i], setup.kinds)
             heard = {j: v for j, v in valence.items() if j != i}
             before = (mind._problem, mind._last_appraisal)
-            twin._problem = twin._last_inference = twin._last_plan = twin._last_appraisal = None
+            twin._problem = twin._last_inference = twin._last_sigma = twin._last_plan = twin._last_appraisal = None
             twin._fields = FieldMemo(setup.scene)
             twin.beliefs._witnessed.clear()
             d = mind.step(now.tick, now.poses[i], seen, heard, hold=i in now.held)

@@ -70,18 +70,22 @@ def metric_rows(situation: str, condition: str, trial: int, targets: list[str], 
         agents = [SUBJECT] + [k for k in rows[0] if k not in ("tick", "poses", "entities", SUBJECT)]
     names = list(agents) + list(targets)
     poses = np.array([[r["entities"][n] for n in names] for r in rows], dtype=float)  # (T, A + targets, 3)
-    metrics = behaviour_metrics(poses, 0, list(range(1, len(agents))),
-                                {t: len(agents) + k for k, t in enumerate(targets)})
-    alone = np.full(len(rows), np.nan)  # no joint attention without another agent
-    out = []
-    for i, r in enumerate(rows):
-        d = r.get(SUBJECT) or {}
-        row = [situation, condition, trial, r["tick"] + 1, d.get("fe", np.nan), d.get("valence", np.nan)]
-        for t in targets:
-            row += [float(metrics.get(f"{k}_{t}", alone)[i]) for k in ("aa_move", "aa_look", "ja")]
-        out.append(row + [float(v) for v in poses[i, : len(agents)].reshape(-1)]
-                   + [float(poses[i, len(agents) + k, j]) for k in range(len(targets)) for j in (0, 1)])
-    return out
+    subject = [r.get(SUBJECT) or {} for r in rows]
+    return _rows(situation, condition, trial, targets, len(agents), [r["tick"] for r in rows], poses,
+                 [d.get("fe", np.nan) for d in subject], [d.get("valence", np.nan) for d in subject])
+
+
+def _rows(situation: str, condition: str, trial: int, targets: list[str], n_agents: int, ticks: list[int],
+          poses: np.ndarray, fe: list, valence: list) -> list[list]:
+    """metrics.csv's rows from every tick's poses (T, A + targets, 3), the subject first, and its FE and valence."""
+    metrics = behaviour_metrics(poses, 0, list(range(1, n_agents)), {t: n_agents + k for k, t in enumerate(targets)})
+    alone = np.full(len(ticks), np.nan)  # no joint attention without another agent
+    per_target = np.array([metrics.get(f"{k}_{t}", alone) for t in targets for k in ("aa_move", "aa_look", "ja")],
+                          dtype=float).reshape(-1, len(ticks)).T.tolist()
+    agent_poses = poses[:, :n_agents].reshape(len(ticks), -1).tolist()
+    target_xy = poses[:, n_agents:, :2].reshape(len(ticks), -1).tolist()
+    return [[situation, condition, trial, t + 1, f, v, *m, *a, *c]
+            for t, f, v, m, a, c in zip(ticks, fe, valence, per_target, agent_poses, target_xy)]
 
 
 def agent_names(sc) -> list[str]:
@@ -110,15 +114,41 @@ def _mtime(scenario: str) -> int | None:
         return None  # a built-in name
 
 
+def _direct_run(spec: RunSpec) -> tuple:
+    sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
+    initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
+    return setup, initial, simulate(setup, initial, spec.seed)
+
+
 def direct_rows(spec: RunSpec) -> list[dict]:
     """A run's tick rows (as the bus transports record them) from the pure loop, ``pcm_lib.simulation``.
 
     The same minds, perception rule and world as the services, without the bus:
     the same metrics for the same seed (tests/test_speed_fixture.py).
     """
-    sc, setup = _setup(spec.scenario, _mtime(spec.scenario), spec.condition, spec.params)
-    initial = draw_layout(sc, setup.scene, layout_rng(spec.seed))
-    return Trajectory.of_records(setup, spec.seed, initial, simulate(setup, initial, spec.seed)).json_rows()
+    setup, initial, records = _direct_run(spec)
+    return Trajectory.of_records(setup, spec.seed, initial, records).json_rows()
+
+
+def direct_metric_rows(spec: RunSpec, situation: str, trial: int, targets: list[str],
+                       agents: list[str]) -> list[list]:
+    """``metric_rows`` of ``direct_rows``, read off the pure loop's records without the rows between.
+
+    The same floats: the records' poses, and the subject's FE and valence as
+    ``Trajectory`` keeps them (``float``).
+    """
+    setup, _, records = _direct_run(spec)
+    if not records:
+        return []
+    names = list(setup.scene.names)
+    missing = [n for n in list(agents) + list(targets) if n not in names]
+    if missing:
+        raise KeyError(f"{spec.scenario}: no entity {missing[0]!r} (entities: {names})")
+    at = [names.index(n) for n in list(agents) + list(targets)]
+    poses = np.array([rec.poses for rec in records], dtype=float)[:, at]
+    s = names.index(SUBJECT)
+    return _rows(situation, spec.condition, trial, targets, len(agents), [rec.tick for rec in records], poses,
+                 [float(rec.decisions[s].fe) for rec in records], [float(rec.decisions[s].valence) for rec in records])
 
 
 def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: int, transport: str,
@@ -127,8 +157,8 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
                    Path(tempfile.gettempdir()) / "pcm-experiment" / f"{os.getpid()}-{situation}-{condition}-{trial}",
                    params=params)
     if transport == "direct":
-        rows = direct_rows(spec)
-    elif transport == "zenoh":
+        return direct_metric_rows(spec, situation, trial, targets, list(agents))
+    if transport == "zenoh":
         from ..runtime.launcher import Launcher
 
         rc = asyncio.run(Launcher(spec, quiet=True).run())
@@ -137,7 +167,7 @@ def run_trial(scenario: str, situation: str, condition: str, seed: int, trial: i
         from ..runtime.inproc import run_inproc
 
         rc, rows = asyncio.run(run_inproc(spec, quiet=True, record=False))
-    if transport != "direct" and rc != 0:
+    if rc != 0:
         raise RuntimeError(f"{situation}/{condition} trial {trial} did not complete (exit {rc})")
     return metric_rows(situation, condition, trial, targets, rows, list(agents))
 
