@@ -9,6 +9,8 @@ map over arrays of any shape.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.special import log_ndtr
 
@@ -295,3 +297,62 @@ def view_kl(mu: np.ndarray, sigma: np.ndarray, mu0: float, sigma0: float, varian
     (docs/model.md, row 'sigma as variance of Q').
     """
     return kl_truncated_normal(mu, np.maximum(sigma, variance_floor), mu0, sigma0, p_term)
+
+
+def view_kl_floats(mu: list[float], sigma: list[float], mu0: float, sigma0: float, variance_floor: float,
+                   p_term: float) -> list[float]:
+    """``view_kl`` of a few summands in Python floats, with ``p_term`` given: the same bits.
+
+    Parameters
+    ----------
+    mu : list of float
+        The perceived values, as ``view_kl`` takes them (flattened).
+    sigma : list of float
+        The uncertainties, one per value.
+    mu0 : float
+        The mean of P.
+    sigma0 : float
+        sigma_0 of P, used as its variance.
+    variance_floor : float
+        The least variance of Q.
+    p_term : float
+        log(Z_P s_P) (``ideal_log_normaliser``).
+
+    Returns
+    -------
+    list of float
+        D_KL(Q(.|mu, sigma) || P) of each summand, in nats: ``view_kl``'s floats.
+
+    Notes
+    -----
+    Section 4.3 and Appendix B.7.1, as ``view_kl``, for a field's few entities:
+    each sum, difference, product, quotient, square root, maximum and
+    comparison is the IEEE operation numpy performs on each element, in the same
+    order; each transcendental step (scipy's log_ndtr of the chosen bounds,
+    numpy's exp, log1p and log) is the same function called on an array of the
+    same values in the same order as in ``view_kl``, so the same kernels give
+    the same bits, without some fifty calls on arrays of a few numbers.
+    """
+    var = [v if v >= variance_floor or v != v else variance_floor for v in sigma]  # np.maximum keeps a NaN
+    s = [math.sqrt(v) if v >= 0.0 else math.nan for v in var]
+    a = [(0.0 - m) / r for m, r in zip(mu, s)]
+    b = [(1.0 - m) / r for m, r in zip(mu, s)]
+    # _log_diff_ndtr(b, a): both bounds in the right tail by symmetry
+    lb = log_ndtr(np.array([-x if x > 0 else y for x, y in zip(a, b)])).tolist()
+    la = log_ndtr(np.array([-y if x > 0 else x for x, y in zip(a, b)])).tolist()
+    tail = np.log1p(-np.exp(np.array([x - y for x, y in zip(la, lb)]))).tolist()
+    log_z = [x + y for x, y in zip(lb, tail)]
+    z = np.exp(np.array(log_z)).tolist()
+    inv = float(_INV_SQRT_2PI)
+    pa = [inv * x for x in np.exp(np.array([-0.5 * x * x for x in a])).tolist()]
+    pb = [inv * x for x in np.exp(np.array([-0.5 * x * x for x in b])).tolist()]
+    log_var = np.log(np.array(var)).tolist()
+    out = []
+    for m, v, r, x, y, px, py, zz, lz, lv in zip(mu, var, s, a, b, pa, pb, z, log_z, log_var):
+        q = (px - py) / zz
+        ex = m + r * q
+        vx = v * (1.0 + (x * px - y * py) / zz - q * q)
+        e_q = vx + (ex - m) * (ex - m)
+        e_p = vx + (ex - mu0) * (ex - mu0)
+        out.append(p_term - (lz + 0.5 * lv) - e_q / (2.0 * v) + e_p / (2.0 * sigma0))
+    return out

@@ -17,8 +17,8 @@ from .emotion import emotions
 from .inference import update_attributed_row, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values,
-                          values_free_energy)
+from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy_floats, field_values,
+                          values_free_energy_floats)
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
 from .planning.problem import aim_at, tree_path
 
@@ -175,8 +175,8 @@ class Mind:
         The fields are a pure function of the subject's own poses and of the
         objects of the perspectives C_s weighs; C_s, mu and the emotions add
         the preferences of those perspectives and the subject's own.  C_s is
-        ``field_free_energy`` of its fields, row by row, weighted as
-        ``evaluate_with_fields`` weighs them.  Poses equal bit for bit to the
+        ``field_free_energy`` of its fields (its float path, the same bits), row by
+        row, weighted as ``evaluate_with_fields`` weighs them.  Poses equal bit for bit to the
         last tick's reuse its fields, where a perspective whose preferences are
         unchanged keeps its term; with q_s equal too mu and the emotions, and
         all preferences equal reuse everything (shared: read it, do not write it).
@@ -197,16 +197,16 @@ class Mind:
         mu = emotion = terms = None
         if used == [s]:  # C_s's batch is the own field: its mu serves both
             values = field_values(sc, view, prob.prefs[s])
-            fe_b, mu = values_free_energy(sc, batch, values), values[0]
+            fe_b, mu = values_free_energy_floats(sc, batch, values), values[0]
         else:
             # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
             kept = last.terms if last is not None else None
             fe_b = kept[1].copy() if kept is not None else np.empty(len(used))
             again = [i for i, r in enumerate(rows) if kept is None or r != kept[0][i]]
             if len(again) == len(used):  # every row: the batch as it is
-                fe_b[:] = field_free_energy(sc, batch, prob.prefs[used])
+                fe_b[:] = field_free_energy_floats(sc, batch, prob.prefs[used])
             elif again:
-                fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
+                fe_b[again] = field_free_energy_floats(sc, FieldView(*(x[again] for x in (
                     batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
             terms = (rows, fe_b)
             if last is not None and last.mine == mine:  # the own field and q_s as they were: mu and the emotions

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .appraisal import attention, ideal_log_normaliser, perceived_value, uncertainty, view_kl
+from .appraisal import attention, ideal_log_normaliser, perceived_value, uncertainty, view_kl, view_kl_floats
 from .bodies import Body
 from .geometry import bearing, floor_distance, place, projective_chart, world_to_local, wrap_angle
 from .params import ModelParams
@@ -24,6 +24,9 @@ from .volume import (classify_placements, face_sums, inside_face_determinants, i
 GEOMETRY_MEMO_SIZE = 8
 #: Placements (viewer pose, body, entity pose) a FieldMemo keeps: many ticks of one mind's fields.
 PLACEMENT_MEMO_SIZE = 2048
+#: Fields of fewer entities than this have their free energy summed in floats (``values_free_energy_floats``):
+#: numpy adds fewer than eight terms one after the other, eight or more pairwise.
+FLOAT_SUM_ENTITIES = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -693,3 +696,68 @@ def values_free_energy(scene: Scene, view: FieldView, mu: np.ndarray) -> np.ndar
     kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor, scene.kl_const)
     own = view.viewers[:, None] == np.arange(scene.n_entities)[None, :]
     return np.where(own, 0.0, kl).sum(axis=1) / (scene.n_entities - 1)
+
+
+def values_free_energy_floats(scene: Scene, view: FieldView, mu: np.ndarray) -> np.ndarray:
+    """``values_free_energy`` of a few small fields in Python floats: the same bits, a few calls instead of fifty.
+
+    Parameters
+    ----------
+    scene : Scene
+        Gives |E|, P (``Scene.kl_const``) and the variance floor.
+    view : FieldView
+        The fields, (N, E) each: their sigma and viewers.
+    mu : ndarray, shape (N, E)
+        The perceived values of the fields (``field_values``).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``values_free_energy(scene, view, mu)``, bit for bit.
+
+    Notes
+    -----
+    Section 4.4.2 and Appendix B.7.3, as ``values_free_energy``: each summand is
+    ``appraisal.view_kl_floats`` of the row-major values (``view_kl``'s bits), the
+    viewer's own summand 0, and each row's sum runs from 0 over its entities in
+    order, as numpy sums a row of fewer than ``FLOAT_SUM_ENTITIES`` terms; wider
+    fields go to ``values_free_energy``.
+    """
+    e = scene.n_entities
+    if e >= FLOAT_SUM_ENTITIES:
+        return values_free_energy(scene, view, mu)
+    p = scene.params
+    kl = view_kl_floats(np.asarray(mu, dtype=float).ravel().tolist(), np.asarray(view.sigma, dtype=float).ravel().tolist(),
+                        p.mu0, p.sigma0, p.variance_floor, scene.kl_const)
+    out = []
+    for r, viewer in enumerate(np.asarray(view.viewers).tolist()):
+        total = 0.0
+        for j, term in enumerate(kl[r * e : r * e + e]):
+            total = total + (0.0 if j == viewer else term)
+        out.append(total / (e - 1))
+    return np.array(out)
+
+
+def field_free_energy_floats(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
+    """``field_free_energy`` with its sums in floats (``values_free_energy_floats``): the same bits.
+
+    Parameters
+    ----------
+    scene : Scene
+        As for ``field_free_energy``.
+    view : FieldView
+        The fields, (N, E) each.
+    prefs : ndarray, shape (N, E) or (E,)
+        p_{s,viewer,.} per row.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``field_free_energy(scene, view, prefs)``, bit for bit.
+
+    Notes
+    -----
+    Section 4.4.2 and Appendix B.7.3, as ``field_free_energy``: ``field_values``, then
+    ``values_free_energy_floats``.
+    """
+    return values_free_energy_floats(scene, view, field_values(scene, view, prefs))

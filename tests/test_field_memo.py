@@ -180,3 +180,47 @@ def test_the_appraisal_of_a_run_is_subject_cost_and_view_fields_of_the_present_s
 
     run(setup, initial, 7, on_tick=check, minds=minds)
     assert len(checked) > 50 and len(set(checked)) > 3
+
+
+@pytest.mark.parametrize("situation, condition", [("situation1", "dp3"), ("situation3", "sad"), ("situation4", "fb"),
+                                                  ("crowd", None)])
+def test_the_appraisals_free_energy_in_floats_is_values_free_energy_on_a_run(monkeypatch, situation, condition):
+    """Every free energy the minds' appraisals sum in floats during a run, against values_free_energy, bit for bit."""
+    from pcm_lib import mind as mind_module
+
+    sc = load_scenario(situation)
+    setup = build(sc, condition or next(iter(sc.conditions)))
+    floats, asked = perspective.values_free_energy_floats, []
+
+    def recorded(scene, view, mu):
+        out = floats(scene, view, mu)
+        asked.append((view, np.array(mu), out))
+        return out
+
+    monkeypatch.setattr(perspective, "values_free_energy_floats", recorded)
+    monkeypatch.setattr(mind_module, "values_free_energy_floats", recorded)
+    run(setup, draw_layout(sc, setup.scene, np.random.default_rng(4)), 4)
+    assert len(asked) > 10
+    for view, mu, out in asked:
+        assert out.tobytes() == perspective.values_free_energy(setup.scene, view, mu).tobytes()
+
+
+def test_free_energy_in_floats_is_values_free_energy_on_random_fields():
+    """Random fields of 2 to 9 entities (9 and more go to values_free_energy), values and uncertainties at the edges too."""
+    from pcm_lib.appraisal import view_kl, view_kl_floats
+
+    rng = np.random.default_rng(8)
+    bot, cube = cozmo_body(), cube_body()
+    for e in range(2, 10):
+        sc = Scene(tuple(f"x{i}" for i in range(e)), (bot,) * e, 1, ModelParams())
+        for n in (1, 2, 3, 7):
+            for _ in range(30):
+                mu = rng.choice([rng.random((n, e)), np.full((n, e), sc.params.q_n), rng.random((n, e)).round(1)])
+                sigma = rng.random((n, e)) ** rng.choice([1, 4, 12])
+                view = perspective.FieldView(rng.integers(0, e, n), np.zeros((n, e)), np.zeros((n, e)), sigma)
+                got = perspective.values_free_energy_floats(sc, view, mu)
+                assert got.tobytes() == perspective.values_free_energy(sc, view, mu).tobytes()
+                p = sc.params
+                assert np.array(view_kl_floats(mu.ravel().tolist(), sigma.ravel().tolist(), p.mu0, p.sigma0,
+                                               p.variance_floor, sc.kl_const)).tobytes() == view_kl(
+                    mu, sigma, p.mu0, p.sigma0, p.variance_floor, sc.kl_const).ravel().tobytes()
