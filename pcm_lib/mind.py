@@ -214,8 +214,9 @@ class Mind:
         fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         if mu is None:
             mu = field_values(sc, view, prob.prefs[s])[0]
-        if emotion is None:
-            emotion = emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n, sc.params.emotion_exponent)
+        if emotion is None:  # as floats: the step's valence e+ - e- is then one float subtraction
+            emotion = tuple(map(float, emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n,
+                                                sc.params.emotion_exponent)))
         out = (fe, view, mu) + tuple(emotion)
         self._last_appraisal = _Appraisal(where, key, view, batch, out, mine, terms)
         return out
