@@ -370,7 +370,7 @@ class FieldMemo:
             rows, cols = np.array([en[5:] for en in fresh.values()]).T
             gamma, sigma = _centre_gamma_sigma(sc.params, viewer_poses[rows], sc.centroids[cols],
                                                entity_poses[rows, cols])
-            for (k, en), g, s in zip(fresh.items(), gamma.tolist(), sigma.tolist()):
+            for (k, en), g, s in zip(fresh.items(), gamma, sigma):
                 en[0], en[1] = g, s
                 del en[5:]
                 placed[k] = en
@@ -424,31 +424,48 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
 
 
 def _centre_gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centroids: np.ndarray,
-                        entity_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                        entity_poses: np.ndarray) -> tuple[list[float], list[float]]:
     """``_gamma_sigma`` of body-frame ``centroids`` (N, 3) at ``entity_poses`` (N, 3) seen from ``viewer_poses`` (N, 3).
 
     The same operations as ``geometry.place``, then ``_gamma_sigma`` (``world_to_local``,
-    ``projective_chart``, ``attention``, ``_sigma``), on the rows' coordinates as flat
-    arrays (no stacked points, no chart of masked points), so the same bits at half
-    the calls: a field memo computes a few fresh placements at a time.
+    ``projective_chart``, ``attention``, ``_sigma``), so the same bits, as two lists: a
+    field memo computes a few fresh placements at a time.  Each sum, difference,
+    product, quotient, comparison, maximum and clip is the IEEE operation numpy
+    performs on each element, in Python floats; each of the nine other steps (the
+    poses' cosines and sines, the attention's and the acuity's exp, hypot, arctan2,
+    the angle's mod) is numpy's call on an array of the same values in the same
+    order as the array path's (no chart of masked points), the trigonometric ones
+    on views of the poses as there.
     """
     ex, ey, et = entity_poses.T
     vx, vy, vt = viewer_poses.T
-    cx, cy, cz = centroids.T
-    ce, se = np.cos(et), np.sin(et)
-    dx = ex + ce * cx - se * cy - vx  # place, then world_to_local
-    dy = ey + se * cx + ce * cy - vy
-    cv, sv = np.cos(vt), np.sin(vt)
-    up = (cz - p.eye_height_m) / p.unit_m
-    right = (dx * sv - dy * cv) / p.unit_m
-    front = (dx * cv + dy * sv) / p.unit_m
-    w = p.c * front + 1.0
-    in_chart = w > 0.0
-    w = np.where(in_chart, w, 1.0)  # projective_chart of the chart's points; the rest are masked
-    gamma = np.where(in_chart, attention(up / w, right / w, p.attention_width_units), 0.0)
-    dist = np.hypot(dx, dy) / p.omega_unit  # _sigma: floor_distance and bearing
-    ecc = np.abs(wrap_angle(np.arctan2(dy, dx) - vt)) * p.eccentricity_scale
-    return gamma, uncertainty(dist, ecc, p.kappa)
+    ce, se, cv, sv = (f(x).tolist() for f, x in ((np.cos, et), (np.sin, et), (np.cos, vt), (np.sin, vt)))
+    unit, eye, c, width2 = p.unit_m, p.eye_height_m, p.c, p.attention_width_units ** 2
+    dx, dy, chart, args = [], [], [], []
+    for x, y, cx, cy, cz, v, w, ca, sa, cb, sb in zip(ex.tolist(), ey.tolist(), *centroids.T.tolist(), vx.tolist(),
+                                                     vy.tolist(), ce, se, cv, sv):
+        d = x + ca * cx - sa * cy - v  # place, then world_to_local
+        e = y + sa * cx + ca * cy - w
+        up, right, front = (cz - eye) / unit, (d * sb - e * cb) / unit, (d * cb + e * sb) / unit
+        q = c * front + 1.0
+        chart.append(q > 0.0)
+        q = q if q > 0.0 else 1.0  # projective_chart of the chart's points; the rest are masked
+        a, b = up / q, right / q
+        args.append(-(a * a + b * b) / width2)  # attention
+        dx.append(d)
+        dy.append(e)
+    gamma = [g if inside else 0.0 for g, inside in zip(np.exp(np.array(args)).tolist(), chart)]
+    dist = [h / p.omega_unit for h in np.hypot(np.array(dx), np.array(dy)).tolist()]  # _sigma
+    turned = [np.pi - t for t in (a - b for a, b in zip(np.arctan2(np.array(dy), np.array(dx)).tolist(), vt.tolist()))]
+    scale, kappa = p.eccentricity_scale, p.kappa
+    ecc = [abs(np.pi - m) * scale for m in np.mod(np.array(turned), 2 * np.pi).tolist()]  # wrap_angle, as geometry's
+    sigma = []
+    for d, z in zip(dist, np.exp(np.array([-kappa * x for x in ecc])).tolist()):  # uncertainty: acuity, rho
+        omega = d if d >= 1e-12 or d != d else 1e-12
+        r = 2.0 * z / omega
+        r = r if r != r or r > 0.0 else 0.0
+        sigma.append(1.0 - (r if r != r or r < 1.0 else 1.0))
+    return gamma, sigma
 
 
 def _sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
