@@ -274,13 +274,14 @@ class Beliefs:
                 tracks[sg.track] = self.tracks[sg.track]
             else:
                 fresh.append(sg)
-        taken = {e for e, _ in out}
-        labels = assign_lookalikes(self.kinds, self.own, [(sg.kind, np.asarray(sg.pose, float)) for sg in fresh],
-                                   taken)
-        for sg, e in zip(fresh, labels):
-            if e >= 0:
-                out.append((e, np.asarray(sg.pose, dtype=float)))
-                tracks[sg.track] = e
+        if fresh:  # re-acquired look-alikes: by nearest believed position
+            taken = {e for e, _ in out}
+            labels = assign_lookalikes(self.kinds, self.own, [(sg.kind, np.asarray(sg.pose, float)) for sg in fresh],
+                                       taken)
+            for sg, e in zip(fresh, labels):
+                if e >= 0:
+                    out.append((e, np.asarray(sg.pose, dtype=float)))
+                    tracks[sg.track] = e
         self.tracks = tracks  # a track ends when its entity leaves the view
         return out
 
@@ -343,20 +344,22 @@ class Beliefs:
         agents = slice(0, self.n_agents)
         objects = [(e, pose) for e, pose in resolved if e >= self.n_agents]
         where = np.array([pose[:2] for _, pose in objects]) if objects else None
+        agent_poses, agent_seen = self.own.poses[agents], self.own.last_seen[agents]
         for a in range(self.n_agents):
             if a == s:
                 continue
             model = self.attributed[a]
-            model.poses[agents] = self.own.poses[agents]
-            model.last_seen[agents] = self.own.last_seen[agents]
+            model.poses[agents] = agent_poses
+            model.last_seen[agents] = agent_seen
             now = np.zeros(len(self.kinds), dtype=bool)
             kept, fresh = [], []
-            seen = self._in_field(a, where, params) if objects else ()
+            seen = self._in_field(a, where, params).tolist() if objects else ()
+            witnessing = self.witnessing[a].tolist()
             for (e, pose), witnessed in zip(objects, seen):
                 if not witnessed:
                     continue
                 now[e] = True
-                if self.kinds[e] is None or self.witnessing[a, e]:
+                if self.kinds[e] is None or witnessing[e]:
                     kept.append((e, pose))
                 else:
                     fresh.append((e, pose))
