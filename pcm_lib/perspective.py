@@ -721,11 +721,11 @@ def values_free_energy_floats(scene: Scene, view: FieldView, mu: np.ndarray) -> 
     Parameters
     ----------
     scene : Scene
-        Gives |E|, P (``Scene.kl_const``) and the variance floor.
+        The entities, P and the variance floor, as ``values_free_energy`` reads them.
     view : FieldView
-        The fields, (N, E) each: their sigma and viewers.
+        The fields' sigma (N, E) and viewers (N,).
     mu : ndarray, shape (N, E)
-        The perceived values of the fields (``field_values``).
+        Their perceived values.
 
     Returns
     -------
