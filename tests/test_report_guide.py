@@ -64,3 +64,30 @@ def test_combined_report_carries_the_guide(tmp_path):
     report = (tmp_path / "report.md").read_text()
     assert report.index("3 of 3 effects") < report.index("Read with it:") < report.index("## sitA")
     assert "2 of 3 contrasts agree" in report
+
+
+def test_guide_says_what_made_the_run_and_whether_its_seed_chose_the_defaults():
+    stats = _stats()
+    for s in stats:
+        s["seed"] = 0
+    stats[0]["versions"] = {"pcm": "0.1.0", "pcm_commit": "0123456789abcdef" * 2 + "01234567", "pcm_dirty": True}
+    first = reading_guide(stats)[2]
+    assert first.startswith("- Made by pcm 0.1.0 at commit 0123456789ab with local changes to tracked files.")
+    assert "Seed 0: one of the seeds the calibrated defaults were chosen on (0, 1, 2" in first
+    assert "in-sample" in first and "docs/results/robustness/" in first
+    for s in stats:
+        s["seed"] = 9601
+    stats[0]["versions"]["pcm_dirty"] = False
+    first = reading_guide(stats)[2]
+    assert "local changes" not in first and "Seed 9601: not one of the seeds" in first and "in-sample" not in first
+    del stats[0]["versions"]
+    assert reading_guide(stats)[2].startswith("- Made by code whose commit the run did not record.")
+
+
+def test_guide_says_where_contrasts_repeat_the_effects_tests():
+    stats = _stats()
+    two = {"pair": ["x", "y"], "metric": "fe", "target": None, "agree": True}
+    stats[1]["pairwise"] = [two, {**two, "metric": "valence"}]
+    text = "\n".join(reading_guide(stats))
+    assert "in sitB (two conditions) the contrasts are the reported effects' own tests" in text
+    assert "in sitA" not in text

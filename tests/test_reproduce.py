@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import json
 import statistics
+import subprocess
+from pathlib import Path
 
+from pcm_lib.params import ModelParams
 from services.cli import main
 
 
@@ -26,3 +29,10 @@ def test_reproduce_writes_the_four_sections_and_what_the_count_does_not_say(tmp_
     assert "Mechanisms (1 probed trial per condition)" in report
     assert "# Read with it:" in printed and f"# - Sizes: ours / paper |t| has median {statistics.median(ratios):.2f}" in printed
     assert all((out / s["situation"] / "figures").is_dir() for s in stats)
+    # what made it: every ModelParams field as run, and the checkout's commit
+    assert all(s["model_params"] == ModelParams().model_dump() for s in stats)
+    root = Path(__file__).resolve().parents[1]
+    if (root / ".git").exists():
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=root).stdout.strip()
+        assert {s["versions"]["pcm_commit"] for s in stats} == {head}
+        assert f"at commit {head[:12]}" in report

@@ -65,11 +65,14 @@ def agrees(paper_t: float, ours: dict) -> bool:
 
 
 def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | None = None,
-                      scenario: str | None = None, params: dict | None = None, mech: dict | None = None) -> dict:
+                      scenario: str | None = None, params: dict | None = None, mech: dict | None = None,
+                      versions: dict | None = None, model_params: dict | None = None) -> dict:
     """stats.json, figures and report.md of one situation.
 
     ``params``: the ModelParams overrides the experiment ran with (for the
-    field of view of the stories); ``mech``: its mechanisms.csv, if probed.
+    field of view of the stories); ``mech``: its mechanisms.csv, if probed;
+    ``versions``, ``model_params``: what produced the trials and every ModelParams field they ran
+    with, as experiment.json recorded them (None for a run that did not record them).
     """
     sc = _scenario_for(situation, scenario)
     order = [c for c in condition_order(sc) if c in sit_data["conditions"]]
@@ -94,6 +97,7 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
     if len(order) >= 2 and trials >= 2:
         stats["pairwise"] = pairwise(sit_data, order, targets, sc.paper_effects)
     setup = build(sc, order[0], dict(params or {}))
+    stats["model_params"], stats["versions"] = model_params, versions
     names = list(setup.scene.names)
     if "agent1_x" in sit_data["columns"] and "agent2_x" in sit_data["columns"]:
         liked = {t: float(setup.specs[1].prefs[1][names.index(t)]) for t in targets}
@@ -454,7 +458,8 @@ def rebuild(directory: Path) -> list[dict]:
         for sit, sit_data in data.items():
             run = next((r for r in meta["runs"] if r["situation"] == sit), {})
             all_stats.append(analyse_situation(sit_data, sit, path.parent, run.get("seed"), run.get("scenario"),
-                                               run.get("params"), mech.get(sit)))
+                                               run.get("params"), mech.get(sit), run.get("versions"),
+                                               run.get("model_params")))
     return all_stats
 
 

@@ -37,6 +37,7 @@ from pcm_lib.trajectory import Trajectory
 
 from ..runtime.deployment import load_simulated
 from ..runtime.node import RunSpec, layout_rng, resolve
+from .provenance import versions
 
 SUBJECT = "agent1"
 MECHANISM_TRIALS = 30  # trials per condition probed by default: enough for shares to a few percent
@@ -197,7 +198,9 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     meta_path = out / "experiment.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"runs": []}
     meta["runs"].append({"scenario": scenario, "situation": sc.name, "trials": trials, "seed": seed, "jobs": jobs,
-                         "transport": transport, "params": dict(params), "wall_time_s": round(time.perf_counter() - started, 2)})
+                         "transport": transport, "params": dict(params), "wall_time_s": round(time.perf_counter() - started, 2),
+                         "versions": versions(),
+                         "model_params": build(sc, condition_order(sc)[0], dict(params)).scene.params.model_dump()})
     meta_path.write_text(json.dumps(meta, indent=1))
     n_probe = trials if mechanism_trials is None else min(trials, mechanism_trials)
     if n_probe > 0:

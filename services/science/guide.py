@@ -15,6 +15,7 @@ from pcm_lib.params import ModelParams
 
 MECHANISM_TARGET = 0.2  # share of the subject's decisions a manipulated mechanism should change
 THIN_CELL = 50  # a share resting on fewer decisions shows their number
+CALIBRATION_SEEDS = (0, 1, 2)  # the seeds of the sweeps that chose the calibrated defaults (docs/situations.md)
 
 
 def _share_cell(x) -> str:
@@ -27,8 +28,28 @@ def _share_cell(x) -> str:
 
 def reading_guide(stats: list[dict]) -> list[str]:
     """What the agreement count does not say, from the same stats: sizes, contrasts, mechanisms, choices."""
-    return ["Read with it:", "", *_sizes(stats), *_contrasts(stats), *_mechanisms(stats), *_emotion_reading(stats),
-            _choices(stats), ""]
+    return ["Read with it:", "", *_provenance(stats), *_sizes(stats), *_contrasts(stats), *_mechanisms(stats),
+            *_emotion_reading(stats), _choices(stats), ""]
+
+
+def _provenance(stats: list[dict]) -> list[str]:
+    v = next((s["versions"] for s in stats if s.get("versions")), None)
+    if v is None:
+        made = "- Made by code whose commit the run did not record."
+    elif v.get("pcm_commit"):
+        made = (f"- Made by pcm {v.get('pcm')} at commit {v['pcm_commit'][:12]}"
+                + (" with local changes to tracked files" if v.get("pcm_dirty") else "") + ".")
+    else:
+        made = f"- Made by pcm {v.get('pcm')} outside a git checkout (commit unknown)."
+    seeds = sorted({s["seed"] for s in stats if s.get("seed") is not None})
+    inside = [x for x in seeds if x in CALIBRATION_SEEDS]
+    if not seeds:
+        return [made]
+    where = ("one of the seeds the calibrated defaults were chosen on" if inside else
+             "not one of the seeds the calibrated defaults were chosen on")
+    return [made + f" Seed {', '.join(map(str, seeds))}: {where} ({', '.join(map(str, CALIBRATION_SEEDS))}; "
+            "docs/situations.md, 'Calibration')" + ("; read its count as in-sample, and the runs on seeds used for "
+                                                     "no choice in docs/results/robustness/." if inside else ".")]
 
 
 def _sizes(stats: list[dict]) -> list[str]:
@@ -50,8 +71,13 @@ def _contrasts(stats: list[dict]) -> list[str]:
         return []
     failing = [f"{k} ({sum(v)} of {len(v)})" for k, v in tally.items() if not all(v)]
     agree, total = sum(map(sum, tally.values())), sum(map(len, tally.values()))
+    # with two conditions the one adjacent pair is the trend itself: its contrasts repeat the effects' tests
+    twice = [s["situation"] for s in stats if len(s.get("pairwise", [])) and
+             len({tuple(c["pair"]) for c in s["pairwise"]}) == 1]
     return [f"- Adjacent conditions: {agree} of {total} contrasts agree with the paper's direction at p < 0.01"
-            + (f"; pairs where some do not: {', '.join(failing)}." if failing else ".")]
+            + (f"; pairs where some do not: {', '.join(failing)}" if failing else "")
+            + (f"; in {' and '.join(twice)} (two conditions) the contrasts are the reported effects' own tests, "
+               "counted again at p < 0.01." if twice else ".")]
 
 
 def _mechanisms(stats: list[dict]) -> list[str]:

@@ -28,14 +28,12 @@ import json
 import logging
 import math
 import os
-import platform
 import socket
 import sys
 import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +44,7 @@ from pcm_lib.stats import END_WINDOW
 
 from ..runtime.deployment import load_simulated
 from ..runtime.toml_file import read_toml
+from .provenance import versions
 
 DESIGNS = ("grid", "morris", "sobol")
 _PYPLOT = threading.Lock()
@@ -342,24 +341,6 @@ def situation_key(ref: str) -> str:
 
 def result_path(out: Path, point: str, situation_ref: str) -> Path:
     return out / "points" / point / f"{situation_key(situation_ref)}.json"
-
-
-def versions() -> dict:
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("pcm", "numpy", "scipy", "pydantic", "dask", "distributed", "SALib", "pandas", "pyarrow"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    try:
-        import subprocess
-
-        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                              cwd=Path(__file__).parent)
-        out["pcm_commit"] = head.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        out["pcm_commit"] = None
-    return out
 
 
 def _sweep_record(spec: SweepSpec, points: list[dict]) -> dict:
