@@ -13,7 +13,9 @@ their placements in the mind's ``FieldMemo`` for C_s's batch), the beliefs' corr
 (``Beliefs.update``), and, on the in-process loop, the world's sightings and
 moves; what remains is the loop, the metrics and the rest of ``Mind.step``.
 The last lines are one JSON object per situation: median seconds per trial,
-trials/s per core, planning share, the other parts' shares.
+trials/s per core, planning share (of the situation's trials, and of each
+condition's: a dp-1 plan is cheap, so its tick is mostly the rest), the other
+parts' shares.
 
 ``--steady`` measures ticks alone: every condition is warmed up (its setup,
 built once per process, is then out of the timed trials), and the planning
@@ -69,17 +71,26 @@ def _timed(planner):
     return plan
 
 
+#: Per condition of the last pass: [planning CPU seconds, trial CPU seconds].
+_by_condition: dict[str, list[float]] = {}
+
+
 def _pass(sit: str, sc, args) -> tuple[list[float], list[float]]:
     """Every condition x ``args.trials`` trials of a situation: wall and CPU seconds of each."""
     walls, cpus = [], []
     _spent.update(wall=0.0, cpu=0.0)
     _other.update(dict.fromkeys(_PARTS, 0.0))
+    _by_condition.clear()
     for i in range(args.trials):
         for cond in condition_order(sc):
+            planned = _spent["cpu"]
             w, c = time.perf_counter(), time.process_time()
             run_trial(sit, sc.name, cond, args.seed, i, args.transport, list(sc.targets))
             walls.append(time.perf_counter() - w)
             cpus.append(time.process_time() - c)
+            acc = _by_condition.setdefault(cond, [0.0, 0.0])
+            acc[0] += _spent["cpu"] - planned
+            acc[1] += cpus[-1]
     return walls, cpus
 
 
@@ -113,7 +124,8 @@ def main() -> None:
                "cpu_s_per_trial_median": round(statistics.median(cpus), 4),
                "trials_per_s_per_core": round(len(walls) / sum(cpus), 3),
                "planning_share_wall": round(planning["wall"] / sum(walls), 3),
-               "planning_share_cpu": round(planning["cpu"] / sum(cpus), 3)}
+               "planning_share_cpu": round(planning["cpu"] / sum(cpus), 3),
+               "planning_share_cpu_by_condition": {k: round(p / c, 3) for k, (p, c) in _by_condition.items()}}
         if args.steady:  # the parts, in a pass of their own
             _time_parts(True, plain, timed)
             cpus = _pass(sit, sc, args)[1]
