@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from ..markers import DEFAULT_DICTIONARY, MarkerMapError, aruco_dictionary, dictionary_size
-from .png import INCH_M, with_png_dpi
+from .png import INCH_M, draw_caption, write_png
 
 
 @dataclass(frozen=True)
@@ -96,26 +96,14 @@ def board_image(board: CalibrationBoard = DEFAULT_BOARD, dpi: int = 300, margin_
     img = board.cv_board().generateImage((bw + 2 * margin, bh + 2 * margin), marginSize=margin, borderBits=1)
     if caption and margin >= 12:
         text = board.describe() + f"; image at {dpi} dpi, print at 100 % scale"
-        height = 0.35 * margin
-        scale = height / cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 1.0, 1)[0][1]
-        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-        if tw > bw:
-            scale *= bw / tw
-            (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-        org = (margin, bh + margin + (margin + th) // 2)
-        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, 0, max(1, int(round(scale * 1.5))), cv2.LINE_AA)
+        draw_caption(img, text, margin, bh + margin + margin // 2, 0.35 * margin, bw)
     return img
 
 
 def save_board_image(path: str | Path, board: CalibrationBoard = DEFAULT_BOARD, dpi: int = 300,
                      margin_m: float = 0.01) -> Path:
     """Write ``board_image`` as a PNG that carries its dpi, so that printing at 100 % gives the right size."""
-    path = Path(path)
-    ok, buf = cv2.imencode(".png", board_image(board, dpi, margin_m))
-    if not ok:
-        raise OSError(f"{path}: PNG encoding failed")
-    path.write_bytes(with_png_dpi(buf.tobytes(), dpi))
-    return path
+    return write_png(path, board_image(board, dpi, margin_m), dpi)
 
 
 def detect_board(frame: np.ndarray, board: CalibrationBoard = DEFAULT_BOARD,
