@@ -42,6 +42,7 @@ from .bus import ZenohBus, open_router, zenoh_config
 from .node import Resolved, RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
 from .recorder import clear_recording
+from .robot_launch import announce_robots, launched_bodies, robot_stops, router_endpoints, start_timeout, stops_line, with_robot_stops
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from .summary import run_summary, shortfall, tick_incidents, undecided_ticks, write_outputs
@@ -113,6 +114,7 @@ class Launcher:
         setup, self.initial, deployment = resolved if resolved is not None else resolve(spec)
         self.setup = setup
         self.robots = physical_robots(spec, setup, deployment)
+        self.start_timeout_s = start_timeout(self.robots, start_timeout_s)
         self.robot_addresses: dict[str, str] = {}
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
         self.humans = deployment.humans
@@ -191,13 +193,15 @@ class Launcher:
         estop = self.creds.file("estop") if self.creds is not None else None
         if self.robots and estop:
             print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
+        announce_robots(s, self.robots, self.agents, self.initial, endpoint, self.creds)
 
     def _end(self, table: TickTable, started: float, world_rc: int | None, endpoint: str) -> int:
         """The run's outcome, written to summary.json: its exit code."""
         ticks = self._ticks(table.trajectory)
         outages = self.supervisor.spans()
-        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, outages)
-        completed = (world_rc == 0 and not self.interrupted and self.supervisor.failure is None
+        stops = robot_stops(self.spec.out / "run.mcap") if self.robots else {}
+        incidents = with_robot_stops(tick_incidents(table.trajectory, self.iterations, self.humans, outages), stops)
+        completed = (world_rc == 0 and not self.interrupted and self.supervisor.failure is None and not stops
                      and ticks == self.iterations and not undecided_ticks(incidents) and not self.recording_errors)
         for why in self.recording_errors:
             print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
@@ -206,7 +210,8 @@ class Launcher:
         if self.interrupted:
             return 130
         if not completed and self.supervisor.failure is None and not self.quiet:
-            print(f"# not completed: {shortfall(ticks, self.iterations, incidents)}", file=sys.stderr, flush=True)
+            print(f"# not completed: {stops_line(stops) or shortfall(ticks, self.iterations, incidents)}",
+                  file=sys.stderr, flush=True)
         return 0 if completed else 1
 
     async def _run_services(self, bus: ZenohBus, endpoint: str, client: dict) -> tuple[TickTable, float, int | None]:
@@ -240,7 +245,7 @@ class Launcher:
                     await sup.launch(f"robot:{body}", self._fake_robot_argv(body))
                 else:
                     self.robot_addresses[body] = r.address
-            for name, kind, agent in launched_services(self.agents, self.humans, tuple(self.robots)):
+            for name, kind, agent in launched_services(self.agents, self.humans, launched_bodies(self.robots)):
                 needed = {"recorder", "perception", *self.agents, *(topics.gateway(b) for b in self.robots)}
                 if kind == "world" and not await sup.wait_alive(needed, self.start_timeout_s):
                     break
@@ -310,12 +315,11 @@ def run_router(stack: contextlib.ExitStack, spec: RunSpec, connect: str | None, 
     router at ``connect``, with each child's own line of a dictionary file of several users, if given."""
     cred_dir = spec.out / "credentials"
     if connect is None:
-        port = free_port()
+        listen, local = router_endpoints(spec.robots, free_port)  # a free loopback port unless the robots file says
         creds = RunCredentials.generate(cred_dir, agents, robots)
         stack.callback(creds.remove)
-        stack.enter_context(open_router(run_router_config(f"tcp/127.0.0.1:{port}", spec.run_id, agents, robots,
-                                                          creds.files["router"])))
-        return f"tcp/127.0.0.1:{port}", creds
+        stack.enter_context(open_router(run_router_config(listen, spec.run_id, agents, robots, creds.files["router"])))
+        return local, creds
     if credentials is not None and len(dictionary_users(credentials)) > 1:
         creds = RunCredentials.from_dictionary(cred_dir, credentials)
         stack.callback(creds.remove)

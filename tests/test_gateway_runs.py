@@ -1,0 +1,160 @@
+"""Launched runs with a simulated Cozmo, as a robotics user runs them from docs/robots.md.
+
+A gateway marked ``external`` in the robots file is not started by the launcher:
+it is started by hand as its own ``pcm run ... --service gateway`` process, with
+the credentials file the launcher names, on the router endpoint the robots file
+gives, and the run waits for it.  An emergency stop in the middle of a run makes
+every later move of the robot fail: each such tick is an incident naming the
+robot and the run is not completed.  Everything on loopback.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+
+from services.cozmo_gateway.geometry import Pose2D
+from services.cozmo_gateway.markers import MarkerMap
+from services.cozmo_gateway.robots_file import DEFAULT_ARENA
+from services.cozmo_gateway.sim.fake_robot import FakeCozmo
+from services.cozmo_gateway.placement import TOLERANCE_M, main as placement_main, placements
+from services.runtime.node import RunSpec, resolve
+from services.runtime.procs import free_port, free_udp_port
+from services.runtime.recorder import read_messages
+
+from test_bus import short_scenario
+
+
+class Output:
+    """A process's stdout, read line by line in a thread, for a test to wait on."""
+
+    def __init__(self, proc: subprocess.Popen):
+        self.lines: list[str] = []
+        self.thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self.thread.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, predicate, timeout: float) -> str | None:
+        """The first line that ``predicate`` holds for, waiting up to ``timeout`` s (None: none came)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for line in list(self.lines):
+                if predicate(line):
+                    return line
+            time.sleep(0.05)
+        return None
+
+
+def _launch(scen: str, robots, out, run_id: str, condition: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "run", scen, "--condition", condition, "--robots",
+                             str(robots), "--out", str(out), "--seed", "0", "--run-id", run_id],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _stderr(proc: subprocess.Popen) -> str:
+    try:
+        return proc.communicate(timeout=5)[1][-3000:]
+    except (subprocess.TimeoutExpired, ValueError):
+        return ""
+
+
+def test_an_external_gateway_started_by_hand_on_the_files_router_endpoint_completes_the_run(tmp_path):
+    scen = short_scenario(tmp_path, "situation1", 6)
+    x, y, th = resolve(RunSpec(scen, "dp1", 0, "x", tmp_path))[1][0]
+    # the robot (simulated, on loopback) is put 8 cm from where the scenario starts agent1
+    fake = FakeCozmo(MarkerMap.from_toml(DEFAULT_ARENA), Pose2D(x - 0.08, y, th), seed=2)
+    host, robot_port = fake.start()
+    port = free_port()
+    robots = tmp_path / "robots.toml"
+    robots.write_text(f'[robots.cozmo1]\nbody = "agent1"\nexternal = true\naddress = "{host}:{robot_port}"\n\n'
+                      f'[router]\nlisten = "tcp/127.0.0.1:{port}"\n')
+    out = tmp_path / "run"
+    launcher = _launch(scen, robots, out, "ext1", "dp1")
+    said = Output(launcher)
+    gateway = None
+    try:
+        # before anything waits: where to put the robot, and how to start its gateway (the router the robots
+        # file names, and which credentials file to copy)
+        line = said.wait_for(lambda s: "--service gateway" in s, 120)
+        assert line is not None, said.lines[-20:]
+        assert f"--connect tcp/127.0.0.1:{port}" in line and "--agent agent1" in line, line
+        place = [s for s in said.lines if s.startswith("# place agent1 (cozmo1) at")]
+        assert place and f"x = {x:+.3f} m, y = {y:+.3f} m" in place[0], said.lines
+        cred = out / "credentials" / line.rsplit("--credentials ", 1)[1].split()[0]
+        assert cred.is_file(), line
+        time.sleep(1.0)  # the launcher must not have started a gateway of its own meanwhile
+        gateway = subprocess.Popen([sys.executable, "-m", "services.cli", "run", scen, "--condition", "dp1",
+                                    "--seed", "0", "--run-id", "ext1", "--service", "gateway", "--agent", "agent1",
+                                    "--robots", str(robots), "--connect", f"tcp/127.0.0.1:{port}",
+                                    "--credentials", str(cred), "--out", str(tmp_path / "gw")],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        assert launcher.wait(240) == 0, "\n".join(said.lines[-30:]) + _stderr(launcher)
+        assert gateway.wait(30) == 0, _stderr(gateway)  # it ends with the world's final state
+    finally:
+        for p in (launcher, gateway):
+            if p is not None and p.poll() is None:
+                p.kill()
+        fake.stop()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] and summary["ticks_completed"] == 6 and summary["incidents"] == []
+    assert "gateway:agent1" not in summary["processes"] and summary["endpoint"] == f"tcp/127.0.0.1:{port}"
+    # the world said where it found the robot, and that it is off its placement
+    assert any(s.startswith("# agent1 localised at") for s in said.lines), said.lines
+    off = [s for s in said.lines if s.startswith("# agent1 starts ")]
+    assert off and 6.0 < float(off[0].split()[3]) < 10.0, said.lines
+
+
+def test_an_emergency_stop_mid_run_is_an_incident_per_tick_naming_the_robot_and_the_run_is_not_completed(tmp_path):
+    scen = short_scenario(tmp_path, "situation1", 12)
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[robots.cozmo1]\nbody = "agent1"\nfake = true\nseed = 2\n')
+    out = tmp_path / "run"
+    launcher = _launch(scen, robots, out, "stop1", "dp3")
+    said = Output(launcher)
+    try:
+        line = said.wait_for(lambda s: s.startswith("# emergency stop: pcm estop"), 120)
+        assert line is not None, said.lines[-20:]
+        estop = line.split(": ", 1)[1].split()[1:]  # as printed, without 'pcm'
+        assert said.wait_for(lambda s: s.split()[:1] == ["2"], 180) is not None, said.lines[-20:]
+        r = subprocess.run([sys.executable, "-m", "services.cli", *estop], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        rc = launcher.wait(300)
+        err = _stderr(launcher)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert rc == 1, "\n".join(said.lines[-30:]) + err
+    assert "robot's move stopped (agent1: estop" in err, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary["completed"] and summary["ticks_completed"] == 12
+    stopped = [i["tick"] for i in summary["incidents"] if i.get("robots_stopped") == {"agent1": "estop"}]
+    print("ticks with agent1's move stopped:", stopped)
+    assert stopped and min(stopped) >= 2
+    # the stop is latched: every outcome from the first stopped tick on failed 'estop', and each of those
+    # ticks is an incident
+    outcomes = [json.loads(d) for _, sch, _, d in read_messages(out / "run.mcap") if sch == "pcm.RobotOutcome"]
+    later = [o for o in outcomes if o["tick"] >= min(stopped)]
+    assert later and all((o["status"], o["reason"]) == ("failed", "estop") for o in later)
+    assert sorted({o["tick"] for o in later}) == stopped
+
+
+def test_placements_print_each_physical_robots_start_pose_for_the_seed(tmp_path, capsys):
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[robots.cozmo1]\nbody = "agent2"\naddress = "172.31.1.1:5551"\n'
+                      '[robots.sim]\nbody = "agent1"\nfake = true\n')
+    lines = placements("situation1", "dp3", 4, str(robots))
+    assert len(lines) == 1 and lines[0].startswith("place agent2 (cozmo1) at")  # the fake one is placed by the run
+    _, initial, _ = resolve(RunSpec("situation1", "dp3", 4, "x", tmp_path))
+    x, y = initial[1][:2]
+    assert f"x = {x:+.3f} m, y = {y:+.3f} m" in lines[0] and f"within {100 * TOLERANCE_M:.0f} cm" in lines[0]
+    assert "head's pivot" in lines[0]
+    other = placements("situation1", "dp3", 5, str(robots))
+    assert other != lines  # the start pose is the seed's
+    assert placement_main(["situation1", "--condition", "nope"]) == 2
+    assert "unknown condition 'nope'" in capsys.readouterr().err
