@@ -11,18 +11,24 @@ robot and the run is not completed.  Everything on loopback.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
+import pytest
+
+from services.cli import build_parser
 from services.cozmo_gateway.geometry import Pose2D
 from services.cozmo_gateway.markers import MarkerMap
-from services.cozmo_gateway.robots_file import DEFAULT_ARENA
+from services.cozmo_gateway.robots_file import DEFAULT_ARENA, RobotsFileError, load_robots, router_listen
 from services.cozmo_gateway.sim.fake_robot import FakeCozmo
 from services.cozmo_gateway.placement import TOLERANCE_M, main as placement_main, placements
 from services.runtime.node import RunSpec, resolve
-from services.runtime.procs import free_port, free_udp_port
+from services.runtime.procs import free_port
+from services.runtime.robot_launch import router_endpoints
 from services.runtime.recorder import read_messages
 
 from test_bus import short_scenario
@@ -158,3 +164,34 @@ def test_placements_print_each_physical_robots_start_pose_for_the_seed(tmp_path,
     assert other != lines  # the start pose is the seed's
     assert placement_main(["situation1", "--condition", "nope"]) == 2
     assert "unknown condition 'nope'" in capsys.readouterr().err
+
+
+def test_the_compose_gateway_is_a_pcm_gateway_command_with_its_secret_off_the_command_line():
+    yaml = pytest.importorskip("yaml")
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "compose" / "gateway.yml").read_text()
+    gw = yaml.safe_load(text)["services"]["gateway"]
+    # the command as compose hands it over with the variables' defaults, parsed by pcm's own parser
+    argv = [re.sub(r"\$\{(\w+):-([^}]*)\}", r"\2", a) for a in gw["command"]]
+    args = build_parser().parse_args(argv)
+    assert (args.command, args.service, args.agent, args.robots) == ("run", "gateway", "agent1", "/robots/robots.toml")
+    assert args.connect == "tcp/127.0.0.1:7447" and args.credentials == "/run/secrets/gateway"
+    assert gw["secrets"] == ["gateway"] and gw["network_mode"] == "host"  # the robot is on the host's Wi-Fi
+    assert gw["build"]["args"]["EXTRAS"] == "[cozmo]" and "ARG EXTRAS" in (root / "compose" / "Dockerfile").read_text()
+    assert "PASSWORD" not in text and "--password" not in text
+
+
+def test_the_robots_files_external_and_router_fields_are_checked_naming_the_field(tmp_path):
+    p = tmp_path / "robots.toml"
+    p.write_text('[robots.c1]\nbody = "agent1"\nexternal = true\n[router]\nlisten = "tcp/0.0.0.0:7447"\n')
+    assert load_robots(p)["c1"].external and router_listen(p) == "tcp/0.0.0.0:7447"
+    assert router_endpoints(str(p), free_port) == ("tcp/0.0.0.0:7447", "tcp/127.0.0.1:7447")
+    assert router_endpoints(None, lambda: 5000) == ("tcp/127.0.0.1:5000",) * 2
+    for text, field in [('[router]\nlisten = "0.0.0.0:7447"\n', r"router\.listen"),
+                        ('[router]\nport = 7447\n', r"router\.listen"),
+                        ('[routers]\n', r"unknown table"),
+                        ('[robots.c1]\nfake = true\nexternal = true\n', r"robots\.c1\.address")]:
+        p.write_text('[robots.c1]\nbody = "agent1"\n' + text if "robots.c1" not in text else
+                     text.replace("[robots.c1]\n", '[robots.c1]\nbody = "agent1"\n'))
+        with pytest.raises(RobotsFileError, match=field):
+            load_robots(p)

@@ -52,7 +52,8 @@ class RobotDef(BaseModel):
 class RouterDef(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    listen: str = Field(pattern=r"^tcp/[^:/\s]+:[0-9]{1,5}$", description="tcp/HOST:PORT the embedded router listens on")
+    listen: str = Field(pattern=r"^tcp/[^:/\s]+:[0-9]{1,5}$",
+                        description="tcp/HOST:PORT the embedded router listens on")
 
 
 def load_robots(path: str | Path) -> dict[str, RobotDef]:

@@ -1,7 +1,8 @@
 """The launcher: a whole run, each service in its own process, supervised.
 
 With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
-(nothing to install) that admits only the run's own users, with passwords drawn
+(or where the robots file's ``[router] listen`` says, ``robot_launch``; nothing
+to install) that admits only the run's own users, with passwords drawn
 for this run and the run's access control (``services.runtime.security``); each child
 is given the path of its own 0600 credentials file, never a password on its
 command line.  With ``--connect ENDPOINT`` the services join that router
@@ -18,7 +19,7 @@ with it (Linux parent-death signal, ``procs.spawn``).
 
 The launcher only wires the run's parts: the processes' supervision
 (``supervisor``), the terminal's table (``tick_table``), the summary
-(``summary``); ``inproc`` runs the same services as tasks of one process on an
+(``summary``), what a run with robots adds (``robot_launch``); ``inproc`` runs the same services as tasks of one process on an
 in-process bus.
 """
 
@@ -42,7 +43,8 @@ from .bus import ZenohBus, open_router, zenoh_config
 from .node import Resolved, RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
 from .recorder import clear_recording
-from .robot_launch import announce_robots, launched_bodies, robot_stops, router_endpoints, start_timeout, stops_line, with_robot_stops
+from .robot_launch import (announce_robots, launched_bodies, robot_stops, router_endpoints, start_timeout, stops_line,
+                           with_robot_stops)
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from .summary import run_summary, shortfall, tick_incidents, undecided_ticks, write_outputs
@@ -109,7 +111,6 @@ class Launcher:
         # the launcher's own user and password (None: an anonymous client of an open router)
         self.client = client_credentials(user, credentials, LAUNCHER_USER) if connect is not None else None
         self.creds: RunCredentials | None = None
-        self.start_timeout_s = start_timeout_s
         self.quiet = quiet
         setup, self.initial, deployment = resolved if resolved is not None else resolve(spec)
         self.setup = setup
