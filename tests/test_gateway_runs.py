@@ -10,6 +10,7 @@ robot and the run is not completed.  Everything on loopback.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import re
 import subprocess
@@ -195,3 +196,51 @@ def test_the_robots_files_external_and_router_fields_are_checked_naming_the_fiel
                      text.replace("[robots.c1]\n", '[robots.c1]\nbody = "agent1"\n'))
         with pytest.raises(RobotsFileError, match=field):
             load_robots(p)
+
+
+def test_the_world_reports_the_localisation_as_it_goes_and_a_robot_away_from_its_placement(capsys):
+    from pcm_lib import topics
+    from pcm_lib.messages import RobotPose
+    from services.runtime.bus import Hub, InProcBus
+    from services.world.service import WorldService
+
+    async def go() -> tuple[list[str], list[str]]:
+        loop = asyncio.get_running_loop()
+        hub = Hub()
+        setup, initial, _ = resolve(RunSpec("situation1", "dp3", 0, "r", Path(".")))
+        world = WorldService(InProcBus(hub, loop), "r", setup, initial, physical=("agent1",))
+        world.robots.progress_s = 0.1
+        world.watch()
+        gateway = InProcBus(hub, loop)
+        x, y, th = (float(v) for v in initial[0])
+
+        def pose(sigma: float, dx: float) -> None:
+            gateway.publish(topics.robot_pose("r", "agent1"), RobotPose.make(
+                run_id="r", tick=-1, sender="gateway-agent1", body="agent1", pose=(x + dx, y, th), source="markers",
+                position_sigma_m=sigma, heading_sigma_rad=0.01, moving=False, picked_up=False, markers=[3, 4]).encode())
+
+        async def feed() -> None:
+            for _ in range(5):  # uncertain for half a second, then good, 8 cm from the placement
+                pose(0.05, 0.0)
+                await asyncio.sleep(0.1)
+            pose(0.01, 0.08)
+
+        feeding = asyncio.ensure_future(feed())
+        found = await world.robots.start(lambda: -1, 5.0)
+        await feeding
+        world.robots.stop(-1, "test")
+        # a robot never localised is named, after its progress was said
+        world2 = WorldService(InProcBus(Hub(), loop), "r2", setup, initial, physical=("agent1",))
+        world2.robots.progress_s = 0.1
+        world2.watch()
+        lost = await world2.robots.start(lambda: -1, 0.35)
+        return found, lost
+
+    found, lost = asyncio.run(go())
+    out = capsys.readouterr().out.splitlines()
+    assert found == [] and lost == ["agent1"]
+    assert any(s.startswith("# localising agent1: at (") and "sigma 50 mm (needs 20 mm; markers in view: [3, 4]" in s
+               for s in out), out
+    assert any(s.startswith("# agent1 localised at (") and "sigma 10 mm" in s for s in out), out
+    assert any(s.startswith("# agent1 starts 8.0 cm and 0 deg from its placement") for s in out), out
+    assert any(s.startswith("# localising agent1: no pose from its gateway yet") for s in out), out
