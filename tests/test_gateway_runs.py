@@ -29,7 +29,7 @@ from services.cozmo_gateway.sim.fake_robot import FakeCozmo
 from services.cozmo_gateway.placement import TOLERANCE_M, main as placement_main, placements
 from services.runtime.node import RunSpec, resolve
 from services.runtime.procs import free_port
-from services.runtime.robot_launch import router_endpoints
+from services.cozmo_gateway.robot_launch import router_endpoints
 from services.runtime.recorder import read_messages
 
 from test_bus import short_scenario

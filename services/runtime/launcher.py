@@ -1,8 +1,8 @@
 """The launcher: a whole run, each service in its own process, supervised.
 
 With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
-(or where the robots file's ``[router] listen`` says, ``robot_launch``; nothing
-to install) that admits only the run's own users, with passwords drawn
+(or where the robots file's ``[router] listen`` says, ``cozmo_gateway.robot_launch``;
+nothing to install) that admits only the run's own users, with passwords drawn
 for this run and the run's access control (``services.runtime.security``); each child
 is given the path of its own 0600 credentials file, never a password on its
 command line.  With ``--connect ENDPOINT`` the services join that router
@@ -19,8 +19,8 @@ with it (Linux parent-death signal, ``procs.spawn``).
 
 The launcher only wires the run's parts: the processes' supervision
 (``supervisor``), the terminal's table (``tick_table``), the summary
-(``summary``), what a run with robots adds (``robot_launch``); ``inproc`` runs the same services as tasks of one process on an
-in-process bus.
+(``summary``), what a run with robots adds (``cozmo_gateway.robot_launch``);
+``inproc`` runs the same services as tasks of one process on an in-process bus.
 """
 
 from __future__ import annotations
@@ -43,8 +43,8 @@ from .bus import ZenohBus, open_router, zenoh_config
 from .node import Resolved, RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
 from .recorder import clear_recording
-from .robot_launch import (announce_robots, launched_bodies, robot_stops, router_endpoints, start_timeout, stops_line,
-                           with_robot_stops)
+from ..cozmo_gateway.robot_launch import (announce_robots, launched_bodies, robot_stops, router_endpoints,
+                                          start_timeout, stops_line, with_robot_stops)
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from .summary import run_summary, shortfall, tick_incidents, undecided_ticks, write_outputs

@@ -22,7 +22,7 @@ from pcm_lib.world import TickStart, World
 
 from ..cozmo_gateway.placement import off_placement, placement_line
 from ..runtime.base import Service, wait_until
-from ..runtime.robot_launch import BODY_REASONS
+from ..cozmo_gateway.robot_launch import BODY_REASONS
 from .robots import RobotBodies
 
 

@@ -1,4 +1,4 @@
-"""What a launched run with robots does besides starting processes (``launcher``).
+"""What a launched run with robots does besides starting processes (``runtime.launcher``).
 
 Which gateways it starts itself (not an ``external`` robot's: that one is
 started on the robot's own machine, and the world waits for its liveliness as
@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING, Callable
 from pcm_lib.messages import RobotOutcome
 
 if TYPE_CHECKING:
-    from ..cozmo_gateway.robots_file import RobotDef
-    from .node import RunSpec
-    from .security import RunCredentials
+    from ..runtime.node import RunSpec
+    from ..runtime.security import RunCredentials
+    from .robots_file import RobotDef
 
 #: failed outcomes that are what the body met (the controller's); every other reason is a stop
 BODY_REASONS = frozenset({"blocked", "timeout", "lifted", "no-pose"})
@@ -43,7 +43,7 @@ def start_timeout(robots: dict[str, "RobotDef"], timeout_s: float) -> float:
 
 def router_endpoints(robots_file: str | None, free_port: Callable[[], int]) -> tuple[str, str]:
     """(where the embedded router listens, where this machine's processes connect to it)."""
-    from ..cozmo_gateway.robots_file import router_listen
+    from .robots_file import router_listen
 
     listen = router_listen(robots_file) or f"tcp/127.0.0.1:{free_port()}"
     host, _, port = listen.removeprefix("tcp/").rpartition(":")
@@ -54,8 +54,8 @@ def router_endpoints(robots_file: str | None, free_port: Callable[[], int]) -> t
 def announce_robots(spec: "RunSpec", robots: dict[str, "RobotDef"], agents: list[str], initial, endpoint: str,
                     creds: "RunCredentials | None") -> None:
     """Print where to put each physical robot and, for an external gateway, how to start it."""
-    from ..cozmo_gateway.placement import placement_line
-    from .security import service_user
+    from ..runtime.security import service_user
+    from .placement import placement_line
 
     for body, r in robots.items():
         if not r.fake:
@@ -73,7 +73,7 @@ def announce_robots(spec: "RunSpec", robots: dict[str, "RobotDef"], agents: list
 def reachable(robots_file: str | None, endpoint: str) -> str:
     """The router's endpoint as another machine connects to it: a router on every interface is
     reached at this machine's address, which the person fills in."""
-    from ..cozmo_gateway.robots_file import router_listen
+    from .robots_file import router_listen
 
     listen = router_listen(robots_file) or ""
     if listen.startswith(("tcp/0.0.0.0:", "tcp/[::]:")):
@@ -84,7 +84,7 @@ def reachable(robots_file: str | None, endpoint: str) -> str:
 def robot_stops(recording: Path) -> dict[int, dict[str, str]]:
     """Per tick, the bodies whose move a stop refused or cut short, and the stop's reason, from the
     recorded ``RobotOutcome`` messages (none when there is no recording)."""
-    from .recorder import read_messages
+    from ..runtime.recorder import read_messages
 
     stops: dict[int, dict[str, str]] = {}
     try:
