@@ -260,11 +260,14 @@ class Mind:
         key = b"|".join((own, worlds, self.prefs.tobytes()))
         if self._problem is not None and self._problem[0] == key:
             return self._problem[1]
-        attributed = b.attributed_poses()
-        prob = PlanningProblem(
-            self.scene, self.subject, self.beliefs.own.poses.copy(), attributed,
-            self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
-        )
+        attributed = b.attributed_poses()  # a new array, row s the own model
+        if self._problem is None:
+            prob = PlanningProblem(
+                self.scene, self.subject, b.own.poses.copy(), attributed,
+                self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
+            )
+        else:  # the same parameters: the constructor's work on them stays as it was
+            prob = PlanningProblem.after(self._problem[1], b.own.poses.copy(), attributed, self.prefs.copy())
         self._problem = (key, prob)
         return prob
 

@@ -121,6 +121,11 @@ def test_a_mind_that_reuses_decides_as_one_that_recomputes_every_tick(situation,
                                                      and mind._last_appraisal[0] == before[1][0])
             for name in ("move", "valence", "e_pos", "e_neg", "fe", "plan_fe", "mu", "sigma", "prefs"):
                 assert np.asarray(getattr(d, name)).tobytes() == np.asarray(getattr(e, name)).tobytes(), (now.tick, name)
+            mine, plain = mind._problem[1], twin._problem[1]  # PlanningProblem.after against the constructor
+            for name in ("poses", "attributed", "prefs", "im", "forward_m", "objects"):
+                got, want = getattr(mine, name), getattr(plain, name)
+                assert got.shape == want.shape and got.tobytes() == want.tobytes(), (now.tick, name)
+            assert (mine.subject, mine.dp, mine.pred, mine.scb) == (plain.subject, plain.dp, plain.pred, plain.scb)
             assert mind.certainty.tobytes() == twin.certainty.tobytes()
             assert mind.certainty_tick.tobytes() == twin.certainty_tick.tobytes()
             assert mind.rng.bit_generator.state == twin.rng.bit_generator.state

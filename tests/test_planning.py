@@ -44,6 +44,22 @@ def random_problem(rng, n_agents, dp, pred, half_width=0.6):
                            MoveSet.from_params(PARAMS))
 
 
+def test_a_problem_after_another_is_the_one_its_constructor_builds_and_checks_the_shapes():
+    rng = np.random.default_rng(7)
+    last, new = random_problem(rng, 3, 2, True), random_problem(rng, 3, 2, True)
+    attributed = new.attributed.copy()
+    prob = PlanningProblem.after(last, new.poses.copy(), attributed, new.prefs.copy())
+    plain = PlanningProblem(last.scene, last.subject, new.poses, new.attributed, new.prefs, last.im, last.dp,
+                            last.pred, last.scb, last.moves)
+    for name in ("poses", "attributed", "prefs", "im", "forward_m", "objects"):
+        assert getattr(prob, name).tobytes() == getattr(plain, name).tobytes(), name
+    assert prob.attributed is attributed and prob.forward_m is last.forward_m
+    assert plan_fast(prob, np.random.default_rng(1)).path_fe.tobytes() == \
+        plan_fast(plain, np.random.default_rng(1)).path_fe.tobytes()
+    with pytest.raises(ValueError, match="prefs"):
+        PlanningProblem.after(last, new.poses, attributed, new.prefs[:, :2])
+
+
 CASES = [(a, dp, pred, seed) for a in (2, 3) for dp in (1, 2, 3) for pred in (False, True) for seed in range(6)
          if not (a == 3 and dp == 3 and seed > 1)]
 

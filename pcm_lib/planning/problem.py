@@ -88,6 +88,27 @@ class PlanningProblem:
         object.__setattr__(self, "forward_m", imagined_step_lengths(self.moves.forward_m, self.dp, sc.params))
         object.__setattr__(self, "objects", attributed[:, a:])
 
+    @classmethod
+    def after(cls, last: "PlanningProblem", poses: np.ndarray, attributed: np.ndarray,
+              prefs: np.ndarray) -> "PlanningProblem":
+        """``last``'s subject, parameters and moves with new beliefs and preferences, owned by the problem.
+
+        The problem ``PlanningProblem(last.scene, last.subject, poses, attributed,
+        prefs, last.im, ...)`` builds, without its second copy of ``attributed``
+        (whose row ``last.subject`` must already be ``poses``) and with ``last``'s
+        step lengths (a function of the fields kept); shapes are checked as there.
+        """
+        a, e = last.attributed.shape[:2]
+        if poses.shape != (e, 3) or attributed.shape != (a, e, 3) or prefs.shape != (a, e):
+            raise ValueError("poses must be (E, 3), attributed worlds (A, E, 3) and prefs (A, E)")
+        prob = object.__new__(cls)
+        for name, value in (("scene", last.scene), ("subject", last.subject), ("poses", poses),
+                            ("attributed", attributed), ("prefs", prefs), ("im", last.im), ("dp", last.dp),
+                            ("pred", last.pred), ("scb", last.scb), ("moves", last.moves),
+                            ("forward_m", last.forward_m), ("objects", attributed[:, a:])):
+            object.__setattr__(prob, name, value)
+        return prob
+
     @property
     def others(self) -> list[int]:
         return [a for a in range(self.scene.n_agents) if a != self.subject]
