@@ -226,7 +226,8 @@ class Mind:
 
         A planner is a pure function of the problem up to ``make_plan``, which
         alone draws from the generator (ties), so the reuse draws as it would:
-        among the same tied first moves (kept with the plan), by the same call;
+        among the same tied first moves (kept with the plan), by the draw its
+        ``rng.choice`` makes (tests/test_planning.py holds the two to the same bits);
         a plan whose first move has no tie is given again as it is.
         """
         if self._problem is not None and self._problem[1] is prob:
@@ -242,7 +243,8 @@ class Mind:
                 self._last_plan = (key, plan, firsts)
             if len(firsts) == 1:  # make_plan draws nothing and gives this plan again
                 return plan
-            move = int(self.rng.choice(firsts))
+            # choose_first_move's rng.choice(firsts): Generator.choice of an array of n draws integers(0, n)
+            move = int(firsts[self.rng.integers(0, len(firsts))])
             return Plan(move, float(plan.first_move_fe[move]), plan.first_move_fe, plan.path_fe, plan.tree)
         plan = self._plan(prob, self.rng)
         self._last_plan = (key, plan, None)

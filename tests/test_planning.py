@@ -297,6 +297,16 @@ def test_disliked_cube_is_fled_at_dp1():
     assert dist.min() > liked[-1] + 0.1
 
 
+def test_a_reused_plan_draws_its_tie_as_choose_first_move_does():
+    """Mind._decide's draw among a kept plan's tied first moves: rng.choice's value and generator state."""
+    for seed in range(200):
+        choice, direct = np.random.default_rng(seed), np.random.default_rng(seed)
+        for n in range(2, 28):
+            firsts = np.arange(n) * 3 + seed % 3
+            assert int(choice.choice(firsts)) == int(firsts[direct.integers(0, len(firsts))])
+            assert choice.bit_generator.state == direct.bit_generator.state
+
+
 def test_ties_are_broken_by_the_seed():
     """Two planners, two seeds: the choice among equal paths follows the generator only."""
     scene = Scene(("agent", "cube"), (ROBOT, CUBE), 1, PARAMS)
