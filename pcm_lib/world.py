@@ -179,9 +179,9 @@ class World:
         if not self._translates[move]:
             return MoveOutcome(move, np.array([nx, ny, theta]), False)
         # moves.blocked in floats: the same differences, squares, sums and comparisons
-        radius, stop = self._radii[agent], False
+        radius, stop, poses = self._radii[agent], False, self.poses.tolist()
         for o in self._others[agent]:
-            ox, oy = self.poses[o, :2].tolist()
+            ox, oy = poses[o][:2]
             new_d2 = (nx - ox) * (nx - ox) + (ny - oy) * (ny - oy)
             limit = radius + self._radii[o]
             if new_d2 < limit * limit and new_d2 < (x - ox) * (x - ox) + (y - oy) * (y - oy):
