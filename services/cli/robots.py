@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import COUNT
+from .common import COUNT, extra_present
 
 
 def cmd_markers(args: argparse.Namespace) -> int:
@@ -36,13 +36,22 @@ def add_markers(sub: argparse._SubParsersAction) -> None:
     """``pcm markers``."""
     mk = sub.add_parser("markers", help="printable images of the ArUco markers of a marker map")
     mk.add_argument("map", help="a marker map TOML (see services/cozmo_gateway/marker_map.example.toml)")
-    mk.add_argument("--out", required=True)
-    mk.add_argument("--dpi", type=COUNT, default=300)
+    mk.add_argument("--out", required=True, help="directory for the PNGs, one per marker")
+    mk.add_argument("--dpi", type=COUNT, default=300, help="the printer's resolution: sets each PNG's pixels")
     mk.set_defaults(func=cmd_markers)
 
 
 def add_calibrate(sub: argparse._SubParsersAction) -> None:
-    """``pcm calibrate`` (its options are declared by services/cozmo_gateway/calibration)."""
+    """``pcm calibrate`` (its options are declared by services/cozmo_gateway/calibration); frames taken from a
+    robot (``--robot``) need the cozmo extra, checked before anything starts."""
     from ..cozmo_gateway import calibration
 
-    calibration.add_parser(sub)
+    p = calibration.add_parser(sub)
+    calibrate = p.get_default("func")
+
+    def checked(args: argparse.Namespace) -> int:
+        if args.robot and not extra_present("cozmo", "pcm calibrate --robot"):
+            return 2
+        return calibrate(args)
+
+    p.set_defaults(func=checked)

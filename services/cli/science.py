@@ -11,9 +11,7 @@ import time
 from pathlib import Path
 
 from ..runtime.deployment import load_simulated
-
-from ..runtime.node import parse_params
-from .common import COUNT, NATURAL, check_out
+from .common import COUNT, NATURAL, check_out, extra_present, model_params
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
@@ -22,7 +20,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     try:
         load_simulated(args.scenario)
-        params = parse_params(args.param)
+        params = model_params(args.param)
         check_out(Path(args.out))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -44,7 +42,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     try:
-        params = parse_params(args.param)
+        params = model_params(args.param)
         check_out(out)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -113,19 +111,25 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    if not extra_present("cluster", "pcm sweep"):
+        return 2
     from ..science.sweep import main
 
     return main(args)
 
 
 def _experiment_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trials", type=COUNT, default=100)
-    p.add_argument("--seed", type=NATURAL, default=0)
-    p.add_argument("--jobs", type=COUNT, default=os.cpu_count() or 1)
+    p.add_argument("--trials", type=COUNT, default=100, help="trials per condition (the paper: 100)")
+    p.add_argument("--seed", type=NATURAL, default=0,
+                   help="the experiment's seed: trial i runs with a seed drawn from (seed, i), its layout shared by "
+                        "every condition")
+    p.add_argument("--jobs", type=COUNT, default=os.cpu_count() or 1,
+                   help="trials run at once, each in its own process (default: one per core, here %(default)s)")
     p.add_argument("--transport", choices=["direct", "inproc", "zenoh"], default="direct",
                    help="direct: the pure loop (fastest); inproc / zenoh: the services on a bus (same metrics)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="override a model parameter (repeatable)")
+    p.add_argument("--out", required=True, help="directory for metrics.csv, stats.json, figures/ and report.md")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE",
+                   help="override a model parameter, a ModelParams field (repeatable)")
     p.add_argument("--mechanism-trials", type=NATURAL, metavar="N",
                    help="trials per condition whose decisions are probed into mechanisms.csv "
                         "(default 30, at most --trials; 0: no probes)")
@@ -134,7 +138,7 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
 def add_experiment(sub: argparse._SubParsersAction) -> None:
     """``pcm experiment``."""
     e = sub.add_parser("experiment", help="every condition of a scenario for N trials, then statistics")
-    e.add_argument("scenario")
+    e.add_argument("scenario", help="situation1..situation4, crowd, or a scenario TOML file")
     _experiment_args(e)
     e.set_defaults(func=cmd_experiment)
 
@@ -149,14 +153,14 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
 def add_report(sub: argparse._SubParsersAction) -> None:
     """``pcm report``."""
     rp = sub.add_parser("report", help="rebuild stats.json, figures and report.md from metrics.csv")
-    rp.add_argument("directory")
+    rp.add_argument("directory", help="the --out of a pcm experiment or pcm reproduce")
     rp.set_defaults(func=cmd_report)
 
 
 def add_sweep(sub: argparse._SubParsersAction) -> None:
     """``pcm sweep``: parameter sweeps on Dask (services/science/sweep.py, docs/sweeps.md)."""
     sw = sub.add_parser("sweep", help="a grid or SALib design over model parameters, each point an experiment, "
-                                      "on a Dask cluster; --analyse DIR: sensitivity and heat maps")
+                                      "on a Dask cluster (the cluster extra); --analyse DIR: sensitivity and heat maps")
     sw.add_argument("spec", nargs="?", help="the sweep's spec (TOML, docs/sweeps.md)")
     sw.add_argument("--out", help="the sweep's folder (rerun with the same one to resume)")
     sw.add_argument("--scheduler", help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)")

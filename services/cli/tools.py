@@ -13,7 +13,7 @@ from pcm_lib.scenario import ScenarioError
 from ..runtime.bus import BusError, connection_args
 from ..runtime.security import CredentialsError, client_credentials
 from ..runtime.summary import read_summary
-from .common import NATURAL, PORT, SECONDS, number
+from .common import NATURAL, PORT, SECONDS, extra_present, number
 from .run import run_spec
 
 
@@ -73,12 +73,15 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from ..tools.inspection import inspect_table
+    from ..tools.inspection import RecordingError, inspect_table
 
     try:
         print(inspect_table(Path(args.recording)))
     except FileNotFoundError:
         print(f"error: {args.recording}: no such file", file=sys.stderr)
+        return 2
+    except RecordingError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
 
@@ -90,6 +93,8 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    if not extra_present("cozmo", "pcm replay"):  # its robots are driven through pycozmo, fake ones too
+        return 2
     from ..tools.replay import main
 
     return main(args)
@@ -107,7 +112,7 @@ def add_view(sub: argparse._SubParsersAction) -> None:
                                        "scenario's first)")
     v.add_argument("--seed", type=NATURAL, default=None, help="the run's seed, with a scenario (default: the "
                                                                "recording's, else 0)")
-    v.add_argument("--http-port", type=PORT, default=0, help="the page's loopback port (default 0: any free port)")
+    v.add_argument("--http-port", type=PORT, default=0, help="the page's loopback port (0: any free port)")
     v.set_defaults(func=cmd_view, out=None, clock="lockstep", planner="fast", deadline=10.0, period=0.5,
                    param=None, human=None)
 
@@ -117,7 +122,8 @@ def add_replay(sub: argparse._SubParsersAction) -> None:
     rep = sub.add_parser("replay", help="drive robots through a recorded run (the paper's offline mode)")
     rep.add_argument("recording", help="DIR/run.mcap")
     rep.add_argument("--robots", required=True, help="robots.toml: which bodies the robots re-enact")
-    rep.add_argument("--speed", type=SECONDS, default=1.0, help="speed factor on the recording's timing")
+    rep.add_argument("--speed", type=SECONDS, default=1.0,
+                     help="speed factor on the recording's timing (2: twice as fast)")
     rep.add_argument("--pause", type=number(float, 0.0), default=0.0, help="seconds to wait after each tick")
     rep.add_argument("--step", action="store_true", help="wait for Enter before each tick")
     rep.add_argument("--from", dest="from_tick", type=NATURAL, default=0, help="first tick")
@@ -138,6 +144,6 @@ def add_explain(sub: argparse._SubParsersAction) -> None:
     """``pcm explain``."""
     x = sub.add_parser("explain", help="one agent's decision at one tick of a recording, in words and numbers")
     x.add_argument("recording", help="a run.mcap (its continuations follow) or a run directory")
-    x.add_argument("--agent", required=True)
-    x.add_argument("--tick", type=int, required=True)
+    x.add_argument("--agent", required=True, help="the agent whose decision is told (e.g. agent1)")
+    x.add_argument("--tick", type=int, required=True, help="the tick of the decision (pcm inspect lists them)")
     x.set_defaults(func=cmd_explain)

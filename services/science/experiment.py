@@ -146,7 +146,7 @@ def run_tasks(tasks: list[tuple[str, int]], jobs: int, desc: str, quiet: bool, f
     """``fn(*args_of(cond, trial))`` for every (condition, trial) of ``tasks``, in ``jobs`` processes
     (this one when ``jobs`` <= 1), with a progress bar; results by task."""
     results: dict[tuple[str, int], list[list]] = {}
-    bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=quiet, dynamic_ncols=True)
+    bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=quiet or None, dynamic_ncols=True)
     try:
         if jobs <= 1:
             for task in tasks:

@@ -435,7 +435,7 @@ def run_sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = No
                            for t in todo]
                 mine = {f.key for f in futures}
                 bar = tqdm(total=len(tasks), initial=summary["skipped"], desc=spec.name, unit="task",
-                           disable=quiet, dynamic_ncols=True)
+                           disable=quiet or None, dynamic_ncols=True)  # None: no bar off a terminal
                 try:
                     for fut in as_completed(futures):
                         try:
