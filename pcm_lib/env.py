@@ -43,8 +43,14 @@ import math
 from pathlib import Path
 
 import numpy as np
-from gymnasium import spaces
-from pettingzoo import ParallelEnv
+
+try:
+    from gymnasium import spaces
+    from pettingzoo import ParallelEnv
+except ImportError as exc:  # the optional 'env' extra
+    raise ImportError(f"pcm_lib.env needs the env extra ({exc.name or 'gymnasium, pettingzoo'} is not installed); "
+                      "install it with: bash scripts/bootstrap.sh env  (or: pip install 'pcm[env]')",
+                      name=exc.name) from exc
 
 from .beliefs import Sighting
 from .mind import Decision, Mind
