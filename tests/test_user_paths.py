@@ -125,17 +125,25 @@ def test_an_out_holding_a_run_is_refused_unless_overwrite_which_replaces_it(tmp_
     for f in recorded.iterdir():
         (out / f.name).write_bytes(f.read_bytes())
     (out / "notes.txt").write_text("mine")
-    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    (out / "truth-agent1.jsonl").write_text('{"t": 0.0}\n')  # a simulated robot's log, appended to by a run
+    (out / "checkpoints").mkdir()
+    (out / "checkpoints" / "agent1.json").write_text("{}")
+
+    def files() -> dict:
+        return {str(f.relative_to(out)): f.read_bytes() for f in out.rglob("*") if f.is_file()}
+
+    before = files()
     line = refused(pcm("run", "situation1", "--transport", "direct", "--out", str(out)), f"--out {out}",
-                   "run.mcap, summary.json, trajectory.json", "--overwrite")
+                   "run.mcap, summary.json, trajectory.json, truth-agent1.jsonl, checkpoints/agent1.json",
+                   "--overwrite")
     assert "holds a former run" in line
-    assert {f.name: f.read_bytes() for f in out.iterdir()} == before  # nothing touched
+    assert files() == before  # nothing touched
     # a bad option with --overwrite removes nothing either: the checks come first
     refused(pcm("run", "situation1", "--transport", "direct", "--param", "dp=3", "--overwrite", "--out", str(out)))
-    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    assert files() == before
     r = pcm("run", "situation1", "--transport", "direct", "--overwrite", "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert sorted(f.name for f in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.json"]
+    assert sorted(files()) == ["notes.txt", "summary.json", "trajectory.json"]
     assert json.loads((out / "summary.json").read_text())["transport"] == "direct"
     last = r.stdout.splitlines()[-1]
     assert last.endswith(f"summary.json, trajectory.json in {out}") and "run.mcap" not in last

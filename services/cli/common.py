@@ -124,17 +124,19 @@ def check_out(out: Path) -> Path | None:
     return first_new
 
 
-RUN_FILES = ("summary.json", "trajectory.json")  # a run's files beside its recording set (run.mcap, run.1.mcap, ...)
+# a run's files beside its recording set (run.mcap, run.1.mcap, ...): the summary, the trajectory, each
+# simulated robot's true poses (appended to), the services' checkpoints
+RUN_FILES = ("summary.json", "trajectory.json", "truth-*.jsonl", "checkpoints/*.json")
 
 
 def run_files(out: Path) -> list[Path]:
-    """The files of a former run in ``out``: its recording set, summary.json and trajectory.json."""
+    """The files of a former run in ``out``: its recording set and ``RUN_FILES``."""
     from ..runtime.recorder import recording_files
 
     out = Path(out)
     if not out.is_dir():
         return []
-    return recording_files(out / "run.mcap") + [out / n for n in RUN_FILES if (out / n).exists()]
+    return recording_files(out / "run.mcap") + [f for pattern in RUN_FILES for f in sorted(out.glob(pattern))]
 
 
 def check_fresh(out: Path, overwrite: bool) -> None:
@@ -142,8 +144,9 @@ def check_fresh(out: Path, overwrite: bool) -> None:
     or ``pcm view`` read a mix), unless ``overwrite``: then those files are removed."""
     held = run_files(out)
     if held and not overwrite:
-        raise OutputError(f"--out {out}: holds a former run ({', '.join(f.name for f in held)}); give another "
-                          "--out, or --overwrite to replace it")
+        names = ", ".join(str(f.relative_to(out)) for f in held)
+        raise OutputError(f"--out {out}: holds a former run ({names}); give another --out, or --overwrite to "
+                          "replace it")
     for f in held:
         f.unlink()
 

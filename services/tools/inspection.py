@@ -36,9 +36,10 @@ def torn_notes(files: list[Path], last_tick: int | None) -> list[str]:
     notes = []
     for i, f in enumerate(files):
         info = recording_info(f)
-        if not (info["torn_tail"] or not info["summary"]):
+        if info["summary"] and not info["torn_tail"]:
             continue
-        what = "its tail is torn (an unfinished record)" if info["torn_tail"] else "it was never finished (no summary)"
+        what = ("its tail is torn (an unfinished record)" if info["torn_tail"]
+                else "unfinished (no summary: its recorder stopped)")
         if i + 1 < len(files):
             notes.append(f"# {f.name}: {what}; {files[i + 1].name} continues the recording")
         else:
