@@ -74,7 +74,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=os.environ.get("PCM_LOG_LEVEL", "WARNING"), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     created = None
     try:
-        if getattr(args, "robots", None) and args.service is None or args.service == "gateway":  # the gateway drives pycozmo
+        launches_robots = getattr(args, "robots", None) and args.service is None and args.transport == "zenoh"
+        if launches_robots or args.service == "gateway":  # a gateway drives its robot, fake or real, with pycozmo
             require_extra("cozmo", "--robots" if args.service is None else "--service gateway")
         spec, resolved = run_spec(args, check_run_id(args.run_id) if args.run_id is not None else new_run_id())
         setup, initial, deployment = resolved
