@@ -6,10 +6,15 @@ either works or says in one line what is wrong and how to mend it (exit 2).  Eve
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
+import os
+import pty
 import re
+import struct
 import subprocess
 import sys
+import termios
 import tomllib
 from pathlib import Path
 
@@ -219,10 +224,28 @@ def test_a_person_on_an_entity_line_is_pointed_to_the_agents_table(tmp_path):
             'kind = "human" in its [[agents]] table')
 
 
-def test_an_experiment_off_a_terminal_writes_no_progress_bar(tmp_path):
-    out = tmp_path / "exp"
-    r = pcm("experiment", short_scenario(tmp_path, "situation1", 25), "--trials", "2", "--jobs", "1",
-            "--mechanism-trials", "0", "--out", str(out))
+def test_an_experiment_shows_its_progress_bar_on_a_terminal_only(tmp_path):
+    args = [short_scenario(tmp_path, "situation1", 25), "--trials", "2", "--jobs", "1", "--mechanism-trials", "0"]
+    r = pcm("experiment", *args, "--out", str(tmp_path / "pipe"))
     assert r.returncode == 0, r.stderr
     assert "\r" not in r.stderr and "run/s" not in r.stderr and "s/run" not in r.stderr, r.stderr[:300]
-    assert (out / "metrics.csv").exists()
+    assert (tmp_path / "pipe" / "metrics.csv").exists()
+    primary, secondary = pty.openpty()  # stderr a terminal of 100 columns: the bar is drawn there
+    fcntl.ioctl(secondary, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "experiment", *args, "--out",
+                                 str(tmp_path / "tty")], stdout=subprocess.DEVNULL, stderr=secondary, cwd=ROOT)
+        os.close(secondary)  # the child holds the terminal's other end now: its exit ends the reads
+        seen = b""
+        while True:
+            try:
+                chunk = os.read(primary, 65536)
+            except OSError:  # EIO: the other end is closed, all read
+                break
+            if not chunk:
+                break
+            seen += chunk
+        assert proc.wait(timeout=120) == 0
+    finally:
+        os.close(primary)
+    assert b"\r" in seen and b"6/6" in seen, seen[-300:]
