@@ -5,30 +5,23 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from .common import COUNT, extra_present
 
 
 def cmd_markers(args: argparse.Namespace) -> int:
-    """Printable PNGs of every marker of a map, at a given resolution, with their white margin."""
-    import cv2
-
-    from ..cozmo_gateway.markers import MarkerMap, MarkerMapError, marker_image
+    """Printable PNGs of every marker of a map at a given resolution: the square in its white quiet zone,
+    labelled outside it (id, dictionary, side, where it goes on the map, the up edge), the dpi in the file."""
+    from ..cozmo_gateway.marker_print import write_markers
+    from ..cozmo_gateway.markers import MarkerMap, MarkerMapError
 
     try:
         marker_map = MarkerMap.from_toml(args.map)
     except MarkerMapError as exc:  # the file, the field and the problem (a missing file too)
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for m in marker_map:
-        side_px = int(round(m.side_m / 0.0254 * args.dpi))
-        img = marker_image(marker_map.dictionary, m.marker_id, side_px, quiet_zone_px=max(1, side_px // 4))
-        path = out / f"marker_{m.marker_id:03d}.png"
-        cv2.imwrite(str(path), img)
-        print(f"{path}: print at {args.dpi} dpi, black square {m.side_m * 1000:.1f} mm")
+    for line in write_markers(marker_map, args.out, args.dpi):
+        print(line)
     return 0
 
 
