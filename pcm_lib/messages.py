@@ -2,8 +2,15 @@
 
 Every message carries its schema name and version, the run id, the tick and its
 sender.  Decoding is strict: unknown fields, wrong types, out-of-range values,
-another schema or another version are rejected with ``MessageError``; services
-count and log rejections and go on.  The key expressions live in ``topics``.
+another schema or a version this build does not read are rejected with
+``MessageError``; services count and log rejections and go on.  The key
+expressions live in ``topics``.
+
+Versions: a field added with a default raises ``SCHEMA_VERSION`` (what this
+build writes) and keeps the older versions in ``READ_VERSIONS`` (a message of
+an older build decodes with the new field at its default); an older build
+refuses the newer version by its number.  Version 2 added ``WorldState.moves``
+and the ``mind_digest`` of ``Diagnostics`` and ``MindMsg``.
 """
 
 from __future__ import annotations
@@ -13,7 +20,8 @@ from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READ_VERSIONS = (1, 2)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Pose = tuple[Finite, Finite, Finite]
@@ -49,8 +57,8 @@ class Message(BaseModel):
     @field_validator("version")
     @classmethod
     def _version(cls, v: int) -> int:
-        if v != SCHEMA_VERSION:
-            raise ValueError(f"unsupported schema version {v} (this build speaks {SCHEMA_VERSION})")
+        if v not in READ_VERSIONS:
+            raise ValueError(f"unsupported schema version {v} (this build reads {', '.join(map(str, READ_VERSIONS))})")
         return v
 
     def encode(self) -> bytes:
@@ -92,6 +100,9 @@ class WorldState(Message):
     poses: dict[str, Pose]
     held: list[str] = []
     acted: list[str] = Field(default_factory=list, description="agents whose move of the previous tick arrived")
+    moves: dict[str, str] = Field(default_factory=dict,
+                                  description="the move the world applied of each agent that acted at the previous "
+                                              "tick (version 2; empty in version 1)")
     blocked: list[str] = Field(default_factory=list, description="agents whose previous move was blocked")
     down: list[str] = Field(default_factory=list,
                             description="services the world waited for in vain at the previous tick (perception, "
@@ -145,6 +156,9 @@ class Diagnostics(Message):
     prefs: list[list[Finite]]
     believed: dict[str, Pose]
     heard: dict[str, Finite] = Field(default_factory=dict, description="the others' valence this tick used")
+    mind_digest: str | None = Field(None, max_length=64,
+                                    description="the digest of the parameters the agent's mind was launched with "
+                                                "(version 2; None in version 1)")
 
 
 class MindStep(BaseModel):
@@ -198,6 +212,9 @@ class MindMsg(Message):
     prefs: list[list[Finite]] = Field(description="(A, E) p_{s,a,e} the plan used")
     certainty: list[list[Finite]] = Field(description="(A, E) c_{s,a,e} of the last update of row a (0: never)")
     certainty_tick: list[int] = Field(description="(A,) the tick of row a's last update (-1: never)")
+    mind_digest: str | None = Field(None, max_length=64,
+                                    description="the digest of the parameters the agent's mind was launched with "
+                                                "(version 2; None in version 1)")
 
 
 class Status(Message):

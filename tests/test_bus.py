@@ -251,13 +251,16 @@ def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path):
 
 
 def test_a_killed_recorder_leaves_a_readable_recording(tmp_path):
-    s = spec(tmp_path, "situation1", "dp1", 6, clock="realtime", period_s=0.05)
+    s = spec(tmp_path, "situation1", "dp1", 12, clock="realtime", period_s=0.05)
+
+    def on_disk(mcap: Path) -> int:  # the messages the file holds now (schemas alone are some 40 KB)
+        return sum(1 for _ in read_messages(mcap)) if mcap.exists() and mcap.stat().st_size > 64 * 1024 else 0
 
     async def go():
         launcher = Launcher(s, quiet=True, max_restarts=0)
         task = asyncio.ensure_future(launcher.run())
         mcap = s.out / "run.mcap"
-        await _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 64 * 1024, 60)
+        await _wait_for(lambda: on_disk(mcap) > 50, 60)
         launcher.supervisor.procs["recorder"].process.send_signal(signal.SIGKILL)
         return await task
 

@@ -104,42 +104,50 @@ def test_killed_agent_restarts_rejoins_and_the_run_completes(tmp_path, scenario,
     assert_bit_for_bit(load_trajectory(s.out / "run.mcap").json_rows(), undisturbed)  # repeats read as once
 
 
-def hold_before(monkeypatch, tmp_path: Path, agent: str, tick: int, kind: str = "diagnostics") -> Path:
-    """Launch ``agent``'s first process held after its move of ``tick``, before its message ``kind``
-    (``diagnostics``: nothing of its record has gone out; ``mind``: its diagnostics have) of it
-    (fixtures/held_before_record.py); the file that exists once it is held."""
-    marker = tmp_path / f"held-{agent}"
+def wrap_agent(monkeypatch, agent: str, fixture: str, *args: str) -> None:
+    """Launch every process of ``agent`` through ``tests/fixtures/<fixture>`` with ``args`` before its
+    command line: a wrapper that alters that process alone, from outside the service's code."""
     argv_of = Launcher._argv
 
-    def held_argv(self, service, endpoint, who=None):
+    def wrapped_argv(self, service, endpoint, who=None):
         argv = argv_of(self, service, endpoint, who)
         if who != agent or service != "agent":
             return argv
         assert argv[1:3] == ["-m", "services.cli"]
-        return [argv[0], str(ROOT / "tests" / "fixtures" / "held_before_record.py"), agent, str(tick), kind,
-                str(marker)] + argv[3:]
+        return [argv[0], str(ROOT / "tests" / "fixtures" / fixture), *args] + argv[3:]
 
-    monkeypatch.setattr(Launcher, "_argv", held_argv)
+    monkeypatch.setattr(Launcher, "_argv", wrapped_argv)
+
+
+def hold_before(monkeypatch, tmp_path: Path, agent: str, tick: int, kind: str = "diagnostics") -> Path:
+    """Launch ``agent``'s first process held part-way through saying ``tick``: before its message ``kind``
+    of it (``diagnostics``: nothing of the tick has gone out; ``mind``: its diagnostics have; ``move``: its
+    diagnostics, mind and valence have) (fixtures/held_before_record.py); the file that exists once it is
+    held."""
+    marker = tmp_path / f"held-{agent}"
+    wrap_agent(monkeypatch, agent, "held_before_record.py", agent, str(tick), kind, str(marker))
     return marker
 
 
-@pytest.mark.parametrize("held_at", ["diagnostics", "mind"])
-def test_an_agent_killed_between_its_move_and_its_record_says_the_record_when_it_is_back(
+@pytest.mark.parametrize("held_at", ["diagnostics", "mind", "move"])
+def test_an_agent_killed_part_way_through_saying_its_tick_says_it_all_when_it_is_back(
         tmp_path, scenario, undisturbed, monkeypatch, held_at):
-    """agent1 is held after its move of tick 6, before its diagnostics (or its mind) go out, and killed
-    once the world has moved on to tick 7: the world counted the move, the restarted agent gets tick 7's
-    observation.  Resumed, it says its last tick again before it decides the next: the recording holds
-    every tick's diagnostics and mind of the undisturbed run, what had gone out of tick 6 twice (a
-    repeat), and what reads the recording (``pcm inspect``'s trajectory) gives the undisturbed rows."""
+    """agent1 is held part-way through saying tick 6 (before its diagnostics, its mind or its move) and
+    killed there.  Its record goes out before its move, so the world is still waiting for the move;
+    restarted, the agent resumes and says tick 6 again, all of it, in order: the world applies the move
+    within the deadline, the recording holds every tick's diagnostics and mind of the undisturbed run,
+    what had gone out of tick 6 twice (a repeat), and what reads the recording (``pcm inspect``'s
+    trajectory) gives the undisturbed rows."""
     held_tick = 6
     marker = hold_before(monkeypatch, tmp_path, "agent1", held_tick, held_at)
 
     async def fault(launcher: Launcher) -> None:
-        assert marker.exists(), "agent1 was not held at its record of the tick the world ended"
+        await _until(marker.exists)
+        assert held_tick + 1 not in launcher.state_times, "the world ended the tick without agent1's move"
         await kill("agent:agent1")(launcher)
 
-    s = spec_for(tmp_path, scenario, "kill-before-record")
-    rc, launcher, summary, rows = run_with_fault(s, fault, held_tick + 1)
+    s = spec_for(tmp_path, scenario, "kill-part-way")
+    rc, launcher, summary, rows = run_with_fault(s, fault, held_tick)
     assert summary["processes"]["agent:agent1"]["restarts"] == 1
     assert rc == 0 and summary["completed"], summary
     assert_bit_for_bit(rows, undisturbed)
@@ -148,26 +156,30 @@ def test_an_agent_killed_between_its_move_and_its_record_says_the_record_when_it
                  for sch in ("pcm.Move", "pcm.Diagnostics", "pcm.Mind")}
     for sch, ticks in of_agent1.items():
         assert set(ticks) == set(range(ITERATIONS)), sch
-    said_twice = {"pcm.Move": 2, "pcm.Diagnostics": 2 if held_at == "mind" else 1, "pcm.Mind": 1}
+    said_twice = {"pcm.Move": 1, "pcm.Diagnostics": 1 if held_at == "diagnostics" else 2,
+                  "pcm.Mind": 2 if held_at == "move" else 1}
     assert {sch: ticks.count(held_tick) for sch, ticks in of_agent1.items()} == said_twice
     assert_bit_for_bit(load_trajectory(s.out / "run.mcap").json_rows(), undisturbed)
 
 
-def test_a_move_applied_without_the_mind_s_record_is_not_a_completed_run(tmp_path, scenario, monkeypatch):
-    """agent1 is held after its move of the last tick, before its record, until the run is over: the
-    world plays every tick, but the summary names the tick and the agent whose record never came."""
+def test_an_agent_held_before_its_record_has_its_move_never_applied(tmp_path, scenario, monkeypatch):
+    """agent1 is held before its diagnostics of the last tick until the run is over: its record goes out
+    before its move, so the world never applies a move whose record did not go out; the tick ends at the
+    deadline without agent1's decision, and the summary names the tick and the agent."""
     last = ITERATIONS - 1
     marker = hold_before(monkeypatch, tmp_path, "agent1", last)
 
     async def nothing(launcher: Launcher) -> None:
         pass
 
-    s = spec_for(tmp_path, scenario, "held-at-the-end")
+    s = spec_for(tmp_path, scenario, "held-at-the-end", deadline_s=3.0)
     rc, launcher, summary, rows = run_with_fault(s, nothing, 1)
     assert marker.exists()
     assert rc == 1 and not summary["completed"] and summary["ticks_completed"] == ITERATIONS
-    assert [(i["tick"], i["unrecorded"]) for i in summary["incidents"]] == [(last, ["agent1"])]
-    assert all(not i["no_decision"] for i in summary["incidents"])
+    assert [(i["tick"], i["no_decision"]) for i in summary["incidents"]] == [
+        (last, {"agent1": "no move before the deadline"})]
+    assert all(not i["unrecorded"] and not i["mind_unrecorded"] and not i["misrecorded"]
+               for i in summary["incidents"])
     assert rows[last]["agent1"] is None and all(r["agent1"] is not None for r in rows[:last])
 
 

@@ -1,9 +1,12 @@
 """The agent service: one process, one mind.
 
 It hears only its own observations and the valence the others express; it
-publishes its move, its valence, its diagnostics and its mind (the imagined path,
-the first moves' FE, the attributed worlds and preferences: ``pcm.Mind``), which
-only recorders, the view and ``pcm explain`` read.
+publishes its diagnostics and its mind (the imagined path, the first moves' FE,
+the attributed worlds and preferences: ``pcm.Mind``), which only recorders, the
+launcher, the view and ``pcm explain`` read, then its valence and its move.  The
+record goes first: the world never applies a move of a live agent whose record of
+the tick has not gone out before it.  Both records carry the digest of the
+parameters the mind was launched with (``identity.mind_digest``).
 
 Restart means resume: after each decision, and before saying anything, the
 agent writes a checkpoint holding its whole mind (beliefs, attributed models,
@@ -11,12 +14,11 @@ preferences, tie-breaking generator), the valences it heard and what it is
 about to say.  A restarted agent resumes from it; when it receives again the
 observation of a tick it has already decided (the world and perception repeat
 the current tick when a service rejoins), it says again what it said then: its
-last two valences, its move, its diagnostics and its mind.  A resumed agent
-says it again on its first observation, whatever its tick: killed after its
-move and before its record, it finds the world a tick further on.  So a peer
-that lost a valence, the world that lost a move, a recorder that lost a mind's
-record and a restarted recorder all get them, and a restarted agent decides
-exactly as the undisturbed one would have.
+diagnostics, its mind, its last two valences and its move.  A resumed agent
+says it again on its first observation, whatever its tick: what it had said
+before it died is unknown to it.  So a peer that lost a valence, the world that
+lost a move, a recorder that lost a mind's record and a restarted recorder all
+get them, and a restarted agent decides exactly as the undisturbed one would have.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from pcm_lib.simulation import agent_seeds
 
 from ..runtime.base import wait_until, write_atomic
 from ..runtime.bus import Bus
+from .identity import mind_digest
 from .port import AgentPort
 
 
@@ -45,11 +48,12 @@ class AgentService(AgentPort):
         sc = setup.scene
         seeds = agent_seeds(seed, sc.n_agents)
         self.mind = Mind(sc, self.index, setup.specs[self.index], initial, setup.kinds, seeds[self.index], planner)
+        self.digest = mind_digest(setup, agent, initial, seed, planner)
         self.checkpoint = checkpoint
         self.checkpoint_failing = False
         self.valence_timeout_s = valence_timeout_s
         self.heard: dict[str, dict[int, float]] = {a: {} for a in self.others}
-        self.said: list[tuple[str, bytes]] = []  # (key, payload) of the last decision, said again on request
+        self.said: list[tuple[str, bytes]] = []  # (key, payload) of the last decision, in the order said
         self.valences_said: dict[int, bytes] = {}  # own valences of the last two ticks
         saved = json.loads(checkpoint.read_text()) if checkpoint is not None and checkpoint.exists() else None
         if saved is not None and saved.get("run_id") != run_id:
@@ -94,7 +98,7 @@ class AgentService(AgentPort):
         self._news.set()  # a waiting decision re-checks whether the world moved on
 
     def act(self, obs: Observation) -> None:
-        """Decide the tick, checkpoint, then say it: valence, move, diagnostics, mind."""
+        """Decide the tick, checkpoint, then say it: diagnostics, mind, valence, move."""
         t = obs.tick
         sights = self.sightings_of(obs)
         heard = {self.names.index(a): self._heard_at(a, t - 1) for a in self.others}
@@ -106,10 +110,10 @@ class AgentService(AgentPort):
             **common, fe=d.fe, plan_fe=d.plan_fe, valence=d.valence, e_pos=d.e_pos, e_neg=d.e_neg, move=d.move_name,
             mu=d.mu.tolist(), sigma=d.sigma.tolist(), prefs=d.prefs.tolist(),
             believed={n: tuple(map(float, p)) for n, p in zip(self.names, own)},
-            heard={self.names[j]: float(v) for j, v in heard.items()})
-        mind = MindMsg.make(**common, **imagination(self.mind, d))
-        self.said = [valence, move, (topics.diagnostics(self.run_id, self.name), diag.encode()),
-                     (topics.mind(self.run_id, self.name), mind.encode())]
+            heard={self.names[j]: float(v) for j, v in heard.items()}, mind_digest=self.digest)
+        mind = MindMsg.make(**common, **imagination(self.mind, d), mind_digest=self.digest)
+        self.said = [(topics.diagnostics(self.run_id, self.name), diag.encode()),
+                     (topics.mind(self.run_id, self.name), mind.encode()), valence, move]
         self.valences_said = {k: v for k, v in self.valences_said.items() if k == t - 1} | {t: valence[1]}
         if self.checkpoint is not None:
             latest = {a: {str(t): v[t] for t in sorted(v)[-2:]} for a, v in self.heard.items()}
@@ -130,12 +134,15 @@ class AgentService(AgentPort):
             self.bus.publish(key, payload)
 
     def say_again(self) -> None:
-        """What the last decision said, again: the last two valences first, then the move, diagnostics and mind."""
-        key = topics.valence(self.run_id, self.name)
-        for t in sorted(self.valences_said):
-            self.bus.publish(key, self.valences_said[t])
-        for key, payload in self.said[1:]:
-            self.bus.publish(key, payload)
+        """What the last decision said, again, in the order said: its diagnostics and mind, then the last two
+        valences, then the move."""
+        valence = topics.valence(self.run_id, self.name)
+        for key, payload in self.said:
+            if key == valence:
+                for t in sorted(self.valences_said):
+                    self.bus.publish(key, self.valences_said[t])
+            else:
+                self.bus.publish(key, payload)
 
     async def run(self) -> int:
         self.declare()
@@ -144,8 +151,8 @@ class AgentService(AgentPort):
             while not self.queue.empty():  # back from a stop: only the newest observation is current
                 obs = max(obs, self.queue.get_nowait(), key=lambda o: (o.done, o.tick))
             if self.unsaid or obs.tick == self.mind.tick:
-                # resumed (its record of the tick may have died with it, though the world counted the move
-                # and moved on, even to its end), or the tick is being repeated for someone who missed it
+                # resumed (it cannot know how much of its last tick went out before it died: all of it may
+                # have, and the world moved on, even to its end), or the tick is repeated for someone who missed it
                 self.say_again()
                 self.unsaid = False
             if obs.done:

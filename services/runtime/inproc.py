@@ -7,12 +7,14 @@ import sys
 import time
 
 from ..agent.human import HumanService
+from ..agent.identity import run_minds
 from ..agent.service import AgentService
 from ..perception.service import PerceptionService
 from ..tools.foxglove import foxglove_tap
 from ..world.service import WorldService
 from .bus import Hub, InProcBus
 from .deployment import check_transport
+from .integrity import RecordCheck
 from .node import Resolved, RunSpec, resolve
 from .recorder import McapLog, clear_recording
 from .summary import run_summary, tick_incidents, undecided_ticks, write_outputs
@@ -50,6 +52,8 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
     scripts = scripts or {}
     table = TickTable(list(setup.scene.names[: setup.scene.n_agents]), quiet, tuple(scripts))
     hub.taps.append(table.feed)
+    records = RecordCheck(run_minds(setup, initial, spec.seed, spec.planner, tuple(scripts)))
+    hub.taps.append(records.feed)
     hub.taps.extend(taps or [])
     buses = []
 
@@ -79,7 +83,7 @@ async def run_inproc(spec: RunSpec, quiet: bool = False, record: bool = True,
             mcap.close()
     table.finish()
     # a scripted person always acts; an agent without its move at a tick (real time: late) voids completion
-    incidents = tick_incidents(table.trajectory, setup.iterations, tuple(scripts))
+    incidents = tick_incidents(table.trajectory, setup.iterations, tuple(scripts), records=records)
     completed = ticks == setup.iterations and not undecided_ticks(incidents)
     if not record:
         return (0 if completed else 1), table.rows

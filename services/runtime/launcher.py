@@ -13,7 +13,8 @@ the lockstep world waits for them), fails the run at once with one line when
 a process cannot come back (no restart left, or it died before joining),
 stops everything cleanly on Ctrl-C, prints each tick as it completes, and
 writes ``summary.json`` beside the recording: per tick, which agent had no
-decision of its own and which service was down, and why.  Its children die
+decision of its own, whose records disagree with what happened or come from
+another mind than the one launched (``integrity``), which service was down, and why.  Its children die
 with it (Linux parent-death signal, ``procs.spawn``).
 
 The launcher only wires the run's parts: the processes' supervision
@@ -37,8 +38,10 @@ from pcm_lib import topics
 from pcm_lib.messages import MessageError, Status, WorldState
 from pcm_lib.trajectory import Trajectory
 
+from ..agent.identity import run_minds
 from ..agent.person_page import HttpPortError, http_port_error
 from .bus import ZenohBus, open_router, zenoh_config
+from .integrity import RecordCheck
 from .node import Resolved, RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
 from .recorder import clear_recording
@@ -123,6 +126,8 @@ class Launcher:
         self.interrupted = False
         self.state_times: dict[int, float] = {}  # when each tick's state was first heard
         self.supervisor = Supervisor(max_restarts, self._tick_of)
+        # what the run's records say against what happened, by the minds this run launches
+        self.records = RecordCheck(run_minds(setup, self.initial, spec.seed, spec.planner, self.humans))
 
     def _argv(self, kind: str, endpoint: str, agent: str | None = None) -> list[str]:
         """The command line of the service ``kind`` (of ``agent``): the run's options, and its own."""
@@ -196,7 +201,7 @@ class Launcher:
         """The run's outcome, written to summary.json: its exit code."""
         ticks = self._ticks(table.trajectory)
         outages = self.supervisor.spans()
-        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, outages)
+        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, outages, self.records)
         completed = (world_rc == 0 and not self.interrupted and self.supervisor.failure is None
                      and ticks == self.iterations and not undecided_ticks(incidents) and not self.recording_errors)
         for why in self.recording_errors:
@@ -220,6 +225,9 @@ class Launcher:
         bus.subscribe(topics.world_state(s.run_id), self._on_state)
         bus.subscribe(topics.world_state(s.run_id), table.feed)
         bus.subscribe(f"{topics.root(s.run_id)}/agent/*/diagnostics", table.feed)
+        for key in (topics.world_state(s.run_id), f"{topics.root(s.run_id)}/agent/*/diagnostics",
+                    topics.all_minds(s.run_id)):
+            bus.subscribe(key, self.records.feed)
         if self.humans:
             bus.subscribe(topics.all_moves(s.run_id), table.feed)
             bus.subscribe(topics.all_valences(s.run_id), table.feed)

@@ -10,8 +10,9 @@ token; it may hear what its service subscribes to and nothing else:
   open yet holds the deadline) and the physical bodies' poses and outcomes.
 - ``perception``: publishes each agent's observation; hears the world state.
 - ``recorder``: hears everything of the run; publishes only its status and token.
-- ``launcher``: hears the world state, moves, valences, diagnostics and statuses
-  (its table and summary); publishes its status and token.
+- ``launcher``: hears the world state, moves, valences, diagnostics, minds and
+  statuses (its table and summary, whose check of the records reads the minds'
+  records); publishes its status and token.
 - each agent ``<id>`` (a mind or a person in its place): publishes its move,
   valence, diagnostics and mind; hears its own observation and every valence.
 - each gateway ``gateway-<body>``: publishes its body's pose and outcomes; hears
@@ -88,7 +89,7 @@ def user_rights(run_id: str, user: str, agents: list[str], robots: list[str] = (
     elif user == "launcher":
         pubs = []
         subs = [topics.world_state(r), topics.all_moves(r), topics.all_valences(r), f"{topics.root(r)}/agent/*/diagnostics",
-                f"{topics.root(r)}/status/*"]
+                topics.all_minds(r), f"{topics.root(r)}/status/*"]
     elif user == VIEW_USER:
         own, pubs = [], []
         subs = [topics.world_state(r), topics.all_moves(r), topics.all_valences(r),

@@ -12,15 +12,22 @@ from pathlib import Path
 from pcm_lib.trajectory import Trajectory
 
 from .base import write_atomic
+from .integrity import RecordCheck
 from .node import RunSpec
 from .recorder import recording_files, recording_info
 
 
+#: the fields of an incident that void a run's completion: each says what of a tick is not as it happened
+VOIDING = ("no_decision", "unrecorded", "mind_unrecorded", "misrecorded", "foreign", "waited_in_vain")
+
+
 def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = (),
-                   spans: list[dict] = ()) -> list[dict]:
+                   spans: list[dict] = (), records: RecordCheck | None = None) -> list[dict]:
     """Per tick with anything amiss: agents without a decision of their own (and why), agents whose
     move the world applied but whose mind's record of the tick (its diagnostics) never came
-    (``unrecorded``: the row of such a tick is not the mind's), services down.
+    (``unrecorded``: the row of such a tick is not the mind's), services down; with ``records`` (the
+    run's ``RecordCheck``), the records that disagree with what happened (``RecordCheck.amiss``:
+    ``mind_unrecorded``, ``misrecorded``, ``foreign``).
 
     ``spans``: the outages (service, why, from_tick, to_tick) of the run's processes.
     """
@@ -31,7 +38,8 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
         if tk is None or not tk.ended:
             if (tk is not None and tk.poses is not None) or t == 0:
                 out.append({"tick": t, "no_decision": {a: "the tick never ended" for a in traj.agents},
-                            "unrecorded": [], "timed_out_humans": [], "waited_in_vain": [], "down": down_now})
+                            "unrecorded": [], "timed_out_humans": [], "waited_in_vain": [], "down": down_now,
+                            "mind_unrecorded": [], "misrecorded": {}, "foreign": {}})
             break
         acted = set(tk.acted)
         no_decision = {a: (f"{a} down: {down_now[a]}" if a in down_now else "no move before the deadline")
@@ -39,24 +47,39 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
         timed_out = [a for a in traj.agents if a not in acted and a in humans]
         unrecorded = [a for a in traj.agents if a in acted and a not in humans
                       and not (a in tk.agents and tk.agents[a].diagnosed)]
-        if no_decision or unrecorded or timed_out or tk.down or down_now:
-            out.append({"tick": t, "no_decision": no_decision, "unrecorded": unrecorded, "timed_out_humans": timed_out,
-                        "waited_in_vain": list(tk.down), "down": down_now})
+        amiss = records.amiss(t, tk.acted) if records is not None else {
+            "mind_unrecorded": [], "misrecorded": {}, "foreign": {}}
+        incident = {"tick": t, "no_decision": no_decision, "unrecorded": unrecorded, "timed_out_humans": timed_out,
+                    "waited_in_vain": list(tk.down), "down": down_now, **amiss}
+        if any(incident[k] for k in VOIDING) or timed_out or down_now:
+            out.append(incident)
     return out
 
 
 def undecided_ticks(incidents: list[dict]) -> list[int]:
     """The ticks of ``incidents`` (``tick_incidents``) without every agent's decision of its own, without
-    a mind's record of a move applied, or without a service the world waited for: a completed run has none."""
-    return [i["tick"] for i in incidents if i["no_decision"] or i["unrecorded"] or i["waited_in_vain"]]
+    a true record of it by the mind the run names, or without a service the world waited for: a completed
+    run has none."""
+    return [i["tick"] for i in incidents if any(i[k] for k in VOIDING)]
+
+
+def what_amiss(incident: dict) -> str:
+    """The first thing amiss with an incident's tick that voids the run, in a few words."""
+    for key, why in (("no_decision", None), ("unrecorded", "its diagnostics never came"),
+                     ("mind_unrecorded", "its mind record never came"), ("misrecorded", None), ("foreign", None)):
+        for agent in incident[key]:
+            return f"{agent}: {why or incident[key][agent]}"
+    return f"the world ended it without {', '.join(incident['waited_in_vain'])}"
 
 
 def shortfall(ticks: int, iterations: int, incidents: list[dict]) -> str:
-    """Why a run did not complete, in one line: ticks short, ticks without a decision, a record or a service."""
-    bad = undecided_ticks(incidents)
+    """Why a run did not complete, in one line: ticks short; ticks without every agent's decision, a true
+    record of it or a service, and what is amiss with the first."""
+    bad = [i for i in incidents if any(i[k] for k in VOIDING)]
     parts = [f"{ticks} of {iterations} ticks"] if ticks != iterations else []
     if bad:
-        parts.append(f"{len(bad)} ticks without every agent's decision, record or service (first {bad[0]})")
+        parts.append(f"{len(bad)} ticks without every agent's decision, a true record of it or a service "
+                     f"(first {bad[0]['tick']}, {what_amiss(bad[0])})")
     return "; ".join(parts) or "the world did not finish"
 
 

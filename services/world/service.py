@@ -9,8 +9,8 @@ yet open (its service's status is 'waiting') the deadline does not run.  An
 agent whose process is down is still waited for: its restarted process
 resumes from its checkpoint and decides the tick.  Real time: a tick lasts a
 fixed period.  A missing or late agent stays where it is; the next state lists
-who acted (``acted``) and which services the world waited for in vain
-(``down``).
+who acted (``acted``) and the move it applied of each (``moves``), and which
+services the world waited for in vain (``down``).
 
 When a service (re)joins during the run, the world publishes the current
 state again: a restarted perception, agent or recorder gets the tick it joined
@@ -165,17 +165,18 @@ class WorldService(Service):
             self.robots.stop(self.tick, "run finished")
         return 0
 
-    def _state(self, now: TickStart, acted: list[str], blocked: list[str], down: list[str]) -> WorldState:
-        """The ground truth of the tick ``now`` opened (the final one, ``done``, once the run is over)."""
+    def _state(self, now: TickStart, applied: dict[str, str], blocked: list[str], down: list[str]) -> WorldState:
+        """The ground truth of the tick ``now`` opened (the final one, ``done``, once the run is over);
+        ``applied``: the previous tick's moves applied, by the agents that acted, in agent order."""
         names = self.setup.scene.names
         return WorldState.make(
             run_id=self.run_id, tick=now.tick, sender=self.name,
             poses={n: tuple(map(float, p)) for n, p in zip(names, self.world.poses)},
-            held=sorted(names[i] for i in now.held), acted=acted, blocked=blocked, down=down,
+            held=sorted(names[i] for i in now.held), acted=list(applied), moves=applied, blocked=blocked, down=down,
             events=list(now.events), done=now.over)
 
     async def _play(self) -> int:
-        acted: list[str] = []
+        applied: dict[str, str] = {}
         blocked: list[str] = []
         down: list[str] = []
         now = self.world.reset()
@@ -183,16 +184,17 @@ class WorldService(Service):
             t = self.tick = now.tick
             self.robots.take_poses()
             self.robots.warn_scripted(t)
-            state = self._state(now, acted, blocked, down)
+            state = self._state(now, applied, blocked, down)
             self.pending = {}
             self._publish_state(state)
             start = time.monotonic()
             moves, down, missing = await self._wait_tick(t)
             self.tick = t + 1  # anything arriving now is late
             now, acted, blocked = await self.robots.step(moves, t)
+            applied = {a: moves[a] for a in acted}
             self.history.append({"tick": t, "moves": moves, "live": sorted(self.live), "missing": missing,
                                  "down": down, "wait_s": time.monotonic() - start})
             self.ticks_done = t + 1
-        self._publish_state(self._state(now, acted, blocked, down))
+        self._publish_state(self._state(now, applied, blocked, down))
         self.status("done", self.ticks_done, f"late moves: {self.late}; states published again: {self.republished}")
         return self.ticks_done
