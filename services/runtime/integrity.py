@@ -30,8 +30,8 @@ class RecordCheck:
     def __init__(self, minds: dict[str, str]):
         self.minds = dict(minds)
         self.applied: dict[int, dict[str, str]] = {}  # tick -> agent -> the move the world applied
-        # (agent, tick) -> kind -> {hash of the payload: (the move it says, the digest it gives)}
-        self.said: dict[tuple[str, int], dict[str, dict[int, tuple[str, str | None]]]] = {}
+        # tick -> agent -> kind -> {hash of the payload: (the move it says, the digest it gives)}
+        self.said: dict[int, dict[str, dict[str, dict[int, tuple[str, str | None]]]]] = {}
         self._decoder = Trajectory()  # its decode only
 
     def feed(self, key: str, payload: bytes) -> None:
@@ -43,23 +43,22 @@ class RecordCheck:
         elif msg is not None:
             kind = key.rsplit("/", 1)[-1]
             said = msg.chosen if isinstance(msg, MindMsg) else msg.move
-            self.said.setdefault((msg.agent, msg.tick), {}).setdefault(kind, {})[hash(payload if isinstance(payload, str) else bytes(payload))] = (
-                said, msg.mind_digest)
+            records = self.said.setdefault(msg.tick, {}).setdefault(msg.agent, {}).setdefault(kind, {})
+            records[hash(payload if isinstance(payload, str) else bytes(payload))] = (said, msg.mind_digest)
 
     def amiss(self, t: int, acted: tuple[str, ...] | list[str]) -> dict:
         """What is amiss with tick ``t`` whose world acted on the moves of ``acted``: ``mind_unrecorded`` (the
         agents whose move was applied and whose mind record never came), ``misrecorded`` (agent -> how its
         records of the tick disagree with the move applied or with each other) and ``foreign`` (agent ->
         which of its records of the tick came from a mind other than the one the run names)."""
-        heard = {a for a, tick in self.said if tick == t}
-        agents = sorted(set(self.minds) | heard, key=natural)
+        agents = sorted(set(self.minds) | set(self.said.get(t, {})), key=natural)
         unminded = [a for a in agents if a in self.minds and a in acted and not self._of(a, t, "mind")]
         misrecorded = {a: why for a in agents if (why := self._misrecorded(a, t, a in acted))}
         foreign = {a: why for a in agents if (why := self._foreign(a, t))}
         return {"mind_unrecorded": unminded, "misrecorded": misrecorded, "foreign": foreign}
 
     def _of(self, agent: str, t: int, kind: str) -> list[tuple[str, str | None]]:
-        return list(self.said.get((agent, t), {}).get(kind, {}).values())
+        return list(self.said.get(t, {}).get(agent, {}).get(kind, {}).values())
 
     def _misrecorded(self, agent: str, t: int, acted: bool) -> str:
         if agent not in self.minds:
