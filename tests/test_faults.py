@@ -159,6 +159,9 @@ def test_an_agent_killed_part_way_through_saying_its_tick_says_it_all_when_it_is
     said_twice = {"pcm.Move": 1, "pcm.Diagnostics": 1 if held_at == "diagnostics" else 2,
                   "pcm.Mind": 2 if held_at == "move" else 1}
     assert {sch: ticks.count(held_tick) for sch, ticks in of_agent1.items()} == said_twice
+    of_tick = [(sch, d) for _, sch, _, d in read_messages(s.out / "run.mcap") if sch in said_twice
+               and json.loads(d)["agent"] == "agent1" and json.loads(d)["tick"] == held_tick]
+    assert len(set(of_tick)) == len(said_twice), "a repeat is not the same bytes"
     assert_bit_for_bit(load_trajectory(s.out / "run.mcap").json_rows(), undisturbed)
 
 

@@ -18,6 +18,7 @@ from services.agent.identity import mind_digest
 from services.runtime.bus import open_router
 from services.runtime.launcher import Launcher, service_argv
 from services.runtime.procs import free_port
+from services.runtime.summary import shortfall
 
 from test_faults import ITERATIONS, ROOT, assert_bit_for_bit, kill, run_with_fault, spec_for, wrap_agent
 from test_faults import scenario, undisturbed  # noqa: F401  (fixtures)
@@ -72,6 +73,8 @@ def test_a_move_applied_other_than_the_recorded_decision_is_not_a_completed_run(
     applied = "left" if chosen != "left" else "right"
     assert (tick, field) == (4, "misrecorded")
     assert why == {"agent1": f"the world applied {applied!r}, its diagnostics and mind record said {chosen!r}"}
+    assert shortfall(ITERATIONS, ITERATIONS, summary["incidents"]) == (  # the launcher's one line on stderr
+        f"1 tick without every agent's decision, a true record of it or a service (first 4, agent1: {why['agent1']})")
 
 
 def test_records_of_a_mind_restarted_with_other_parameters_are_not_a_completed_run(tmp_path, scenario, monkeypatch):
@@ -138,7 +141,7 @@ def test_a_stale_agent_of_another_run_under_the_same_run_id_is_named(tmp_path, s
             up = tmp_path / "stale-agent-up"
             argv = service_argv(dataclasses.replace(s, seed=1, out=tmp_path / "stale-agent"), "agent", endpoint)
             stale.append(subprocess.Popen(
-                [argv[0], str(ROOT / "tests" / "fixtures" / "announced.py"), str(up)] + argv[3:] + ["--agent", "agent1"],
+                [argv[0], str(ROOT / "tests" / "fixtures" / "announced.py"), str(up), *argv[3:], "--agent", "agent1"],
                 cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             end = time.monotonic() + 120
             while not up.exists():

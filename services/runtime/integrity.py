@@ -73,10 +73,11 @@ class RecordCheck:
             for move, _ in self._of(agent, t, kind):
                 by_move.setdefault(move, []).append(LABEL[kind])
         for move, kinds in by_move.items():
+            records = " and ".join(dict.fromkeys(kinds))
             if not acted:
-                why.append(f"its {' and '.join(dict.fromkeys(kinds))} said {move!r}, and the world applied no move of it")
+                why.append(f"its {records} said {move!r}, and the world applied no move of it")
             elif applied is not None and move != applied:
-                why.append(f"the world applied {applied!r}, its {' and '.join(dict.fromkeys(kinds))} said {move!r}")
+                why.append(f"the world applied {applied!r}, its {records} said {move!r}")
         return "; ".join(why)
 
     def _foreign(self, agent: str, t: int) -> str:

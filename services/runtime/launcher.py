@@ -14,8 +14,8 @@ a process cannot come back (no restart left, or it died before joining),
 stops everything cleanly on Ctrl-C, prints each tick as it completes, and
 writes ``summary.json`` beside the recording: per tick, which agent had no
 decision of its own, whose records disagree with what happened or come from
-another mind than the one launched (``integrity``), which service was down, and why.  Its children die
-with it (Linux parent-death signal, ``procs.spawn``).
+another mind than the one launched (``integrity``), which service was down,
+and why.  Its children die with it (Linux parent-death signal, ``procs.spawn``).
 
 The launcher only wires the run's parts: the processes' supervision
 (``supervisor``), the terminal's table (``tick_table``), the summary

@@ -78,8 +78,8 @@ def shortfall(ticks: int, iterations: int, incidents: list[dict]) -> str:
     bad = [i for i in incidents if any(i[k] for k in VOIDING)]
     parts = [f"{ticks} of {iterations} ticks"] if ticks != iterations else []
     if bad:
-        parts.append(f"{len(bad)} ticks without every agent's decision, a true record of it or a service "
-                     f"(first {bad[0]['tick']}, {what_amiss(bad[0])})")
+        parts.append(f"{len(bad)} tick{'s' * (len(bad) != 1)} without every agent's decision, a true record of it "
+                     f"or a service (first {bad[0]['tick']}, {what_amiss(bad[0])})")
     return "; ".join(parts) or "the world did not finish"
 
 
