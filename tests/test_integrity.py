@@ -18,13 +18,10 @@ from services.agent.identity import mind_digest
 from services.runtime.bus import open_router
 from services.runtime.launcher import Launcher, service_argv
 from services.runtime.procs import free_port
-from services.runtime.summary import shortfall
+from services.runtime.summary import VOIDING, shortfall
 
 from test_faults import ITERATIONS, ROOT, assert_bit_for_bit, kill, run_with_fault, spec_for, wrap_agent
 from test_faults import scenario, undisturbed  # noqa: F401  (fixtures)
-
-QUIET = ("no_decision", "unrecorded", "mind_unrecorded", "misrecorded", "foreign", "waited_in_vain")
-
 
 async def nothing(launcher) -> None:
     pass
@@ -32,7 +29,7 @@ async def nothing(launcher) -> None:
 
 def amiss(summary: dict) -> list[tuple[int, str, object]]:
     """(tick, field, value) of every voiding field of every incident."""
-    return [(i["tick"], k, i[k]) for i in summary["incidents"] for k in QUIET if i[k]]
+    return [(i["tick"], k, i[k]) for i in summary["incidents"] for k in VOIDING if i[k]]
 
 
 @pytest.mark.parametrize("how", ["drop", "garble"])
