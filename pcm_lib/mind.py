@@ -17,10 +17,10 @@ from .emotion import emotions
 from .inference import update_attributed_row, update_own
 from .influence import normalise_rows
 from .moves import MoveSet
-from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy, field_values,
-                          values_free_energy)
+from .perspective import (PLACEMENT_MEMO_SIZE, FieldMemo, FieldView, Scene, field_free_energy_floats, field_values,
+                          values_free_energy_floats)
 from .planning import Plan, PlanningProblem, cost_terms, plan_fast, plan_reference
-from .planning.problem import aim_at, make_plan, tree_path
+from .planning.problem import aim_at, tree_path
 
 
 @dataclass(frozen=True)
@@ -95,9 +95,10 @@ class Mind:
         self._plan = {"fast": plan_fast, "reference": plan_reference}[planner]
         self._fields = (FieldMemo(scene) if placements is None  # the fields of the last ticks, by their exact inputs
                         else FieldMemo(scene, placements=PLACEMENT_MEMO_SIZE * scene.n_agents, store=placements))
-        self._last_plan: tuple[bytes, Plan, bool] | None = None  # problem, plan, whether reusing it draws nothing
+        self._last_plan: tuple[bytes, Plan, np.ndarray | None] | None = None  # problem, plan, its tied first moves
         self._last_appraisal: _Appraisal | None = None
         self._last_inference: tuple | None = None  # the last ``infer`` that heard someone: inputs, prefs, certainties
+        self._last_sigma: tuple | None = None  # its sigmas (lists) by the poses they read
         self._problem: tuple[bytes, PlanningProblem] | None = None  # the last ``problem``, by its inputs
         self.tick = -1
         self.plan: Plan | None = None  # the last step's plan, with its tree (None when held in place)
@@ -113,27 +114,32 @@ class Mind:
         of the field it attributes to a: one batch of sigmas, no volumes.
         """
         s, sc = self.subject, self.scene
-        before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
         own = self.beliefs.own.poses
         heard = [(a, v) for a, v in valences.items() if a != s]
         if not heard:
-            self.prefs[s] = update_own(before, self.spec.ip[s], s)
+            self.prefs[s] = update_own(self.prefs, self.spec.ip[s], s)
             return
         # the update is a pure function of p^t, the valences and the poses sigma reads: equal ones repeat it
-        key = (b"|".join([before.tobytes(), own.tobytes()] + [self.beliefs.attributed[a].poses.tobytes() for a, _ in heard]),
-               tuple(heard))  # valences equal as floats: -0.0 and 0.0 give g the same f
+        attributed = self.beliefs.attributed
+        where = (tuple(a for a, _ in heard), b"|".join([own.tobytes()] + [attributed[a].poses.tobytes() for a, _ in heard]))
+        key = (self.prefs.tobytes(), where, tuple(heard))  # valences equal as floats: -0.0 and 0.0 give g the same f
         last = self._last_inference
         if last is not None and last[0] == key:
             self.prefs[...] = last[1]
             for a, _ in heard:
                 self.certainty[a], self.certainty_tick[a] = last[2][a], self.tick
             return
-        viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
-        viewers[0], worlds[0] = own[s], own
-        for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
-            worlds[row] = self.beliefs.attributed[a].poses
-            viewers[row] = worlds[row, a]
-        sigma = self._fields.sigma(viewers, worlds).tolist()
+        before = self.prefs.copy()  # the own update reads p^t, not this tick's inferences
+        if self._last_sigma is not None and self._last_sigma[0] == where:  # the poses as they were: their sigmas
+            sigma = self._last_sigma[1]
+        else:
+            viewers, worlds = np.empty((1 + len(heard), 3)), np.empty((1 + len(heard),) + own.shape)
+            viewers[0], worlds[0] = own[s], own
+            for row, (a, _) in enumerate(heard, start=1):  # the world s attributes to a (``attributed_poses``)
+                worlds[row] = attributed[a].poses
+                viewers[row] = worlds[row, a]
+            sigma = self._fields.sigma(viewers, worlds).tolist()
+            self._last_sigma = (where, sigma)
         p = sc.params
         for row, (a, v) in enumerate(heard, start=1):  # certainty and update_attributed, in floats
             self.prefs[a], self.certainty[a] = update_attributed_row(
@@ -169,8 +175,8 @@ class Mind:
         The fields are a pure function of the subject's own poses and of the
         objects of the perspectives C_s weighs; C_s, mu and the emotions add
         the preferences of those perspectives and the subject's own.  C_s is
-        ``field_free_energy`` of its fields, row by row, weighted as
-        ``evaluate_with_fields`` weighs them.  Poses equal bit for bit to the
+        ``field_free_energy`` of its fields (its float path, the same bits), row by
+        row, weighted as ``evaluate_with_fields`` weighs them.  Poses equal bit for bit to the
         last tick's reuse its fields, where a perspective whose preferences are
         unchanged keeps its term; with q_s equal too mu and the emotions, and
         all preferences equal reuse everything (shared: read it, do not write it).
@@ -191,16 +197,16 @@ class Mind:
         mu = emotion = terms = None
         if used == [s]:  # C_s's batch is the own field: its mu serves both
             values = field_values(sc, view, prob.prefs[s])
-            fe_b, mu = values_free_energy(sc, batch, values), values[0]
+            fe_b, mu = values_free_energy_floats(sc, batch, values), values[0]
         else:
             # each row of C_s's batch is one perspective's term: those with their preferences unchanged stay
             kept = last.terms if last is not None else None
             fe_b = kept[1].copy() if kept is not None else np.empty(len(used))
             again = [i for i, r in enumerate(rows) if kept is None or r != kept[0][i]]
             if len(again) == len(used):  # every row: the batch as it is
-                fe_b[:] = field_free_energy(sc, batch, prob.prefs[used])
+                fe_b[:] = field_free_energy_floats(sc, batch, prob.prefs[used])
             elif again:
-                fe_b[again] = field_free_energy(sc, FieldView(*(x[again] for x in (
+                fe_b[again] = field_free_energy_floats(sc, FieldView(*(x[again] for x in (
                     batch.viewers, batch.v_p, batch.gamma, batch.sigma))), prob.prefs[[used[i] for i in again]])
             terms = (rows, fe_b)
             if last is not None and last.mine == mine:  # the own field and q_s as they were: mu and the emotions
@@ -208,8 +214,9 @@ class Mind:
         fe = float((weights[used] @ fe_b.reshape(len(used), 1))[0])
         if mu is None:
             mu = field_values(sc, view, prob.prefs[s])[0]
-        if emotion is None:
-            emotion = emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n, sc.params.emotion_exponent)
+        if emotion is None:  # as floats: the step's valence e+ - e- is then one float subtraction
+            emotion = tuple(map(float, emotions(mu[np.arange(sc.n_entities) != s], sc.params.q_n,
+                                                sc.params.emotion_exponent)))
         out = (fe, view, mu) + tuple(emotion)
         self._last_appraisal = _Appraisal(where, key, view, batch, out, mine, terms)
         return out
@@ -218,8 +225,10 @@ class Mind:
         """The planner's decision; a problem equal bit for bit to the last one reuses its path FEs.
 
         A planner is a pure function of the problem up to ``make_plan``, which
-        alone draws from the generator (ties), so the reuse draws as it would;
-        once a reuse has drawn nothing, the next ones return that plan.
+        alone draws from the generator (ties), so the reuse draws as it would:
+        among the same tied first moves (kept with the plan), by the draw its
+        ``rng.choice`` makes (tests/test_planning.py holds the two to the same bits);
+        a plan whose first move has no tie is given again as it is.
         """
         if self._problem is not None and self._problem[1] is prob:
             key = self._problem[0]  # the same bytes: own poses, the attributed worlds with it, prefs
@@ -227,15 +236,18 @@ class Mind:
             key = b"|".join(np.ascontiguousarray(x).tobytes() for x in (prob.poses, prob.attributed, prob.prefs))
         last = self._last_plan
         if last is not None and last[0] == key:
-            if last[2]:  # its choice drew nothing: make_plan gives the same plan again
-                return last[1]
-            before = self.rng.bit_generator.state
-            plan = make_plan(last[1].path_fe, len(self.moves), prob.dp, self.rng, self.scene.params.tie_tolerance,
-                             last[1].tree)
-            self._last_plan = (key, plan, self.rng.bit_generator.state == before)
-            return plan
+            plan, firsts = last[1], last[2]
+            if firsts is None:  # as choose_first_move: the distinct first moves of the paths within tol of the best
+                best = plan.path_fe <= plan.path_fe.min() + self.scene.params.tie_tolerance
+                firsts = np.logical_or.reduce(best.reshape(len(self.moves), -1), axis=1).nonzero()[0]
+                self._last_plan = (key, plan, firsts)
+            if len(firsts) == 1:  # make_plan draws nothing and gives this plan again
+                return plan
+            # choose_first_move's rng.choice(firsts): Generator.choice of an array of n draws integers(0, n)
+            move = int(firsts[self.rng.integers(0, len(firsts))])
+            return Plan(move, float(plan.first_move_fe[move]), plan.first_move_fe, plan.path_fe, plan.tree)
         plan = self._plan(prob, self.rng)
-        self._last_plan = (key, plan, False)
+        self._last_plan = (key, plan, None)
         return plan
 
     # --- one tick -------------------------------------------------------------------
@@ -250,11 +262,14 @@ class Mind:
         key = b"|".join((own, worlds, self.prefs.tobytes()))
         if self._problem is not None and self._problem[0] == key:
             return self._problem[1]
-        attributed = b.attributed_poses()
-        prob = PlanningProblem(
-            self.scene, self.subject, self.beliefs.own.poses.copy(), attributed,
-            self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
-        )
+        attributed = b.attributed_poses()  # a new array, row s the own model
+        if self._problem is None:
+            prob = PlanningProblem(
+                self.scene, self.subject, b.own.poses.copy(), attributed,
+                self.prefs.copy(), self.spec.im, self.spec.dp, self.spec.pred, self.spec.scb, self.moves,
+            )
+        else:  # the same parameters: the constructor's work on them stays as it was
+            prob = PlanningProblem.after(self._problem[1], b.own.poses.copy(), attributed, self.prefs.copy())
         self._problem = (key, prob)
         return prob
 

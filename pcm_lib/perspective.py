@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .appraisal import attention, ideal_log_normaliser, perceived_value, uncertainty, view_kl
+from .appraisal import attention, ideal_log_normaliser, perceived_value, uncertainty, view_kl, view_kl_floats
 from .bodies import Body
 from .geometry import bearing, floor_distance, place, projective_chart, world_to_local, wrap_angle
 from .params import ModelParams
@@ -24,6 +24,9 @@ from .volume import (classify_placements, face_sums, inside_face_determinants, i
 GEOMETRY_MEMO_SIZE = 8
 #: Placements (viewer pose, body, entity pose) a FieldMemo keeps: many ticks of one mind's fields.
 PLACEMENT_MEMO_SIZE = 2048
+#: Fields of fewer entities than this have their free energy summed in floats (``values_free_energy_floats``):
+#: numpy adds fewer than eight terms one after the other, eight or more pairwise.
+FLOAT_SUM_ENTITIES = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -262,7 +265,7 @@ class FieldMemo:
         self.scene = scene
         self.size = size
         self.placements = placements
-        self._kept: dict[bytes, FieldView | np.ndarray] = {}
+        self._kept: dict[tuple, FieldView | np.ndarray] = {}  # fields' keys have six parts, sigmas' three
         # key -> [gamma, sigma, inside (None: no v_p yet), among, alone]
         self._placed: dict[bytes, list] = {} if store is None else store
         self._group = [0] * scene.n_entities
@@ -290,8 +293,8 @@ class FieldMemo:
         viewers = np.asarray(viewers)
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
-        key = b"|".join((str(viewers.dtype).encode(), repr((viewers.shape, entity_poses.shape)).encode(),
-                         viewers.tobytes(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        key = (viewers.dtype.str, viewers.shape, entity_poses.shape, viewers.tobytes(), viewer_poses.tobytes(),
+               entity_poses.tobytes())
         return self._batch(key, lambda: self._fields(viewers, viewer_poses, entity_poses))
 
     def sigma(self, viewer_poses: np.ndarray, entity_poses: np.ndarray) -> np.ndarray:
@@ -311,11 +314,11 @@ class FieldMemo:
         """
         viewer_poses = np.asarray(viewer_poses, dtype=float)
         entity_poses = np.asarray(entity_poses, dtype=float)
-        key = b"|".join((b"sigma", repr(entity_poses.shape).encode(), viewer_poses.tobytes(), entity_poses.tobytes()))
+        key = (entity_poses.shape, viewer_poses.tobytes(), entity_poses.tobytes())
         return self._batch(key, lambda: np.array([en[1] for en in self._entries(None, viewer_poses, entity_poses)[1]])
                            .reshape(entity_poses.shape[:2]))
 
-    def _batch(self, key: bytes, make):
+    def _batch(self, key: tuple, make):
         out = self._kept.pop(key, None)
         if out is None:
             out = make()
@@ -367,7 +370,7 @@ class FieldMemo:
             rows, cols = np.array([en[5:] for en in fresh.values()]).T
             gamma, sigma = _centre_gamma_sigma(sc.params, viewer_poses[rows], sc.centroids[cols],
                                                entity_poses[rows, cols])
-            for (k, en), g, s in zip(fresh.items(), gamma.tolist(), sigma.tolist()):
+            for (k, en), g, s in zip(fresh.items(), gamma, sigma):
                 en[0], en[1] = g, s
                 del en[5:]
                 placed[k] = en
@@ -421,31 +424,48 @@ def _gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray,
 
 
 def _centre_gamma_sigma(p: ModelParams, viewer_poses: np.ndarray, centroids: np.ndarray,
-                        entity_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                        entity_poses: np.ndarray) -> tuple[list[float], list[float]]:
     """``_gamma_sigma`` of body-frame ``centroids`` (N, 3) at ``entity_poses`` (N, 3) seen from ``viewer_poses`` (N, 3).
 
     The same operations as ``geometry.place``, then ``_gamma_sigma`` (``world_to_local``,
-    ``projective_chart``, ``attention``, ``_sigma``), on the rows' coordinates as flat
-    arrays (no stacked points, no chart of masked points), so the same bits at half
-    the calls: a field memo computes a few fresh placements at a time.
+    ``projective_chart``, ``attention``, ``_sigma``), so the same bits, as two lists: a
+    field memo computes a few fresh placements at a time.  Each sum, difference,
+    product, quotient, comparison, maximum and clip is the IEEE operation numpy
+    performs on each element, in Python floats; each of the nine other steps (the
+    poses' cosines and sines, the attention's and the acuity's exp, hypot, arctan2,
+    the angle's mod) is numpy's call on an array of the same values in the same
+    order as the array path's (no chart of masked points), the trigonometric ones
+    on views of the poses as there.
     """
     ex, ey, et = entity_poses.T
     vx, vy, vt = viewer_poses.T
-    cx, cy, cz = centroids.T
-    ce, se = np.cos(et), np.sin(et)
-    dx = ex + ce * cx - se * cy - vx  # place, then world_to_local
-    dy = ey + se * cx + ce * cy - vy
-    cv, sv = np.cos(vt), np.sin(vt)
-    up = (cz - p.eye_height_m) / p.unit_m
-    right = (dx * sv - dy * cv) / p.unit_m
-    front = (dx * cv + dy * sv) / p.unit_m
-    w = p.c * front + 1.0
-    in_chart = w > 0.0
-    w = np.where(in_chart, w, 1.0)  # projective_chart of the chart's points; the rest are masked
-    gamma = np.where(in_chart, attention(up / w, right / w, p.attention_width_units), 0.0)
-    dist = np.hypot(dx, dy) / p.omega_unit  # _sigma: floor_distance and bearing
-    ecc = np.abs(wrap_angle(np.arctan2(dy, dx) - vt)) * p.eccentricity_scale
-    return gamma, uncertainty(dist, ecc, p.kappa)
+    ce, se, cv, sv = (f(x).tolist() for f, x in ((np.cos, et), (np.sin, et), (np.cos, vt), (np.sin, vt)))
+    unit, eye, c, width2 = p.unit_m, p.eye_height_m, p.c, p.attention_width_units ** 2
+    dx, dy, chart, args = [], [], [], []
+    for x, y, cx, cy, cz, v, w, ca, sa, cb, sb in zip(ex.tolist(), ey.tolist(), *centroids.T.tolist(), vx.tolist(),
+                                                     vy.tolist(), ce, se, cv, sv):
+        d = x + ca * cx - sa * cy - v  # place, then world_to_local
+        e = y + sa * cx + ca * cy - w
+        up, right, front = (cz - eye) / unit, (d * sb - e * cb) / unit, (d * cb + e * sb) / unit
+        q = c * front + 1.0
+        chart.append(q > 0.0)
+        q = q if q > 0.0 else 1.0  # projective_chart of the chart's points; the rest are masked
+        a, b = up / q, right / q
+        args.append(-(a * a + b * b) / width2)  # attention
+        dx.append(d)
+        dy.append(e)
+    gamma = [g if inside else 0.0 for g, inside in zip(np.exp(np.array(args)).tolist(), chart)]
+    dist = [h / p.omega_unit for h in np.hypot(np.array(dx), np.array(dy)).tolist()]  # _sigma
+    turned = [np.pi - t for t in (a - b for a, b in zip(np.arctan2(np.array(dy), np.array(dx)).tolist(), vt.tolist()))]
+    scale, kappa = p.eccentricity_scale, p.kappa
+    ecc = [abs(np.pi - m) * scale for m in np.mod(np.array(turned), 2 * np.pi).tolist()]  # wrap_angle, as geometry's
+    sigma = []
+    for d, z in zip(dist, np.exp(np.array([-kappa * x for x in ecc])).tolist()):  # uncertainty: acuity, rho
+        omega = d if d >= 1e-12 or d != d else 1e-12
+        r = 2.0 * z / omega
+        r = r if r != r or r > 0.0 else 0.0
+        sigma.append(1.0 - (r if r != r or r < 1.0 else 1.0))
+    return gamma, sigma
 
 
 def _sigma(p: ModelParams, viewer_poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -693,3 +713,68 @@ def values_free_energy(scene: Scene, view: FieldView, mu: np.ndarray) -> np.ndar
     kl = view_kl(mu, view.sigma, p.mu0, p.sigma0, p.variance_floor, scene.kl_const)
     own = view.viewers[:, None] == np.arange(scene.n_entities)[None, :]
     return np.where(own, 0.0, kl).sum(axis=1) / (scene.n_entities - 1)
+
+
+def values_free_energy_floats(scene: Scene, view: FieldView, mu: np.ndarray) -> np.ndarray:
+    """``values_free_energy`` of a few small fields in Python floats: the same bits, a few calls instead of fifty.
+
+    Parameters
+    ----------
+    scene : Scene
+        The entities, P and the variance floor, as ``values_free_energy`` reads them.
+    view : FieldView
+        The fields' sigma (N, E) and viewers (N,).
+    mu : ndarray, shape (N, E)
+        Their perceived values.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``values_free_energy(scene, view, mu)``, bit for bit.
+
+    Notes
+    -----
+    Section 4.4.2 and Appendix B.7.3, as ``values_free_energy``: each summand is
+    ``appraisal.view_kl_floats`` of the row-major values (``view_kl``'s bits), the
+    viewer's own summand 0, and each row's sum runs from 0 over its entities in
+    order, as numpy sums a row of fewer than ``FLOAT_SUM_ENTITIES`` terms; wider
+    fields go to ``values_free_energy``.
+    """
+    e = scene.n_entities
+    if e >= FLOAT_SUM_ENTITIES:
+        return values_free_energy(scene, view, mu)
+    p = scene.params
+    kl = view_kl_floats(np.asarray(mu, dtype=float).ravel().tolist(), np.asarray(view.sigma, dtype=float).ravel().tolist(),
+                        p.mu0, p.sigma0, p.variance_floor, scene.kl_const)
+    out = []
+    for r, viewer in enumerate(np.asarray(view.viewers).tolist()):
+        total = 0.0
+        for j, term in enumerate(kl[r * e : r * e + e]):
+            total = total + (0.0 if j == viewer else term)
+        out.append(total / (e - 1))
+    return np.array(out)
+
+
+def field_free_energy_floats(scene: Scene, view: FieldView, prefs: np.ndarray) -> np.ndarray:
+    """``field_free_energy`` with its sums in floats (``values_free_energy_floats``): the same bits.
+
+    Parameters
+    ----------
+    scene : Scene
+        As for ``field_free_energy``.
+    view : FieldView
+        The fields, (N, E) each.
+    prefs : ndarray, shape (N, E) or (E,)
+        p_{s,viewer,.} per row.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``field_free_energy(scene, view, prefs)``, bit for bit.
+
+    Notes
+    -----
+    Section 4.4.2 and Appendix B.7.3, as ``field_free_energy``: ``field_values``, then
+    ``values_free_energy_floats``.
+    """
+    return values_free_energy_floats(scene, view, field_values(scene, view, prefs))

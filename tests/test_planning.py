@@ -44,6 +44,22 @@ def random_problem(rng, n_agents, dp, pred, half_width=0.6):
                            MoveSet.from_params(PARAMS))
 
 
+def test_a_problem_after_another_is_the_one_its_constructor_builds_and_checks_the_shapes():
+    rng = np.random.default_rng(7)
+    last, new = random_problem(rng, 3, 2, True), random_problem(rng, 3, 2, True)
+    attributed = new.attributed.copy()
+    prob = PlanningProblem.after(last, new.poses.copy(), attributed, new.prefs.copy())
+    plain = PlanningProblem(last.scene, last.subject, new.poses, new.attributed, new.prefs, last.im, last.dp,
+                            last.pred, last.scb, last.moves)
+    for name in ("poses", "attributed", "prefs", "im", "forward_m", "objects"):
+        assert getattr(prob, name).tobytes() == getattr(plain, name).tobytes(), name
+    assert prob.attributed is attributed and prob.forward_m is last.forward_m
+    assert plan_fast(prob, np.random.default_rng(1)).path_fe.tobytes() == \
+        plan_fast(plain, np.random.default_rng(1)).path_fe.tobytes()
+    with pytest.raises(ValueError, match="prefs"):
+        PlanningProblem.after(last, new.poses, attributed, new.prefs[:, :2])
+
+
 CASES = [(a, dp, pred, seed) for a in (2, 3) for dp in (1, 2, 3) for pred in (False, True) for seed in range(6)
          if not (a == 3 and dp == 3 and seed > 1)]
 
@@ -279,6 +295,16 @@ def test_disliked_cube_is_fled_at_dp1():
     liked_poses, liked = run_alone(0.9)
     assert not bool(in_field(poses[0], poses[1:, :2], PARAMS)[0])  # turned out of view
     assert dist.min() > liked[-1] + 0.1
+
+
+def test_a_reused_plan_draws_its_tie_as_choose_first_move_does():
+    """Mind._decide's draw among a kept plan's tied first moves: rng.choice's value and generator state."""
+    for seed in range(200):
+        choice, direct = np.random.default_rng(seed), np.random.default_rng(seed)
+        for n in range(2, 28):
+            firsts = np.arange(n) * 3 + seed % 3
+            assert int(choice.choice(firsts)) == int(firsts[direct.integers(0, len(firsts))])
+            assert choice.bit_generator.state == direct.bit_generator.state
 
 
 def test_ties_are_broken_by_the_seed():

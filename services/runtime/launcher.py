@@ -1,7 +1,8 @@
 """The launcher: a whole run, each service in its own process, supervised.
 
 With no ``--connect`` it opens an embedded Zenoh router on a free loopback port
-(nothing to install) that admits only the run's own users, with passwords drawn
+(or where the robots file's ``[router] listen`` says, ``cozmo_gateway.robot_launch``;
+nothing to install) that admits only the run's own users, with passwords drawn
 for this run and the run's access control (``services.runtime.security``); each child
 is given the path of its own 0600 credentials file, never a password on its
 command line.  With ``--connect ENDPOINT`` the services join that router
@@ -19,8 +20,8 @@ and why.  Its children die with it (Linux parent-death signal, ``procs.spawn``).
 
 The launcher only wires the run's parts: the processes' supervision
 (``supervisor``), the terminal's table (``tick_table``), the summary
-(``summary``); ``inproc`` runs the same services as tasks of one process on an
-in-process bus.
+(``summary``), what a run with robots adds (``cozmo_gateway.robot_launch``);
+``inproc`` runs the same services as tasks of one process on an in-process bus.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ from .integrity import RecordCheck
 from .node import Resolved, RunSpec, physical_robots, resolve
 from .procs import free_port, free_udp_port
 from .recorder import clear_recording
+from ..cozmo_gateway.robot_launch import (announce_robots, launched_bodies, robot_stops, router_endpoints,
+                                          start_timeout, stops_line, with_robot_stops)
 from .security import (LAUNCHER_USER, RunCredentials, client_credentials, dictionary_users, run_router_config,
                        service_user)
 from .summary import run_summary, shortfall, tick_incidents, undecided_ticks, write_outputs
@@ -111,11 +114,11 @@ class Launcher:
         # the launcher's own user and password (None: an anonymous client of an open router)
         self.client = client_credentials(user, credentials, LAUNCHER_USER) if connect is not None else None
         self.creds: RunCredentials | None = None
-        self.start_timeout_s = start_timeout_s
         self.quiet = quiet
         setup, self.initial, deployment = resolved if resolved is not None else resolve(spec)
         self.setup = setup
         self.robots = physical_robots(spec, setup, deployment)
+        self.start_timeout_s = start_timeout(self.robots, start_timeout_s)
         self.robot_addresses: dict[str, str] = {}
         self.agents = list(setup.scene.names[: setup.scene.n_agents])
         self.humans = deployment.humans
@@ -196,13 +199,16 @@ class Launcher:
         estop = self.creds.file("estop") if self.creds is not None else None
         if self.robots and estop:
             print(f"# emergency stop: pcm estop --connect {endpoint} --credentials {estop}", flush=True)
+        announce_robots(s, self.robots, self.agents, self.initial, endpoint, self.creds)
 
     def _end(self, table: TickTable, started: float, world_rc: int | None, endpoint: str) -> int:
         """The run's outcome, written to summary.json: its exit code."""
         ticks = self._ticks(table.trajectory)
         outages = self.supervisor.spans()
-        incidents = tick_incidents(table.trajectory, self.iterations, self.humans, outages, self.records)
-        completed = (world_rc == 0 and not self.interrupted and self.supervisor.failure is None
+        stops = robot_stops(self.spec.out / "run.mcap") if self.robots else {}
+        incidents = with_robot_stops(tick_incidents(table.trajectory, self.iterations, self.humans, outages,
+                                                    self.records), stops)
+        completed = (world_rc == 0 and not self.interrupted and self.supervisor.failure is None and not stops
                      and ticks == self.iterations and not undecided_ticks(incidents) and not self.recording_errors)
         for why in self.recording_errors:
             print(f"error: recording failed: {why}", file=sys.stderr, flush=True)
@@ -211,7 +217,8 @@ class Launcher:
         if self.interrupted:
             return 130
         if not completed and self.supervisor.failure is None and not self.quiet:
-            print(f"# not completed: {shortfall(ticks, self.iterations, incidents)}", file=sys.stderr, flush=True)
+            print(f"# not completed: {stops_line(stops) or shortfall(ticks, self.iterations, incidents)}",
+                  file=sys.stderr, flush=True)
         return 0 if completed else 1
 
     async def _run_services(self, bus: ZenohBus, endpoint: str, client: dict) -> tuple[TickTable, float, int | None]:
@@ -248,7 +255,7 @@ class Launcher:
                     await sup.launch(f"robot:{body}", self._fake_robot_argv(body))
                 else:
                     self.robot_addresses[body] = r.address
-            for name, kind, agent in launched_services(self.agents, self.humans, tuple(self.robots)):
+            for name, kind, agent in launched_services(self.agents, self.humans, launched_bodies(self.robots)):
                 needed = {"recorder", "perception", *self.agents, *(topics.gateway(b) for b in self.robots)}
                 if kind == "world" and not await sup.wait_alive(needed, self.start_timeout_s):
                     break
@@ -318,12 +325,11 @@ def run_router(stack: contextlib.ExitStack, spec: RunSpec, connect: str | None, 
     router at ``connect``, with each child's own line of a dictionary file of several users, if given."""
     cred_dir = spec.out / "credentials"
     if connect is None:
-        port = free_port()
+        listen, local = router_endpoints(spec.robots, free_port)  # a free loopback port unless the robots file says
         creds = RunCredentials.generate(cred_dir, agents, robots)
         stack.callback(creds.remove)
-        stack.enter_context(open_router(run_router_config(f"tcp/127.0.0.1:{port}", spec.run_id, agents, robots,
-                                                          creds.files["router"])))
-        return f"tcp/127.0.0.1:{port}", creds
+        stack.enter_context(open_router(run_router_config(listen, spec.run_id, agents, robots, creds.files["router"])))
+        return local, creds
     if credentials is not None and len(dictionary_users(credentials)) > 1:
         creds = RunCredentials.from_dictionary(cred_dir, credentials)
         stack.callback(creds.remove)

@@ -60,14 +60,14 @@ def undecided_ticks(incidents: list[dict]) -> list[int]:
     """The ticks of ``incidents`` (``tick_incidents``) without every agent's decision of its own, without
     a true record of it by the mind the run names, or without a service the world waited for: a completed
     run has none."""
-    return [i["tick"] for i in incidents if any(i[k] for k in VOIDING)]
+    return [i["tick"] for i in incidents if any(i.get(k) for k in VOIDING)]
 
 
 def what_amiss(incident: dict) -> str:
     """The first thing amiss with an incident's tick that voids the run, in a few words."""
     for key, why in (("no_decision", None), ("unrecorded", "its diagnostics never came"),
                      ("mind_unrecorded", "its mind record never came"), ("misrecorded", None), ("foreign", None)):
-        for agent in incident[key]:
+        for agent in incident.get(key, ()):
             return f"{agent}: {why or incident[key][agent]}"
     return f"the world ended it without {', '.join(incident['waited_in_vain'])}"
 
@@ -75,7 +75,7 @@ def what_amiss(incident: dict) -> str:
 def shortfall(ticks: int, iterations: int, incidents: list[dict]) -> str:
     """Why a run did not complete, in one line: ticks short; ticks without every agent's decision, a true
     record of it or a service, and what is amiss with the first."""
-    bad = [i for i in incidents if any(i[k] for k in VOIDING)]
+    bad = [i for i in incidents if any(i.get(k) for k in VOIDING)]
     parts = [f"{ticks} of {iterations} ticks"] if ticks != iterations else []
     if bad:
         parts.append(f"{len(bad)} tick{'s' * (len(bad) != 1)} without every agent's decision, a true record of it "
