@@ -83,7 +83,7 @@ def test_the_runs_spec_adds_people_and_checks_its_robots_against_the_file(tmp_pa
     assert deployment.humans == ("agent1", "agent2") and deployment.robots == {"agent1": "cozmo1"}
     with pytest.raises(ScenarioError, match=r"--human 'agent9': not an agent of situation1"):
         resolve(RunSpec(str(path), "dp1", 0, "r", tmp_path / "out", humans=("agent9",)))
-    with pytest.raises(ScenarioError, match=r"agent1 are physical \(robot = \.\.\.\): give --robots FILE"):
+    with pytest.raises(ScenarioError, match=r"agent1 is physical \(robot = \.\.\.\): give --robots FILE"):
         physical_robots(spec, setup, deployment)
     robots = tmp_path / "robots.toml"
     robots.write_text('[robots.cozmo1]\nbody = "agent2"\nfake = true\n')
@@ -100,7 +100,7 @@ def test_pcm_run_reads_a_robot_named_by_the_scenario_file(tmp_path):
     r = subprocess.run([sys.executable, "-m", "services.cli", "run", str(path), "--out", str(tmp_path / "run")],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 2
-    assert r.stderr.strip() == "error: situation1: agent1 are physical (robot = ...): give --robots FILE"
+    assert r.stderr.strip() == "error: situation1: agent1 is physical (robot = ...): give --robots FILE"
     assert not (tmp_path / "run" / "summary.json").exists()
 
 

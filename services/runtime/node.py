@@ -103,7 +103,8 @@ def physical_robots(spec: RunSpec, setup: Setup, deployment: Deployment) -> dict
     named = deployment.robots
     if spec.robots is None:
         if named:
-            raise ScenarioError(f"{setup.scenario}: {', '.join(named)} are physical (robot = ...): give --robots FILE")
+            raise ScenarioError(f"{setup.scenario}: {', '.join(named)} {'is' if len(named) == 1 else 'are'} physical "
+                                  "(robot = ...): give --robots FILE")
         return {}
     try:
         robots = load_robots(spec.robots)
