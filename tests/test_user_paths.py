@@ -133,13 +133,16 @@ def test_an_out_holding_a_run_is_refused_unless_overwrite_which_replaces_it(tmp_
     (out / "truth-agent1.jsonl").write_text('{"t": 0.0}\n')  # a simulated robot's log, appended to by a run
     (out / "checkpoints").mkdir()
     (out / "checkpoints" / "agent1.json").write_text("{}")
+    (out / "credentials").mkdir()  # left by a launcher killed with SIGKILL
+    (out / "credentials" / "router").write_text("router:stale\n")
 
     def files() -> dict:
         return {str(f.relative_to(out)): f.read_bytes() for f in out.rglob("*") if f.is_file()}
 
     before = files()
     line = refused(pcm("run", "situation1", "--transport", "direct", "--out", str(out)), f"--out {out}",
-                   "run.mcap, summary.json, trajectory.json, truth-agent1.jsonl, checkpoints/agent1.json",
+                   "run.mcap, summary.json, trajectory.json, truth-agent1.jsonl, checkpoints/agent1.json, "
+                   "credentials/router",
                    "--overwrite")
     assert "holds a former run" in line
     assert files() == before  # nothing touched

@@ -125,8 +125,9 @@ def check_out(out: Path) -> Path | None:
 
 
 # a run's files beside its recording set (run.mcap, run.1.mcap, ...): the summary, the trajectory, each
-# simulated robot's true poses (appended to), the services' checkpoints
-RUN_FILES = ("summary.json", "trajectory.json", "truth-*.jsonl", "checkpoints/*.json")
+# simulated robot's true poses (appended to), the services' checkpoints, and the credentials files a
+# launcher killed by SIGKILL could not remove
+RUN_FILES = ("summary.json", "trajectory.json", "truth-*.jsonl", "checkpoints/*.json", "credentials/*")
 
 
 def run_files(out: Path) -> list[Path]:
