@@ -275,3 +275,36 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path):
     assert [(t, d) for t, _, _, d in msgs] == standard
     ticks = [json.loads(d)["tick"] for _, sch, _, d in msgs if sch == "pcm.WorldState"]
     assert len(msgs) > 50 and ticks == list(range(len(ticks)))
+
+
+@pytest.mark.parametrize("after_s", [0.0, 0.5])
+def test_ctrl_c_while_the_run_starts_is_an_interruption_not_a_failure(tmp_path, after_s):
+    """The terminal's Ctrl-C reaches the whole process group, children still importing included
+    (sent ``after_s`` after the launcher says where its router listens, as it starts the services)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "run", "situation1", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            cwd=Path(__file__).parent.parent)
+    head = [proc.stdout.readline() for _ in range(2)]
+    assert head[1].startswith("# router "), head
+    time.sleep(after_s)
+    assert proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    rest, stderr = proc.communicate(timeout=60)
+    stdout = "".join(head) + rest
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and not summary["completed"]
+    assert summary["failure"] is None, summary["failure"]
+    last = stdout.splitlines()[-1]
+    assert ("run.mcap" in last) == (out / "run.mcap").exists(), last
+    for p in summary["processes"].values():
+        for pid in p["pids"]:
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)

@@ -44,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except KeyboardInterrupt:  # Ctrl-C before a command's own handler is in place (a run's is, once it starts)
+        print("# interrupted", file=sys.stderr, flush=True)
+        return 130
     except BrokenPipeError:  # `pcm explain ... | head`: the reader has what it wanted
         # the interpreter flushes stdout again at exit; point it at /dev/null so that flush cannot fail
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -180,13 +180,18 @@ class Launcher:
         clear_recording(s.out)  # a new run's recording starts from nothing
         for stale in (s.out / "checkpoints").glob("*.json"):  # and from its priors
             stale.unlink()
+        stop = asyncio.Event()  # Ctrl-C or SIGTERM from here on stops the run as an interruption
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, lambda: (setattr(self, "interrupted", True),
+                                                  setattr(self.supervisor, "stopping", True), stop.set()))
         with contextlib.ExitStack() as stack:  # closed in reverse: the bus, the router, the credentials files
             endpoint, self.creds = run_router(stack, s, self.connect, self.credentials, self.agents, list(self.robots))
             if not self.quiet:
                 self._announce(endpoint)
             client = self.client if self.client is not None else self.creds.client(LAUNCHER_USER)
             bus = stack.enter_context(ZenohBus(zenoh_config(connect=endpoint, **client)))
-            table, started, world_rc = await self._run_services(bus, endpoint, client)
+            table, started, world_rc = await self._run_services(bus, endpoint, client, stop)
         return self._end(table, started, world_rc, endpoint)
 
     def _announce(self, endpoint: str) -> None:
@@ -221,9 +226,10 @@ class Launcher:
                   file=sys.stderr, flush=True)
         return 0 if completed else 1
 
-    async def _run_services(self, bus: ZenohBus, endpoint: str, client: dict) -> tuple[TickTable, float, int | None]:
-        """Start every process, supervise them until the world ends (or the run fails or is stopped), then
-        stop them: the tick table, the start time and the world's exit code (None: it did not end)."""
+    async def _run_services(self, bus: ZenohBus, endpoint: str, client: dict,
+                            stop: asyncio.Event) -> tuple[TickTable, float, int | None]:
+        """Start every process, supervise them until the world ends (or the run fails or ``stop`` is set),
+        then stop them: the tick table, the start time and the world's exit code (None: it did not end)."""
         s = self.spec
         loop = asyncio.get_running_loop()
         sup = self.supervisor
@@ -244,9 +250,6 @@ class Launcher:
             who = self.creds.client("view") if self.creds is not None and self.creds.file("view") else client
             vbus = ZenohBus(zenoh_config(connect=endpoint, **who), loop)
             view = await start_view(self.spec, self.setup, self.humans, vbus, self.view_port)
-        stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, lambda: (setattr(self, "interrupted", True), stop.set()))
         started = time.time()
         world_rc: int | None = None
         try:
@@ -257,7 +260,7 @@ class Launcher:
                     self.robot_addresses[body] = r.address
             for name, kind, agent in launched_services(self.agents, self.humans, launched_bodies(self.robots)):
                 needed = {"recorder", "perception", *self.agents, *(topics.gateway(b) for b in self.robots)}
-                if kind == "world" and not await sup.wait_alive(needed, self.start_timeout_s):
+                if stop.is_set() or (kind == "world" and not await sup.wait_alive(needed, self.start_timeout_s)):
                     break
                 await sup.launch(name, self._argv(kind, endpoint, agent))
             else:

@@ -18,23 +18,29 @@ PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 def parent_death_hook(signum: int = signal.SIGKILL):
-    """A ``preexec_fn`` making the child receive ``signum`` when the thread that forked it ends.
+    """A ``preexec_fn`` making the child receive ``signum`` when the thread that forked it ends, and
+    start with SIGINT ignored.
 
     Linux ties the parent-death signal to the forking thread, so children are
     started from the event loop's (main) thread.  If the parent is already gone
-    when the child runs the hook, the child exits at once.  Off Linux the hook
-    does nothing.
+    when the child runs the hook, the child exits at once.  A Ctrl-C at the
+    terminal reaches the whole process group; the parent stops its children
+    itself, so a child still importing must not die of it with a traceback
+    (Python keeps an inherited SIG_IGN; a service's own handler, installed once
+    it runs, replaces it).  Off Linux the hook only ignores SIGINT.
     """
     try:
         prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved here, not in the forked child
     except (OSError, AttributeError):
-        return None
+        prctl = None
     parent = os.getpid()
 
     def hook() -> None:
-        prctl(PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
-        if os.getppid() != parent:
-            os._exit(1)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
+            if os.getppid() != parent:
+                os._exit(1)
 
     return hook
 

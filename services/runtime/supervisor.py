@@ -64,6 +64,7 @@ class Supervisor:
         self.failure: str | None = None  # the one line saying which process could not come back
         self.world_done = False
         self.finishing = False  # the world's final state was heard: services now end on their own
+        self.stopping = False  # the launcher was told to stop (Ctrl-C, SIGTERM): exits now are the stop's
 
     async def launch(self, name: str, argv: list[str]) -> Proc:
         """Start the new process ``name``."""
@@ -99,7 +100,7 @@ class Supervisor:
 
     def ending(self) -> bool:
         """The run is over or failed: tokens going away now are no outage."""
-        return self.finishing or self.world_done or self.failure is not None
+        return self.finishing or self.stopping or self.world_done or self.failure is not None
 
     def _note_exit(self, p: Proc, rc: int, restarting: bool) -> None:
         why = exit_reason(rc) + (f", restarted ({p.restarts}/{self.max_restarts})" if restarting else "")
@@ -138,7 +139,7 @@ class Supervisor:
                 if rc != 0:
                     self.fail(f"world {exit_reason(rc)}: the run cannot go on without its clock")
                 return rc
-            if self.finishing or self.failure is not None:
+            if self.finishing or self.stopping or self.failure is not None:
                 continue
             why = self._cannot_restart(p)
             if why is not None:
@@ -157,7 +158,7 @@ class Supervisor:
         end = time.monotonic() + timeout
         while not names <= self.alive:
             await self.check()
-            if self.failure is not None:
+            if self.failure is not None or self.stopping:
                 return False
             if time.monotonic() > end:
                 self.fail(f"{', '.join(sorted(names - self.alive))} not up after {timeout:.0f} s")
