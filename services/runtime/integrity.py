@@ -19,6 +19,11 @@ RECORDS = {"diagnostics": Diagnostics, "mind": MindMsg}
 LABEL = {"diagnostics": "diagnostics", "mind": "mind record"}
 
 
+def nothing_amiss() -> dict:
+    """``RecordCheck.amiss`` of a tick whose records agree with what happened (or of a run not checked)."""
+    return {"mind_unrecorded": [], "misrecorded": {}, "foreign": {}}
+
+
 class RecordCheck:
     """Every record of a run's agents, and the moves its world applied, as heard.
 

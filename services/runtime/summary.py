@@ -12,7 +12,7 @@ from pathlib import Path
 from pcm_lib.trajectory import Trajectory
 
 from .base import write_atomic
-from .integrity import RecordCheck
+from .integrity import RecordCheck, nothing_amiss
 from .node import RunSpec
 from .recorder import recording_files, recording_info
 
@@ -39,7 +39,7 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
             if (tk is not None and tk.poses is not None) or t == 0:
                 out.append({"tick": t, "no_decision": {a: "the tick never ended" for a in traj.agents},
                             "unrecorded": [], "timed_out_humans": [], "waited_in_vain": [], "down": down_now,
-                            "mind_unrecorded": [], "misrecorded": {}, "foreign": {}})
+                            **nothing_amiss()})
             break
         acted = set(tk.acted)
         no_decision = {a: (f"{a} down: {down_now[a]}" if a in down_now else "no move before the deadline")
@@ -47,8 +47,7 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
         timed_out = [a for a in traj.agents if a not in acted and a in humans]
         unrecorded = [a for a in traj.agents if a in acted and a not in humans
                       and not (a in tk.agents and tk.agents[a].diagnosed)]
-        amiss = records.amiss(t, tk.acted) if records is not None else {
-            "mind_unrecorded": [], "misrecorded": {}, "foreign": {}}
+        amiss = records.amiss(t, tk.acted) if records is not None else nothing_amiss()
         incident = {"tick": t, "no_decision": no_decision, "unrecorded": unrecorded, "timed_out_humans": timed_out,
                     "waited_in_vain": list(tk.down), "down": down_now, **amiss}
         if any(incident[k] for k in VOIDING) or timed_out or down_now:
@@ -56,11 +55,15 @@ def tick_incidents(traj: Trajectory, iterations: int, humans: tuple[str, ...] = 
     return out
 
 
+def voiding(incidents: list[dict]) -> list[dict]:
+    """The incidents (``tick_incidents``) of ticks without every agent's decision of its own, without a
+    true record of it by the mind the run names, or without a service the world waited for."""
+    return [i for i in incidents if any(i.get(k) for k in VOIDING)]
+
+
 def undecided_ticks(incidents: list[dict]) -> list[int]:
-    """The ticks of ``incidents`` (``tick_incidents``) without every agent's decision of its own, without
-    a true record of it by the mind the run names, or without a service the world waited for: a completed
-    run has none."""
-    return [i["tick"] for i in incidents if any(i.get(k) for k in VOIDING)]
+    """The ticks of ``voiding`` incidents: a completed run has none."""
+    return [i["tick"] for i in voiding(incidents)]
 
 
 def what_amiss(incident: dict) -> str:
@@ -75,7 +78,7 @@ def what_amiss(incident: dict) -> str:
 def shortfall(ticks: int, iterations: int, incidents: list[dict]) -> str:
     """Why a run did not complete, in one line: ticks short; ticks without every agent's decision, a true
     record of it or a service, and what is amiss with the first."""
-    bad = [i for i in incidents if any(i.get(k) for k in VOIDING)]
+    bad = voiding(incidents)
     parts = [f"{ticks} of {iterations} ticks"] if ticks != iterations else []
     if bad:
         parts.append(f"{len(bad)} tick{'s' * (len(bad) != 1)} without every agent's decision, a true record of it "
