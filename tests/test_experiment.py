@@ -101,3 +101,17 @@ def test_direct_metric_rows_are_those_of_the_pure_loops_tick_rows(tmp_path, situ
         assert len(got) == sc.iterations and repr(got) == repr(want)
     with pytest.raises(KeyError, match="cube9"):
         direct_metric_rows(spec, sc.name, 3, ["cube9"], agents)
+
+
+def test_experiment_json_records_each_condition_s_parameters_where_conditions_differ():
+    from pcm_lib.params import ModelParams
+    from pcm_lib.scenario import load_scenario
+    from services.science.experiment import recorded_params
+
+    sc = load_scenario("situation1")
+    assert recorded_params(sc, {"kappa": 21.0}) == {"model_params": ModelParams(kappa=21.0).model_dump()}
+    sc.conditions["dp2"].params["turn_deg"] = 30.0
+    got = recorded_params(sc, {})
+    assert got["model_params"] is None
+    assert {c: p["turn_deg"] for c, p in got["model_params_by_condition"].items()} == {"dp1": 40.0, "dp2": 30.0,
+                                                                                     "dp3": 40.0}

@@ -72,7 +72,8 @@ def analyse_situation(sit_data: dict, situation: str, out: Path, seed: int | Non
     ``params``: the ModelParams overrides the experiment ran with (for the
     field of view of the stories); ``mech``: its mechanisms.csv, if probed;
     ``versions``, ``model_params``: what produced the trials and every ModelParams field they ran
-    with, as experiment.json recorded them (None for a run that did not record them).
+    with (one dict, or one per condition where conditions differ), as experiment.json recorded them
+    (None for a run that did not record them).
     """
     sc = _scenario_for(situation, scenario)
     order = [c for c in condition_order(sc) if c in sit_data["conditions"]]
@@ -459,7 +460,7 @@ def rebuild(directory: Path) -> list[dict]:
             run = next((r for r in meta["runs"] if r["situation"] == sit), {})
             all_stats.append(analyse_situation(sit_data, sit, path.parent, run.get("seed"), run.get("scenario"),
                                                run.get("params"), mech.get(sit), run.get("versions"),
-                                               run.get("model_params")))
+                                               run.get("model_params") or run.get("model_params_by_condition")))
     return all_stats
 
 

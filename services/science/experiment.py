@@ -89,6 +89,17 @@ def _rows(situation: str, condition: str, trial: int, targets: list[str], n_agen
             for t, f, v, m, a, c in zip(ticks, fe, valence, per_target, agent_poses, target_xy)]
 
 
+def recorded_params(sc, params) -> dict:
+    """Every ModelParams field the trials run with, for experiment.json: ``model_params`` when every
+    condition runs with the same (the paper's situations), else ``model_params_by_condition`` (a scenario
+    whose conditions set ``[conditions.X.params]``) and ``model_params`` None."""
+    by = {c: build(sc, c, dict(params)).scene.params.model_dump() for c in condition_order(sc)}
+    first = next(iter(by.values()))
+    if all(p == first for p in by.values()):
+        return {"model_params": first}
+    return {"model_params": None, "model_params_by_condition": by}
+
+
 def agent_names(sc) -> list[str]:
     """The scenario's agents, the subject (agent1) first."""
     names = [e.name for e in sc.entities if e.kind == "agent"]
@@ -229,8 +240,7 @@ def run_experiment(scenario: str, out: Path, trials: int = 100, seed: int = 0, j
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"runs": []}
     meta["runs"].append({"scenario": scenario, "situation": sc.name, "trials": trials, "seed": seed, "jobs": jobs,
                          "transport": transport, "params": dict(params), "wall_time_s": round(time.perf_counter() - started, 2),
-                         "versions": versions(),
-                         "model_params": build(sc, condition_order(sc)[0], dict(params)).scene.params.model_dump()})
+                         "versions": versions(), **recorded_params(sc, params)})
     meta_path.write_text(json.dumps(meta, indent=1))
     n_probe = trials if mechanism_trials is None else min(trials, mechanism_trials)
     if n_probe > 0:
